@@ -1,0 +1,133 @@
+//! The model contract: [`Policy`] (the actor) and [`ValueFn`] (the critic), framework-agnostic.
+//!
+//! Both speak plain row-major slices through [`Inputs`]: row `i` of a batch is the (already
+//! normalised) observation `obs[i*obs_dim..]` with the goal `goals[i*goal_dim..]`. Any goal can be
+//! passed, which is how the pipeline recomputes `log pi_old(a | s, g')` and `V(s, g')` under a
+//! hindsight goal.
+//!
+//! # The surrogate-gradient protocol
+//!
+//! The pipeline owns the loss; the model owns its parameters, autodiff and optimiser. One
+//! minibatch step is:
+//!
+//! 1. `forward_train(inputs, actions, logp, entropy)` (policy) and `forward_train(inputs, values)`
+//!    (critic): evaluate with whatever the model needs kept for backpropagation.
+//! 2. The pipeline computes, per sample `i`, `dL/dlog pi_i`, `dL/dH_i` and `dL/dV_i` of the total
+//!    loss `L` (already divided by the minibatch size).
+//! 3. `backward(dlogp, dentropy)` / `backward(dvalue)`: backpropagate those through the forward of
+//!    step 1 — for an autodiff framework, `sum_i(dlogp_i * logp_i + dentropy_i * H_i)` is a
+//!    surrogate scalar whose gradient is the right one — and keep the gradient. Return its squared
+//!    L2 norm.
+//! 4. The pipeline checks that the norms are finite, computes the global norm over policy and
+//!    critic together and calls `apply_gradients(scale, lr)` on both, with
+//!    `scale = min(1, max_grad_norm / global_norm)`. The model multiplies its kept gradient by
+//!    `scale` and takes one optimiser step with learning rate `lr`. If a norm is not finite,
+//!    `discard_gradients()` is called instead and the weights stay as they were.
+//!
+//! A burn, candle or tch implementation keeps the graph (or the gradients) between steps 1 and 4;
+//! see `examples/custom_env.rs` and `docs/algorithm.md`.
+
+use rand::Rng;
+
+/// A batch of model inputs: `n` rows of observation and goal, row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct Inputs<'a> {
+    /// `n * obs_dim` values.
+    pub obs: &'a [f64],
+    /// `n * goal_dim` values.
+    pub goals: &'a [f64],
+    /// Observation width.
+    pub obs_dim: usize,
+    /// Goal width.
+    pub goal_dim: usize,
+}
+
+impl<'a> Inputs<'a> {
+    /// A batch view; panics if the slice lengths disagree with the widths (a programming error
+    /// inside the pipeline, never user input).
+    #[track_caller]
+    pub fn new(obs: &'a [f64], goals: &'a [f64], obs_dim: usize, goal_dim: usize) -> Self {
+        assert!(obs_dim > 0 && obs.len() % obs_dim == 0, "obs length {} is not a multiple of {obs_dim}", obs.len());
+        let n = obs.len() / obs_dim;
+        assert_eq!(goals.len(), n * goal_dim, "goals length does not match {n} rows of {goal_dim}");
+        Inputs { obs, goals, obs_dim, goal_dim }
+    }
+
+    /// Number of rows.
+    pub fn len(&self) -> usize {
+        self.obs.len() / self.obs_dim
+    }
+
+    /// Whether the batch has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.obs.is_empty()
+    }
+
+    /// Observation of row `i`.
+    pub fn obs_row(&self, i: usize) -> &'a [f64] {
+        &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Goal of row `i`.
+    pub fn goal_row(&self, i: usize) -> &'a [f64] {
+        &self.goals[i * self.goal_dim..(i + 1) * self.goal_dim]
+    }
+}
+
+/// A soft, goal-conditioned policy `pi(a | s, g)`.
+///
+/// Actions are row-major `n * action_dim` slices (one `f64` index per row for a discrete space).
+/// `log_prob` is of the *unclipped* action: the env receives a clipped copy.
+pub trait Policy {
+    /// Width of an action.
+    fn action_dim(&self) -> usize;
+
+    /// Samples one action for each row into `actions` and writes its log-probability into `logp`.
+    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]);
+
+    /// The deterministic action (the mean, or the most likely class) for each row.
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]);
+
+    /// `log pi(a_i | s_i, g_i)` and the entropy `H(pi(. | s_i, g_i))` for each row, without keeping
+    /// anything for a backward pass.
+    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]);
+
+    /// Like [`Policy::log_prob`], keeping what [`Policy::backward`] needs.
+    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]);
+
+    /// Backpropagates `dL/dlog pi_i` and `dL/dH_i` through the last `forward_train`, keeps the
+    /// gradient and returns its squared L2 norm.
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64;
+
+    /// Scales the kept gradient by `scale` and takes one optimiser step with learning rate `lr`.
+    fn apply_gradients(&mut self, scale: f64, lr: f64);
+
+    /// Drops the kept gradient without touching the weights (called when it was not finite).
+    fn discard_gradients(&mut self) {}
+
+    /// Keeps any log-std parameters inside `[min, max]` after an update; returns how many values
+    /// had to be clamped. Policies without such parameters keep the default (nothing to do).
+    fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
+        let _ = (min, max);
+        0
+    }
+}
+
+/// A universal value function `V(s, g)`.
+pub trait ValueFn {
+    /// `V(s_i, g_i)` for each row.
+    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]);
+
+    /// Like [`ValueFn::value`], keeping what [`ValueFn::backward`] needs.
+    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]);
+
+    /// Backpropagates `dL/dV_i` through the last `forward_train`, keeps the gradient and returns
+    /// its squared L2 norm.
+    fn backward(&mut self, dvalue: &[f64]) -> f64;
+
+    /// Scales the kept gradient by `scale` and takes one optimiser step with learning rate `lr`.
+    fn apply_gradients(&mut self, scale: f64, lr: f64);
+
+    /// Drops the kept gradient without touching the weights.
+    fn discard_gradients(&mut self) {}
+}
