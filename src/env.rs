@@ -129,7 +129,7 @@ pub struct Step {
 /// use rand::SeedableRng;
 ///
 /// let mut env = PointReach::new(RewardType::Sparse);
-/// let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(0);
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
 /// let obs = env.reset(&mut rng).unwrap();
 /// let step = env.step(&[0.0, 0.0, 0.0]).unwrap();
 /// assert_eq!(step.reward, env.reward(&step.obs.achieved_goal, &step.obs.desired_goal));

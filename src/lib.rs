@@ -1,10 +1,39 @@
 //! # hippo-rl
 //!
 //! HIPPO — *Hindsight in Proximal Policy Optimization* — for goal-conditioned, on-policy
-//! reinforcement learning. See the README and `docs/algorithm.md`.
+//! reinforcement learning: PPO that also learns from its trajectories relabelled with the goals
+//! they actually achieved. See the README and `docs/algorithm.md`.
+//!
+//! Modules, in the order an iteration uses them:
+//! - [`env`]: the [`env::GoalEnv`] contract; [`envs`]: ready-made envs ([`envs::PointReach`]).
+//! - [`policy`]: the [`policy::Policy`] / [`policy::ValueFn`] contract and its gradient protocol;
+//!   [`nn`]: reference networks on faer.
+//! - [`rollout`]: collection; [`relabel`]: hindsight goals and rewards; [`gae`]: advantages;
+//!   [`importance`]: weights and the log-ratio guard; [`ppo`]: the losses and their gradients.
+//! - [`config`]: the validated configuration; [`trainer`]: the iteration; [`stats`] and
+//!   [`observe`]: what a run reports.
 #![warn(missing_docs)]
 
+pub mod config;
 pub mod env;
 pub mod envs;
+pub mod error;
+pub mod gae;
+pub mod importance;
 pub mod nn;
+pub mod normalize;
+pub mod observe;
 pub mod policy;
+pub mod ppo;
+pub mod relabel;
+pub mod rollout;
+pub mod stats;
+#[cfg(feature = "testing")]
+pub mod testing;
+pub mod trainer;
+
+pub use config::{Algo, HippoConfig};
+pub use env::{EpisodeStatus, GoalEnv};
+pub use error::TrainError;
+pub use policy::{Policy, ValueFn};
+pub use trainer::Trainer;

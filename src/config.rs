@@ -1,0 +1,321 @@
+//! Training configuration: one serde struct with the paper's values as defaults, validated once by
+//! [`HippoConfig::check`] into a [`CheckedConfig`] that the trainer accepts.
+
+use crate::relabel::{GoalStrategy, SegmentEnd};
+use serde::{Deserialize, Serialize};
+
+/// PPO, or PPO with hindsight (HIPPO). PPO runs the same code path with no vicarious samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    /// Plain PPO.
+    Ppo,
+    /// PPO plus relabelled (vicarious) samples.
+    Hippo,
+}
+
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Algo::Ppo => "ppo",
+            Algo::Hippo => "hippo",
+        })
+    }
+}
+
+/// The two readings of the paper's "minibatch size 32".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Minibatch {
+    /// Minibatches of `n` samples (Stable-Baselines3's `batch_size`).
+    Size(usize),
+    /// `n` minibatches per epoch, whatever the batch size (baselines' `nminibatches`; the paper's
+    /// settings are baselines' defaults, so `Count(32)` is the default: 64 samples out of 2048).
+    Count(usize),
+}
+
+impl Minibatch {
+    /// Minibatch size for a batch of `total` samples (at least 1).
+    pub fn size_for(&self, total: usize) -> usize {
+        match *self {
+            Minibatch::Size(n) => n.min(total).max(1),
+            Minibatch::Count(n) => total.div_ceil(n.max(1)).max(1),
+        }
+    }
+}
+
+/// Importance correction of vicarious samples for the behaviour policy that really drew the actions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum ImportanceCorrection {
+    /// The paper's implicit weighting: every sample has weight 1.
+    None,
+    /// Per step `min(max, pi_old(a|s,g') / pi_b(a|s,g))`, computed in log space, no gradient.
+    Truncated {
+        /// Upper bound of the weight.
+        max: f64,
+    },
+    /// Per-decision product of those ratios along the episode, normalised across episodes at each
+    /// time step (HPG / HTRPO style).
+    PerDecisionWeighted,
+}
+
+/// Hindsight settings (ignored by PPO).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HindsightConfig {
+    /// How hindsight goals are chosen. Default: the paper's segments of `h = 10`.
+    pub strategy: GoalStrategy,
+    /// How a segment's end is treated by the vicarious GAE.
+    pub segment_end: SegmentEnd,
+    /// Extended replay: relabel the trajectories of the last `n` iterations too (the paper's
+    /// "hindsight iterations horizon"). 0 = plain HIPPO.
+    pub replay_iterations: usize,
+    /// Importance correction of vicarious samples.
+    pub importance: ImportanceCorrection,
+    /// Drop a relabelled sample when `log pi_old(a|s,g') < log pi_old(a|s,g) - bound`: its action
+    /// is too unlikely under the hindsight goal to carry a useful ratio. `None` keeps them all
+    /// (non-finite ones are always dropped).
+    pub max_goal_log_ratio: Option<f64>,
+}
+
+impl Default for HindsightConfig {
+    fn default() -> Self {
+        HindsightConfig {
+            strategy: GoalStrategy::Segment { horizon: 10 },
+            segment_end: SegmentEnd::Terminal,
+            replay_iterations: 0,
+            importance: ImportanceCorrection::None,
+            max_goal_log_ratio: Some(5.0),
+        }
+    }
+}
+
+/// Stability guards (see the spec's "Stability" section). Each one's firing count is in the
+/// per-iteration stats.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GuardConfig {
+    /// `|log rho|` is clamped to this before `exp` in the surrogate.
+    pub max_log_ratio: f64,
+    /// Dual-clip constant for negative advantages (`c = 3` is usual); `None` disables it.
+    pub dual_clip: Option<f64>,
+    /// Lower bound of the policy's log-std parameters.
+    pub log_std_min: f64,
+    /// Upper bound of the policy's log-std parameters.
+    pub log_std_max: f64,
+    /// Stop an iteration's epochs early once an epoch's mean approximate KL exceeds this.
+    pub target_kl: Option<f64>,
+}
+
+impl Default for GuardConfig {
+    fn default() -> Self {
+        GuardConfig { max_log_ratio: 20.0, dual_clip: Some(3.0), log_std_min: -5.0, log_std_max: 2.0, target_kl: None }
+    }
+}
+
+/// Everything a training run needs to know, with the paper's values (baselines `ppo2` mujoco
+/// defaults) as defaults.
+///
+/// ```
+/// use hippo_rl::config::HippoConfig;
+/// let cfg: HippoConfig = serde_json::from_str(r#"{ "algo": "ppo", "n_epochs": 4 }"#).unwrap();
+/// assert!(cfg.check().is_ok());
+/// let bad = HippoConfig { n_steps: 0, ..HippoConfig::default() };
+/// assert_eq!(bad.check().unwrap_err().to_string(), "invalid config `n_steps`: 0 must be at least 1");
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HippoConfig {
+    /// PPO or HIPPO.
+    pub algo: Algo,
+    /// Seed of every random draw of the run.
+    pub seed: u64,
+    /// Rollout steps per actor per iteration (`T`).
+    pub n_steps: usize,
+    /// Total env steps of the run; the learning rate anneals linearly to 0 over it.
+    pub total_timesteps: u64,
+    /// Discount factor.
+    pub gamma: f64,
+    /// GAE parameter.
+    pub gae_lambda: f64,
+    /// Clip range `eps`.
+    pub clip_range: f64,
+    /// Value-function clip range (around the old value); `None` for the plain squared error.
+    pub clip_range_vf: Option<f64>,
+    /// Entropy coefficient `c2`.
+    pub ent_coef: f64,
+    /// Value-loss coefficient `c1`.
+    pub vf_coef: f64,
+    /// Epochs `K` over each iteration's batch.
+    pub n_epochs: usize,
+    /// Minibatching.
+    pub minibatch: Minibatch,
+    /// Adam learning rate at the start.
+    pub learning_rate: f64,
+    /// Anneal the learning rate linearly to 0 over `total_timesteps`.
+    pub anneal_lr: bool,
+    /// Global gradient-norm clip over policy and critic together.
+    pub max_grad_norm: f64,
+    /// Normalise each minibatch's advantages.
+    pub normalize_advantages: bool,
+    /// Normalise observations and goals with running mean/std.
+    pub normalize_inputs: bool,
+    /// Clip of normalised inputs.
+    pub input_clip: f64,
+    /// Deterministic evaluation episodes per evaluation (0 = no evaluation).
+    pub eval_episodes: usize,
+    /// Evaluate every this many iterations.
+    pub eval_every: usize,
+    /// Hindsight settings.
+    pub hindsight: HindsightConfig,
+    /// Stability guards.
+    pub guards: GuardConfig,
+}
+
+impl Default for HippoConfig {
+    fn default() -> Self {
+        HippoConfig {
+            algo: Algo::Hippo,
+            seed: 0,
+            n_steps: 2048,
+            total_timesteps: 1_000_000,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip_range: 0.2,
+            clip_range_vf: Some(0.2),
+            ent_coef: 0.0,
+            vf_coef: 0.5,
+            n_epochs: 10,
+            minibatch: Minibatch::Count(32),
+            learning_rate: 3e-4,
+            anneal_lr: true,
+            max_grad_norm: 0.5,
+            normalize_advantages: true,
+            normalize_inputs: true,
+            input_clip: 10.0,
+            eval_episodes: 10,
+            eval_every: 1,
+            hindsight: HindsightConfig::default(),
+            guards: GuardConfig::default(),
+        }
+    }
+}
+
+/// A config value that does not make sense; the message names the field and what it must be.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid config `{field}`: {message}")]
+#[non_exhaustive]
+pub struct ConfigError {
+    /// The field, as spelled in JSON (`hindsight.strategy.horizon`, ...).
+    pub field: &'static str,
+    /// What is wrong and what it must be.
+    pub message: String,
+}
+
+fn err(field: &'static str, message: impl Into<String>) -> ConfigError {
+    ConfigError { field, message: message.into() }
+}
+
+fn at_least(field: &'static str, v: usize, min: usize) -> Result<(), ConfigError> {
+    if v < min { Err(err(field, format!("{v} must be at least {min}"))) } else { Ok(()) }
+}
+
+fn in_range(field: &'static str, v: f64, lo: f64, hi: f64, lo_open: bool) -> Result<(), ConfigError> {
+    let ok = v.is_finite() && (if lo_open { v > lo } else { v >= lo }) && v <= hi;
+    if ok {
+        Ok(())
+    } else {
+        let open = if lo_open { "(" } else { "[" };
+        Err(err(field, format!("{v} must be in {open}{lo}, {hi}]")))
+    }
+}
+
+fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(err(field, format!("{v} must be a positive finite number"))) }
+}
+
+/// A [`HippoConfig`] that passed [`HippoConfig::check`]; the trainer only takes this.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedConfig(HippoConfig);
+
+impl std::ops::Deref for CheckedConfig {
+    type Target = HippoConfig;
+    fn deref(&self) -> &HippoConfig {
+        &self.0
+    }
+}
+
+impl CheckedConfig {
+    /// The validated config.
+    pub fn get(&self) -> &HippoConfig {
+        &self.0
+    }
+}
+
+impl HippoConfig {
+    /// Validates every field once.
+    pub fn check(&self) -> Result<CheckedConfig, ConfigError> {
+        at_least("n_steps", self.n_steps, 1)?;
+        if self.total_timesteps == 0 {
+            return Err(err("total_timesteps", "0 must be at least 1"));
+        }
+        in_range("gamma", self.gamma, 0.0, 1.0, false)?;
+        in_range("gae_lambda", self.gae_lambda, 0.0, 1.0, false)?;
+        positive("clip_range", self.clip_range)?;
+        if self.clip_range >= 1.0 {
+            return Err(err("clip_range", format!("{} must be below 1", self.clip_range)));
+        }
+        if let Some(c) = self.clip_range_vf {
+            positive("clip_range_vf", c)?;
+        }
+        if !(self.ent_coef.is_finite() && self.ent_coef >= 0.0) {
+            return Err(err("ent_coef", format!("{} must be a non-negative finite number", self.ent_coef)));
+        }
+        if !(self.vf_coef.is_finite() && self.vf_coef >= 0.0) {
+            return Err(err("vf_coef", format!("{} must be a non-negative finite number", self.vf_coef)));
+        }
+        at_least("n_epochs", self.n_epochs, 1)?;
+        match self.minibatch {
+            Minibatch::Size(n) => at_least("minibatch.Size", n, 1)?,
+            Minibatch::Count(n) => at_least("minibatch.Count", n, 1)?,
+        }
+        positive("learning_rate", self.learning_rate)?;
+        positive("max_grad_norm", self.max_grad_norm)?;
+        positive("input_clip", self.input_clip)?;
+        at_least("eval_every", self.eval_every, 1)?;
+        let h = &self.hindsight;
+        match h.strategy {
+            GoalStrategy::Segment { horizon } => at_least("hindsight.strategy.Segment.horizon", horizon, 1)?,
+            GoalStrategy::Future { k } => at_least("hindsight.strategy.Future.k", k, 1)?,
+            GoalStrategy::Final => {}
+        }
+        if let ImportanceCorrection::Truncated { max } = h.importance {
+            positive("hindsight.importance.Truncated.max", max)?;
+        }
+        if let Some(b) = h.max_goal_log_ratio {
+            positive("hindsight.max_goal_log_ratio", b)?;
+        }
+        let g = &self.guards;
+        positive("guards.max_log_ratio", g.max_log_ratio)?;
+        if let Some(c) = g.dual_clip
+            && !(c.is_finite() && c > 1.0)
+        {
+            return Err(err("guards.dual_clip", format!("{c} must be a finite number above 1")));
+        }
+        if !(g.log_std_min.is_finite() && g.log_std_max.is_finite() && g.log_std_min < g.log_std_max) {
+            return Err(err(
+                "guards.log_std_min",
+                format!("[{}, {}] must be a finite range with min < max", g.log_std_min, g.log_std_max),
+            ));
+        }
+        if let Some(k) = g.target_kl {
+            positive("guards.target_kl", k)?;
+        }
+        Ok(CheckedConfig(self.clone()))
+    }
+
+    /// Reads a JSON config (unknown fields are an error) and checks it.
+    pub fn from_json(text: &str) -> Result<CheckedConfig, ConfigError> {
+        let cfg: HippoConfig = serde_json::from_str(text).map_err(|e| err("<json>", e.to_string()))?;
+        cfg.check()
+    }
+}

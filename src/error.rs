@@ -1,0 +1,78 @@
+//! The trainer's error type.
+
+use crate::config::ConfigError;
+
+/// Where in a run something went wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Location {
+    /// Iteration (1-based) during which it happened.
+    pub iteration: usize,
+    /// Index of the env (actor) involved.
+    pub env_index: usize,
+    /// Step of the rollout (per actor).
+    pub step: usize,
+}
+
+impl std::fmt::Display for Location {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "iteration {}, env {}, step {}", self.iteration, self.env_index, self.step)
+    }
+}
+
+/// Everything that can stop training.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrainError {
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The env returned an error.
+    #[error("env error at {at}: {source}")]
+    Env {
+        /// Where.
+        at: Location,
+        /// The env's own error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// The env gave a vector of the wrong length.
+    #[error("env gave `{what}` of length {got} at {at}, but its spec says {expected}: fix the env or its spec")]
+    EnvShape {
+        /// Which vector.
+        what: &'static str,
+        /// Length from the spec.
+        expected: usize,
+        /// Length received.
+        got: usize,
+        /// Where.
+        at: Location,
+    },
+    /// The env gave a NaN or infinity.
+    #[error("env gave a non-finite `{what}` at {at}: the env must return finite values")]
+    EnvNonFinite {
+        /// Which value.
+        what: &'static str,
+        /// Where.
+        at: Location,
+    },
+    /// The model gave a NaN or infinity where it must not.
+    #[error("model gave a non-finite `{what}` in iteration {iteration}: check the policy/value implementation or lower the learning rate")]
+    ModelNonFinite {
+        /// Which value.
+        what: &'static str,
+        /// Iteration.
+        iteration: usize,
+    },
+    /// Envs disagree on their spec or do not fit the models.
+    #[error("setup: {0}")]
+    Setup(String),
+    /// Writing an output failed.
+    #[error("i/o on {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+}

@@ -1,0 +1,124 @@
+//! Importance weights of vicarious samples and the log-ratio guard.
+//!
+//! `log_ratio_t = log pi_old(a_t | s_t, g'_t) - log pi_b(a_t | s_t, g_t)`: how much more (or less)
+//! likely the behaviour's action is under the hindsight goal. The weights carry no gradient.
+
+use crate::config::ImportanceCorrection;
+use std::ops::Range;
+
+/// Why a sample was left out of the batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drop {
+    /// A log-probability or log-ratio was NaN or infinite.
+    NonFinite,
+    /// The action was far less likely under the hindsight goal than under the original one.
+    LogRatio,
+}
+
+/// The guard: `None` keeps the sample. `goal_log_ratio = log pi_old(a|s,g') - log pi_old(a|s,g)`.
+pub fn guard(logp_goal: f64, logp_orig: f64, max_goal_log_ratio: Option<f64>) -> Option<Drop> {
+    let lr = logp_goal - logp_orig;
+    if !(logp_goal.is_finite() && logp_orig.is_finite() && lr.is_finite()) {
+        return Some(Drop::NonFinite);
+    }
+    match max_goal_log_ratio {
+        Some(b) if lr < -b => Some(Drop::LogRatio),
+        _ => None,
+    }
+}
+
+/// Writes the importance weight of each step of a vicarious trajectory into `weights`.
+/// `pieces` are its episode pieces (for the per-decision product) and `episode_step` the index of
+/// each step in its episode (the per-decision weights are normalised across pieces at each index).
+/// Non-finite log-ratios give weight 0 (such samples are dropped by the guard anyway).
+pub fn importance_weights(
+    correction: ImportanceCorrection,
+    log_ratio: &[f64],
+    pieces: &[Range<usize>],
+    episode_step: &[usize],
+    weights: &mut [f64],
+) {
+    match correction {
+        ImportanceCorrection::None => weights.fill(1.0),
+        ImportanceCorrection::Truncated { max } => {
+            let log_max = max.ln();
+            for (w, &lr) in weights.iter_mut().zip(log_ratio) {
+                *w = if lr.is_finite() { lr.min(log_max).exp() } else { 0.0 };
+            }
+        }
+        ImportanceCorrection::PerDecisionWeighted => per_decision_weighted(log_ratio, pieces, episode_step, weights),
+    }
+}
+
+fn per_decision_weighted(log_ratio: &[f64], pieces: &[Range<usize>], episode_step: &[usize], weights: &mut [f64]) {
+    // cumulative log-products along each piece
+    let mut cum = vec![0.0; log_ratio.len()];
+    for p in pieces {
+        let mut acc = 0.0;
+        for t in p.clone() {
+            acc += log_ratio[t];
+            cum[t] = acc;
+        }
+    }
+    // log-mean-exp across pieces at each episode step
+    let max_step = episode_step.iter().copied().max().unwrap_or(0);
+    let mut peak = vec![f64::NEG_INFINITY; max_step + 1];
+    for (t, &c) in cum.iter().enumerate() {
+        if c.is_finite() {
+            peak[episode_step[t]] = peak[episode_step[t]].max(c);
+        }
+    }
+    let mut sum = vec![0.0; max_step + 1];
+    let mut count = vec![0usize; max_step + 1];
+    for (t, &c) in cum.iter().enumerate() {
+        let k = episode_step[t];
+        if c.is_finite() {
+            sum[k] += (c - peak[k]).exp();
+        }
+        count[k] += 1;
+    }
+    for (t, w) in weights.iter_mut().enumerate() {
+        let k = episode_step[t];
+        let c = cum[t];
+        *w = if c.is_finite() && sum[k] > 0.0 {
+            let log_mean = peak[k] + (sum[k] / count[k] as f64).ln();
+            (c - log_mean).exp()
+        } else {
+            0.0
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn truncated_weights_are_capped() {
+        let mut w = [0.0; 3];
+        importance_weights(ImportanceCorrection::Truncated { max: 2.0 }, &[0.0, 5.0, f64::NAN], &[0..3], &[0, 1, 2], &mut w);
+        assert_eq!(w[0], 1.0);
+        assert!((w[1] - 2.0).abs() < 1e-12);
+        assert_eq!(w[2], 0.0);
+    }
+
+    #[test]
+    fn per_decision_weights_average_one_at_each_step() {
+        // two pieces of two steps, at episode steps 0 and 1
+        let lr = [0.5, -0.2, -1.0, 0.3];
+        let mut w = [0.0; 4];
+        importance_weights(ImportanceCorrection::PerDecisionWeighted, &lr, &[0..2, 2..4], &[0, 1, 0, 1], &mut w);
+        assert!(((w[0] + w[2]) / 2.0 - 1.0).abs() < 1e-12);
+        assert!(((w[1] + w[3]) / 2.0 - 1.0).abs() < 1e-12);
+        // ratio of products is preserved within a time step
+        assert!((w[1] / w[3] - ((0.5f64 - 0.2) - (-1.0 + 0.3)).exp()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn guard_drops_non_finite_and_unlikely() {
+        assert_eq!(guard(f64::NEG_INFINITY, 0.0, None), Some(Drop::NonFinite));
+        assert_eq!(guard(-10.0, 0.0, Some(5.0)), Some(Drop::LogRatio));
+        assert_eq!(guard(-4.0, 0.0, Some(5.0)), None);
+        assert_eq!(guard(10.0, 0.0, Some(5.0)), None);
+    }
+}

@@ -1,0 +1,280 @@
+//! Observers: what happens to each iteration's stats (progress bar, CSV, JSON summary). They are
+//! handed to [`crate::trainer::Trainer::run`]; the training loop knows nothing about files.
+
+use crate::error::TrainError;
+use crate::stats::IterationStats;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+
+/// Receives every iteration's stats.
+pub trait Observer {
+    /// Called after each iteration.
+    fn observe(&mut self, stats: &IterationStats) -> Result<(), TrainError>;
+    /// Called once when the run ends, with the last iteration's stats.
+    fn finish(&mut self, last: Option<&IterationStats>) -> Result<(), TrainError> {
+        let _ = last;
+        Ok(())
+    }
+}
+
+impl Observer for () {
+    fn observe(&mut self, _: &IterationStats) -> Result<(), TrainError> {
+        Ok(())
+    }
+}
+
+impl Observer for Vec<Box<dyn Observer>> {
+    fn observe(&mut self, stats: &IterationStats) -> Result<(), TrainError> {
+        self.iter_mut().try_for_each(|o| o.observe(stats))
+    }
+    fn finish(&mut self, last: Option<&IterationStats>) -> Result<(), TrainError> {
+        self.iter_mut().try_for_each(|o| o.finish(last))
+    }
+}
+
+/// An observer from a closure.
+pub struct FnObserver<F: FnMut(&IterationStats)>(pub F);
+
+impl<F: FnMut(&IterationStats)> Observer for FnObserver<F> {
+    fn observe(&mut self, stats: &IterationStats) -> Result<(), TrainError> {
+        (self.0)(stats);
+        Ok(())
+    }
+}
+
+fn io_err(path: &Path, source: std::io::Error) -> TrainError {
+    TrainError::Io { path: path.display().to_string(), source }
+}
+
+/// The CSV columns, in order.
+pub const CSV_COLUMNS: &[&str] = &[
+    "iteration",
+    "timesteps",
+    "episodes",
+    "mean_return",
+    "success_rate",
+    "eval_success_rate",
+    "eval_mean_return",
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "approx_kl",
+    "clip_fraction",
+    "explained_variance",
+    "samples_original",
+    "samples_vicarious",
+    "mean_vicarious_weight",
+    "epochs",
+    "learning_rate",
+    "dropped_non_finite",
+    "dropped_log_ratio",
+    "log_ratio_clamped",
+    "dual_clipped",
+    "log_std_clamped",
+    "skipped_updates",
+    "kl_early_stop",
+    "wall_s",
+    "iteration_s",
+    "env_steps_per_s",
+];
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|x| x.to_string()).unwrap_or_default()
+}
+
+/// One CSV row of `s`, in [`CSV_COLUMNS`] order.
+pub fn csv_row(s: &IterationStats) -> String {
+    let g = &s.guards;
+    [
+        s.iteration.to_string(),
+        s.timesteps.to_string(),
+        s.episodes.to_string(),
+        s.mean_return.to_string(),
+        s.success_rate.to_string(),
+        opt(s.eval_success_rate),
+        opt(s.eval_mean_return),
+        s.policy_loss.to_string(),
+        s.value_loss.to_string(),
+        s.entropy.to_string(),
+        s.approx_kl.to_string(),
+        s.clip_fraction.to_string(),
+        s.explained_variance.to_string(),
+        s.samples_original.to_string(),
+        s.samples_vicarious.to_string(),
+        s.mean_vicarious_weight.to_string(),
+        s.epochs.to_string(),
+        s.learning_rate.to_string(),
+        g.dropped_non_finite.to_string(),
+        g.dropped_log_ratio.to_string(),
+        g.log_ratio_clamped.to_string(),
+        g.dual_clipped.to_string(),
+        g.log_std_clamped.to_string(),
+        g.skipped_updates.to_string(),
+        g.kl_early_stop.to_string(),
+        format!("{:.3}", s.wall_s),
+        format!("{:.3}", s.iteration_s),
+        format!("{:.1}", s.env_steps_per_s),
+    ]
+    .join(",")
+}
+
+/// Writes one row per iteration to a CSV file (flushed every row, so a crash loses nothing).
+pub struct CsvObserver {
+    path: PathBuf,
+    file: std::io::BufWriter<std::fs::File>,
+}
+
+impl CsvObserver {
+    /// Creates (truncates) `path` and writes the header.
+    pub fn create(path: impl AsRef<Path>) -> Result<Self, TrainError> {
+        let path = path.as_ref().to_path_buf();
+        let f = std::fs::File::create(&path).map_err(|e| io_err(&path, e))?;
+        let mut file = std::io::BufWriter::new(f);
+        writeln!(file, "{}", CSV_COLUMNS.join(",")).map_err(|e| io_err(&path, e))?;
+        Ok(CsvObserver { path, file })
+    }
+}
+
+impl Observer for CsvObserver {
+    fn observe(&mut self, s: &IterationStats) -> Result<(), TrainError> {
+        writeln!(self.file, "{}", csv_row(s)).and_then(|_| self.file.flush()).map_err(|e| io_err(&self.path, e))
+    }
+}
+
+/// The end-of-run summary written by [`SummaryObserver`].
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunSummary {
+    /// `ppo` or `hippo`.
+    pub algo: String,
+    /// Env name.
+    pub env: String,
+    /// `sparse` or `dense`.
+    pub reward: String,
+    /// Seed.
+    pub seed: u64,
+    /// Env steps trained.
+    pub timesteps: u64,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Wall seconds.
+    pub wall_s: f64,
+    /// Training env steps per second.
+    pub env_steps_per_s: f64,
+    /// Training success rate of the last iteration.
+    pub final_success_rate: f64,
+    /// Deterministic-evaluation success rate of the last evaluation.
+    pub eval_success_rate: Option<f64>,
+    /// Mean return of the last iteration's episodes.
+    pub final_mean_return: f64,
+    /// Env steps at which evaluation success first reached 0.9 (`null` if never).
+    pub steps_to_eval_success_0_9: Option<u64>,
+    /// Lowest evaluation success after first reaching 0.9 (`null` if never reached): a collapse
+    /// shows here.
+    pub min_eval_success_after_0_9: Option<f64>,
+    /// Whether any reported loss or rate was NaN or infinite.
+    pub any_non_finite: bool,
+    /// Guard counters summed over the run.
+    pub guards: crate::stats::GuardCounts,
+    /// The config of the run, as JSON.
+    pub config: serde_json::Value,
+}
+
+/// Tracks the run and writes `summary.json` when it finishes.
+pub struct SummaryObserver {
+    path: PathBuf,
+    /// The summary so far (fill in `algo`, `env`, `reward`, `seed`, `config` at creation).
+    pub summary: RunSummary,
+}
+
+impl SummaryObserver {
+    /// Writes to `path` on finish; `summary` carries the run's description.
+    pub fn new(path: impl AsRef<Path>, summary: RunSummary) -> Self {
+        SummaryObserver { path: path.as_ref().to_path_buf(), summary }
+    }
+}
+
+impl Observer for SummaryObserver {
+    fn observe(&mut self, s: &IterationStats) -> Result<(), TrainError> {
+        let m = &mut self.summary;
+        m.timesteps = s.timesteps;
+        m.iterations = s.iteration;
+        m.wall_s = s.wall_s;
+        m.env_steps_per_s = s.env_steps_per_s;
+        m.final_success_rate = s.success_rate;
+        m.final_mean_return = s.mean_return;
+        if let Some(e) = s.eval_success_rate {
+            m.eval_success_rate = Some(e);
+            if m.steps_to_eval_success_0_9.is_none() && e >= 0.9 {
+                m.steps_to_eval_success_0_9 = Some(s.timesteps);
+            }
+            if m.steps_to_eval_success_0_9.is_some() {
+                m.min_eval_success_after_0_9 = Some(m.min_eval_success_after_0_9.map_or(e, |x| x.min(e)));
+            }
+        }
+        let finite = [s.policy_loss, s.value_loss, s.entropy, s.approx_kl].iter().all(|x| x.is_finite());
+        m.any_non_finite |= !finite;
+        let (a, g) = (&mut m.guards, &s.guards);
+        a.dropped_non_finite += g.dropped_non_finite;
+        a.dropped_log_ratio += g.dropped_log_ratio;
+        a.log_ratio_clamped += g.log_ratio_clamped;
+        a.dual_clipped += g.dual_clipped;
+        a.log_std_clamped += g.log_std_clamped;
+        a.skipped_updates += g.skipped_updates;
+        a.kl_early_stop += g.kl_early_stop;
+        Ok(())
+    }
+
+    fn finish(&mut self, _: Option<&IterationStats>) -> Result<(), TrainError> {
+        let text = serde_json::to_string_pretty(&self.summary).map_err(|e| io_err(&self.path, e.into()))?;
+        std::fs::write(&self.path, text + "\n").map_err(|e| io_err(&self.path, e))
+    }
+}
+
+/// A progress bar on stderr (only when stderr is a terminal; otherwise a line every `every`
+/// iterations).
+pub struct ProgressObserver {
+    bar: Option<indicatif::ProgressBar>,
+    total: u64,
+    every: usize,
+}
+
+impl ProgressObserver {
+    /// A bar over `total_timesteps`.
+    pub fn new(total_timesteps: u64) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = indicatif::ProgressBar::new(total_timesteps);
+            b.set_style(
+                indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            b
+        });
+        ProgressObserver { bar, total: total_timesteps, every: 10 }
+    }
+}
+
+impl Observer for ProgressObserver {
+    fn observe(&mut self, s: &IterationStats) -> Result<(), TrainError> {
+        let eval = s.eval_success_rate.map(|e| format!("{e:.2}")).unwrap_or_else(|| "-".into());
+        let msg = format!("return {:.2} success {:.2} eval {eval}", s.mean_return, s.success_rate);
+        match &self.bar {
+            Some(b) => {
+                b.set_position(s.timesteps.min(self.total));
+                b.set_message(msg);
+            }
+            None if s.iteration % self.every == 0 || s.iteration == 1 => {
+                eprintln!("[{:>8}/{} steps, {:.0}s] {msg}", s.timesteps, self.total, s.wall_s);
+            }
+            None => {}
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self, _: Option<&IterationStats>) -> Result<(), TrainError> {
+        if let Some(b) = &self.bar {
+            b.finish();
+        }
+        Ok(())
+    }
+}

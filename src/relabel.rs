@@ -1,0 +1,169 @@
+//! Hindsight goals and reward relabelling ("hindsight experience justification").
+//!
+//! All functions work on one *episode piece*: the consecutive steps of one episode that lie inside
+//! one rollout. `next_achieved` holds `ag_{t+1}` for each step `t` of the piece, row-major with
+//! `goal_dim` columns. The output is, per step, a hindsight goal `g'_t` and whether step `t` closes
+//! a segment (the goal changes after it, or the episode ends).
+
+use crate::env::EpisodeStatus;
+use rand::{Rng, RngExt};
+
+/// How hindsight goals are chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum GoalStrategy {
+    /// The paper's: consecutive `horizon`-step segments, aligned to the episode's start; every
+    /// step of a segment gets the achieved goal at the segment's end.
+    Segment {
+        /// The paper's `h`.
+        horizon: usize,
+    },
+    /// The achieved goal at the end of the episode piece (the paper's naive strategy).
+    Final,
+    /// HER's `future`: `k` relabelled copies; in each, step `t` gets the achieved goal of a
+    /// uniformly drawn step in `t..` of the same piece. Every step is its own segment.
+    Future {
+        /// Number of relabelled copies.
+        k: usize,
+    },
+}
+
+impl GoalStrategy {
+    /// How many relabelled copies of each step this strategy makes.
+    pub fn copies(&self) -> usize {
+        match self {
+            GoalStrategy::Future { k } => *k,
+            _ => 1,
+        }
+    }
+}
+
+/// How a hindsight segment's end is treated by the vicarious GAE.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum SegmentEnd {
+    /// As a truncation: bootstrap with `V(s_end, g')`.
+    Bootstrap,
+    /// As a termination (what the paper's authors' code did): no future after the segment.
+    Terminal,
+}
+
+impl SegmentEnd {
+    /// The status a step that closes a segment gets in the vicarious trajectory.
+    pub fn status(self) -> EpisodeStatus {
+        match self {
+            SegmentEnd::Bootstrap => EpisodeStatus::Truncated,
+            SegmentEnd::Terminal => EpisodeStatus::Terminated,
+        }
+    }
+}
+
+/// Segment goals for one piece. `first_step` is the episode step index of the piece's first step,
+/// so that segments are `[0, h), [h, 2h), ...` of the episode whatever the rollout cut.
+/// `episode_ends` says whether the piece's last step ends its episode (then it closes a segment;
+/// a piece cut by the rollout's end does not).
+#[track_caller]
+pub fn segment_goals(
+    next_achieved: &[f64],
+    goal_dim: usize,
+    horizon: usize,
+    first_step: usize,
+    episode_ends: bool,
+    goals: &mut [f64],
+    closes: &mut [bool],
+) {
+    assert!(horizon > 0, "segment horizon must be at least 1");
+    let len = next_achieved.len() / goal_dim;
+    assert!(goals.len() == next_achieved.len() && closes.len() == len, "segment_goals: output lengths");
+    let mut start = 0;
+    while start < len {
+        let ep_t = first_step + start;
+        let seg_end_ep = (ep_t / horizon + 1).saturating_mul(horizon); // exclusive, episode index
+        let end = (seg_end_ep - first_step).min(len); // exclusive, piece index
+        let last = end - 1;
+        let src = &next_achieved[last * goal_dim..end * goal_dim];
+        for t in start..end {
+            goals[t * goal_dim..(t + 1) * goal_dim].copy_from_slice(src);
+            closes[t] = false;
+        }
+        // A segment closes at its natural boundary, or where the episode ends; a piece cut by
+        // the rollout's end leaves its last segment open (the next rollout does not continue it).
+        closes[last] = first_step + end == seg_end_ep || (end == len && episode_ends);
+        start = end;
+    }
+}
+
+/// The final goal of the piece for every step (the paper's naive strategy).
+pub fn final_goals(next_achieved: &[f64], goal_dim: usize, episode_ends: bool, goals: &mut [f64], closes: &mut [bool]) {
+    segment_goals(next_achieved, goal_dim, usize::MAX / 2, 0, episode_ends, goals, closes);
+}
+
+/// One `future` copy: step `t` gets `ag_{u+1}` with `u` uniform in `t..len`; every step closes
+/// its own one-step segment.
+pub fn future_goals(next_achieved: &[f64], goal_dim: usize, rng: &mut dyn Rng, goals: &mut [f64], closes: &mut [bool]) {
+    let len = next_achieved.len() / goal_dim;
+    for t in 0..len {
+        let u = rng.random_range(t..len);
+        goals[t * goal_dim..(t + 1) * goal_dim].copy_from_slice(&next_achieved[u * goal_dim..(u + 1) * goal_dim]);
+        closes[t] = true;
+    }
+}
+
+/// `r'_t = reward(ag_{t+1}, g'_t)` for each step of a piece.
+pub fn relabel_rewards(
+    next_achieved: &[f64],
+    goals: &[f64],
+    goal_dim: usize,
+    reward: impl Fn(&[f64], &[f64]) -> f64,
+    rewards: &mut [f64],
+) {
+    for (t, r) in rewards.iter_mut().enumerate() {
+        let span = t * goal_dim..(t + 1) * goal_dim;
+        *r = reward(&next_achieved[span.clone()], &goals[span]);
+    }
+}
+
+/// Statuses of the vicarious trajectory: a step that ends its episode keeps its status, except
+/// that a truncation which also closes a segment follows `segment_end`; any other segment end
+/// gets `segment_end.status()`; the rest run on.
+pub fn vicarious_status(original: &[EpisodeStatus], closes: &[bool], segment_end: SegmentEnd, out: &mut [EpisodeStatus]) {
+    for ((o, &s), &c) in out.iter_mut().zip(original).zip(closes) {
+        *o = match s {
+            EpisodeStatus::Terminated => EpisodeStatus::Terminated,
+            _ if c => segment_end.status(),
+            s => s,
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ag(len: usize) -> Vec<f64> {
+        (0..len).map(|i| i as f64 + 1.0).collect()
+    }
+
+    #[test]
+    fn segments_align_to_episode_start() {
+        // goal_dim 1; piece starts at episode step 3, horizon 4: segments [3], [4..8), [8..10)
+        let next = ag(7); // steps 3..10
+        let mut g = vec![0.0; 7];
+        let mut c = vec![false; 7];
+        segment_goals(&next, 1, 4, 3, true, &mut g, &mut c);
+        assert_eq!(g, vec![1.0, 5.0, 5.0, 5.0, 5.0, 7.0, 7.0]);
+        assert_eq!(c, vec![true, false, false, false, true, false, true]);
+    }
+
+    #[test]
+    fn piece_cut_by_rollout_does_not_close_its_last_segment() {
+        let next = ag(6);
+        let mut g = vec![0.0; 6];
+        let mut c = vec![false; 6];
+        segment_goals(&next, 1, 4, 0, false, &mut g, &mut c);
+        assert_eq!(g, vec![4.0, 4.0, 4.0, 4.0, 6.0, 6.0]);
+        assert_eq!(c, vec![false, false, false, true, false, false]);
+        // ... unless the cut falls exactly on a segment boundary
+        segment_goals(&next[..4], 1, 4, 0, false, &mut g[..4], &mut c[..4]);
+        assert_eq!(&c[..4], &[false, false, false, true]);
+    }
+}

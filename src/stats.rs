@@ -1,0 +1,73 @@
+//! What one training iteration reports.
+
+use serde::{Deserialize, Serialize};
+
+/// How often each stability guard fired during one iteration.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct GuardCounts {
+    /// Relabelled samples dropped because a log-probability or log-ratio was non-finite.
+    pub dropped_non_finite: usize,
+    /// Relabelled samples dropped by `hindsight.max_goal_log_ratio`.
+    pub dropped_log_ratio: usize,
+    /// Sample evaluations whose log-ratio was clamped (`guards.max_log_ratio`).
+    pub log_ratio_clamped: usize,
+    /// Sample evaluations bounded by dual-clip.
+    pub dual_clipped: usize,
+    /// Log-std values clamped back into range after an update.
+    pub log_std_clamped: usize,
+    /// Minibatch updates skipped because a loss or gradient was non-finite (weights untouched).
+    pub skipped_updates: usize,
+    /// 1 if KL early stopping ended this iteration's epochs early.
+    pub kl_early_stop: usize,
+}
+
+/// Per-iteration statistics (Stable-Baselines3's names in comments).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct IterationStats {
+    /// 1-based iteration number.
+    pub iteration: usize,
+    /// Env steps so far (`time/total_timesteps`).
+    pub timesteps: u64,
+    /// Episodes finished so far.
+    pub episodes: u64,
+    /// Mean return of the episodes finished in this iteration, under their original goals
+    /// (`rollout/ep_rew_mean`); NaN when none finished.
+    pub mean_return: f64,
+    /// Fraction of this iteration's finished episodes that ended in success (`rollout/success_rate`).
+    pub success_rate: f64,
+    /// Deterministic-evaluation success rate on fresh episodes (`eval/success_rate`); `None` when
+    /// not evaluated this iteration.
+    pub eval_success_rate: Option<f64>,
+    /// Mean deterministic-evaluation return.
+    pub eval_mean_return: Option<f64>,
+    /// Mean policy (clipped surrogate) loss (`train/policy_gradient_loss`).
+    pub policy_loss: f64,
+    /// Mean value loss (`train/value_loss`).
+    pub value_loss: f64,
+    /// Mean policy entropy (`train/entropy_loss` is its negative).
+    pub entropy: f64,
+    /// Mean approximate KL (`train/approx_kl`).
+    pub approx_kl: f64,
+    /// Fraction of samples with `|rho - 1| > eps` (`train/clip_fraction`).
+    pub clip_fraction: f64,
+    /// Explained variance of the critic on the batch (`train/explained_variance`).
+    pub explained_variance: f64,
+    /// Original samples in the batch.
+    pub samples_original: usize,
+    /// Relabelled samples kept in the batch.
+    pub samples_vicarious: usize,
+    /// Mean importance weight of the kept relabelled samples.
+    pub mean_vicarious_weight: f64,
+    /// Epochs run (fewer than `n_epochs` after a KL early stop).
+    pub epochs: usize,
+    /// Learning rate used this iteration.
+    pub learning_rate: f64,
+    /// Guard counters.
+    pub guards: GuardCounts,
+    /// Seconds since training started.
+    pub wall_s: f64,
+    /// Seconds this iteration took.
+    pub iteration_s: f64,
+    /// Env steps per second over the run so far (`time/fps`).
+    pub env_steps_per_s: f64,
+}

@@ -1,0 +1,601 @@
+//! The HIPPO iteration, top to bottom: `collect -> relabel -> recompute -> gae -> update`.
+//!
+//! [`Trainer::train_iteration`] reads like the spec's Algorithm 3 (and 4, with extended replay);
+//! each step is a well-named function in this module or a pure one in [`crate::gae`],
+//! [`crate::relabel`], [`crate::importance`] and [`crate::ppo`].
+
+use crate::config::{Algo, CheckedConfig};
+use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
+use crate::error::{Location, TrainError};
+use crate::gae::{bootstrap_points, gae, returns_from};
+use crate::importance::{Drop, guard, importance_weights};
+use crate::normalize::InputNorm;
+use crate::observe::Observer;
+use crate::policy::{Inputs, Policy, ValueFn};
+use crate::ppo::{SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, normalize_advantages, value_loss};
+use crate::relabel::{GoalStrategy, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
+use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
+use crate::stats::{GuardCounts, IterationStats};
+use rand_chacha::ChaCha8Rng;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use std::collections::VecDeque;
+use std::time::Instant;
+
+/// The samples of one update, row-major, inputs already normalised.
+#[derive(Debug, Default, Clone)]
+struct Batch {
+    obs: Vec<f64>,
+    goals: Vec<f64>,
+    actions: Vec<f64>,
+    logp_old: Vec<f64>,
+    values_old: Vec<f64>,
+    adv: Vec<f64>,
+    returns: Vec<f64>,
+    weight: Vec<f64>,
+    vicarious: Vec<bool>,
+}
+
+impl Batch {
+    fn clear(&mut self) {
+        for v in [
+            &mut self.obs,
+            &mut self.goals,
+            &mut self.actions,
+            &mut self.logp_old,
+            &mut self.values_old,
+            &mut self.adv,
+            &mut self.returns,
+            &mut self.weight,
+        ] {
+            v.clear();
+        }
+        self.vicarious.clear();
+    }
+
+    fn len(&self) -> usize {
+        self.logp_old.len()
+    }
+}
+
+/// One goal assignment of a rollout evaluated under the pre-update models: the ratio
+/// recomputation and the advantages.
+struct Evaluated {
+    goals: Vec<f64>,
+    logp: Vec<f64>,
+    values: Vec<f64>,
+    adv: Vec<f64>,
+    returns: Vec<f64>,
+}
+
+/// The learning side: models, normaliser and the update batch.
+struct Learner<P, V> {
+    policy: P,
+    value: V,
+    norm: InputNorm,
+    batch: Batch,
+    spec: EnvSpec,
+}
+
+impl<P: Policy, V: ValueFn> Learner<P, V> {
+    /// Recomputes `log pi_old(a|s,g')` and `V(s,g')` for every step of `r` under `goals` (raw),
+    /// then runs GAE with the given rewards and statuses.
+    #[allow(clippy::too_many_arguments)]
+    fn evaluate(
+        &mut self,
+        r: &Rollout,
+        norm_obs: &[f64],
+        goals_raw: &[f64],
+        rewards: &[f64],
+        status: &[EpisodeStatus],
+        cfg: &CheckedConfig,
+        iteration: usize,
+    ) -> Result<Evaluated, TrainError> {
+        let (od, gd, n) = (r.obs_dim, r.goal_dim, r.len());
+        let mut goals = vec![0.0; goals_raw.len()];
+        self.norm.normalize_goal(goals_raw, &mut goals);
+        let inputs = Inputs::new(norm_obs, &goals, od, gd);
+        let mut logp = vec![0.0; n];
+        let mut ent = vec![0.0; n];
+        self.policy.log_prob(inputs, &r.actions, &mut logp, &mut ent);
+        let mut values = vec![0.0; n];
+        self.value.value(inputs, &mut values);
+        // V(s_{t+1}, g'_t) only where GAE reads it
+        let points = bootstrap_points(status);
+        let mut next_values = vec![0.0; n];
+        if !points.is_empty() {
+            let mut bo = vec![0.0; points.len() * od];
+            let mut bg = vec![0.0; points.len() * gd];
+            for (j, &t) in points.iter().enumerate() {
+                self.norm.normalize_obs(&r.next_obs[t * od..(t + 1) * od], &mut bo[j * od..(j + 1) * od]);
+                bg[j * gd..(j + 1) * gd].copy_from_slice(&goals[t * gd..(t + 1) * gd]);
+            }
+            let mut bv = vec![0.0; points.len()];
+            self.value.value(Inputs::new(&bo, &bg, od, gd), &mut bv);
+            for (j, &t) in points.iter().enumerate() {
+                next_values[t] = bv[j];
+            }
+        }
+        if values.iter().chain(&next_values).any(|v| !v.is_finite()) {
+            return Err(TrainError::ModelNonFinite { what: "value V(s, g)", iteration });
+        }
+        let mut adv = vec![0.0; n];
+        gae(rewards, &values, &next_values, status, cfg.gamma, cfg.gae_lambda, &mut adv);
+        let mut returns = vec![0.0; n];
+        returns_from(&adv, &values, &mut returns);
+        Ok(Evaluated { goals, logp, values, adv, returns })
+    }
+
+    fn normalized_obs(&self, r: &Rollout) -> Vec<f64> {
+        let mut out = vec![0.0; r.obs.len()];
+        self.norm.normalize_obs(&r.obs, &mut out);
+        out
+    }
+
+    /// Appends step `t` of `r` with its evaluation to the batch.
+    fn push(&mut self, r: &Rollout, norm_obs: &[f64], e: &Evaluated, t: usize, weight: f64, vicarious: bool) {
+        let (od, gd, ad) = (r.obs_dim, r.goal_dim, r.action_dim);
+        let b = &mut self.batch;
+        b.obs.extend_from_slice(&norm_obs[t * od..(t + 1) * od]);
+        b.goals.extend_from_slice(&e.goals[t * gd..(t + 1) * gd]);
+        b.actions.extend_from_slice(&r.actions[t * ad..(t + 1) * ad]);
+        b.logp_old.push(e.logp[t]);
+        b.values_old.push(e.values[t]);
+        b.adv.push(e.adv[t]);
+        b.returns.push(e.returns[t]);
+        b.weight.push(weight);
+        b.vicarious.push(vicarious);
+    }
+
+    /// Original samples: the rollout under its own goals. Returns `log pi_old(a|s,g)`.
+    fn add_original(&mut self, r: &Rollout, cfg: &CheckedConfig, it: usize, counts: &mut GuardCounts) -> Result<Vec<f64>, TrainError> {
+        let norm_obs = self.normalized_obs(r);
+        let e = self.evaluate(r, &norm_obs, &r.desired, &r.rewards, &r.status, cfg, it)?;
+        for t in 0..r.len() {
+            if e.logp[t].is_finite() {
+                self.push(r, &norm_obs, &e, t, 1.0, false);
+            } else {
+                counts.dropped_non_finite += 1;
+            }
+        }
+        Ok(e.logp)
+    }
+
+    /// Vicarious samples: `r` relabelled with hindsight goals (one copy per call).
+    #[allow(clippy::too_many_arguments)]
+    fn add_vicarious<E: GoalEnv>(
+        &mut self,
+        r: &Rollout,
+        logp_orig: Option<&[f64]>,
+        env: &E,
+        cfg: &CheckedConfig,
+        it: usize,
+        rng: &mut dyn Rng,
+        counts: &mut GuardCounts,
+    ) -> Result<(usize, f64), TrainError> {
+        let (gd, n) = (r.goal_dim, r.len());
+        let h = &cfg.hindsight;
+        let norm_obs = self.normalized_obs(r);
+        // hindsight goals, piece by piece
+        let pieces = r.pieces();
+        let mut goals = vec![0.0; n * gd];
+        let mut closes = vec![false; n];
+        for p in &pieces {
+            let next = Rollout::rows(&r.next_achieved, gd, p);
+            let ends = r.status[p.end - 1].is_done();
+            let g = &mut goals[p.start * gd..p.end * gd];
+            let c = &mut closes[p.clone()];
+            match h.strategy {
+                GoalStrategy::Segment { horizon } => segment_goals(next, gd, horizon, r.episode_step[p.start], ends, g, c),
+                GoalStrategy::Final => final_goals(next, gd, ends, g, c),
+                GoalStrategy::Future { .. } => future_goals(next, gd, rng, g, c),
+            }
+        }
+        // relabelled rewards and statuses
+        let mut rewards = vec![0.0; n];
+        relabel_rewards(&r.next_achieved, &goals, gd, |a, d| env.reward(a, d), &mut rewards);
+        let mut status = vec![EpisodeStatus::Running; n];
+        vicarious_status(&r.status, &closes, h.segment_end, &mut status);
+        // ratio recomputation and GAE under g'
+        let e = self.evaluate(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
+        let logp_orig = match logp_orig {
+            Some(l) => l.to_vec(),
+            None => {
+                let mut ng = vec![0.0; r.desired.len()];
+                self.norm.normalize_goal(&r.desired, &mut ng);
+                let mut l = vec![0.0; n];
+                let mut ent = vec![0.0; n];
+                self.policy.log_prob(Inputs::new(&norm_obs, &ng, r.obs_dim, gd), &r.actions, &mut l, &mut ent);
+                l
+            }
+        };
+        let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
+        let mut weights = vec![1.0; n];
+        importance_weights(h.importance, &log_ratio, &pieces, &r.episode_step, &mut weights);
+        let (mut kept, mut wsum) = (0, 0.0);
+        for t in 0..n {
+            match guard(e.logp[t], logp_orig[t], h.max_goal_log_ratio) {
+                Some(Drop::NonFinite) => counts.dropped_non_finite += 1,
+                Some(Drop::LogRatio) => counts.dropped_log_ratio += 1,
+                None if !weights[t].is_finite() => counts.dropped_non_finite += 1,
+                None => {
+                    self.push(r, &norm_obs, &e, t, weights[t], true);
+                    kept += 1;
+                    wsum += weights[t];
+                }
+            }
+        }
+        Ok((kept, wsum))
+    }
+
+    /// `K` epochs of minibatch updates on the batch.
+    fn update(&mut self, cfg: &CheckedConfig, lr: f64, rng: &mut dyn Rng, st: &mut IterationStats) {
+        let n = self.batch.len();
+        if n == 0 {
+            return;
+        }
+        let (od, gd, ad) = (self.spec.obs_dim, self.spec.goal_dim, self.spec.action_dim());
+        let mb = cfg.minibatch.size_for(n);
+        let params = SurrogateParams {
+            clip_range: cfg.clip_range,
+            dual_clip: cfg.guards.dual_clip,
+            max_log_ratio: cfg.guards.max_log_ratio,
+        };
+        let mut order: Vec<usize> = (0..n).collect();
+        let (mut m_obs, mut m_goals, mut m_act) = (Vec::new(), Vec::new(), Vec::new());
+        let (mut m_lpo, mut m_vo, mut m_adv, mut m_ret, mut m_w) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut logp, mut ent, mut v) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
+        let (mut dlogp, mut dent, mut dv) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
+        let (mut sum_pl, mut sum_vl, mut sum_ent, mut sum_kl, mut clipped, mut seen) = (0.0, 0.0, 0.0, 0.0, 0usize, 0usize);
+        st.epochs = 0;
+        for _epoch in 0..cfg.n_epochs {
+            order.shuffle(rng);
+            let (mut epoch_kl, mut epoch_mbs) = (0.0, 0usize);
+            for chunk in order.chunks(mb) {
+                let b = &self.batch;
+                let k = chunk.len();
+                m_obs.clear();
+                m_goals.clear();
+                m_act.clear();
+                m_lpo.clear();
+                m_vo.clear();
+                m_adv.clear();
+                m_ret.clear();
+                m_w.clear();
+                for &i in chunk {
+                    m_obs.extend_from_slice(&b.obs[i * od..(i + 1) * od]);
+                    m_goals.extend_from_slice(&b.goals[i * gd..(i + 1) * gd]);
+                    m_act.extend_from_slice(&b.actions[i * ad..(i + 1) * ad]);
+                    m_lpo.push(b.logp_old[i]);
+                    m_vo.push(b.values_old[i]);
+                    m_adv.push(b.adv[i]);
+                    m_ret.push(b.returns[i]);
+                    m_w.push(b.weight[i]);
+                }
+                if cfg.normalize_advantages {
+                    normalize_advantages(&mut m_adv);
+                }
+                let inputs = Inputs::new(&m_obs, &m_goals, od, gd);
+                let (lp, en, vv) = (&mut logp[..k], &mut ent[..k], &mut v[..k]);
+                let (dlp, den, dvv) = (&mut dlogp[..k], &mut dent[..k], &mut dv[..k]);
+                self.policy.forward_train(inputs, &m_act, lp, en);
+                self.value.forward_train(inputs, vv);
+                let s = clipped_surrogate(lp, &m_lpo, &m_adv, &m_w, &params, dlp);
+                let el = entropy_loss(en, cfg.ent_coef, den);
+                let vl = value_loss(vv, &m_vo, &m_ret, cfg.clip_range_vf, cfg.vf_coef, dvv);
+                st.guards.log_ratio_clamped += s.log_ratio_clamped;
+                st.guards.dual_clipped += s.dual_clipped;
+                let losses_finite = s.loss.is_finite() && el.is_finite() && vl.is_finite() && s.approx_kl.is_finite();
+                let g2 = if losses_finite { self.policy.backward(dlp, den) + self.value.backward(dvv) } else { f64::NAN };
+                if !g2.is_finite() {
+                    // nothing non-finite reaches the weights
+                    self.policy.discard_gradients();
+                    self.value.discard_gradients();
+                    st.guards.skipped_updates += 1;
+                    continue;
+                }
+                let norm = g2.sqrt();
+                let scale = if norm > cfg.max_grad_norm { cfg.max_grad_norm / norm } else { 1.0 };
+                self.policy.apply_gradients(scale, lr);
+                self.value.apply_gradients(scale, lr);
+                st.guards.log_std_clamped += self.policy.bound_log_std(cfg.guards.log_std_min, cfg.guards.log_std_max);
+                sum_pl += s.loss * k as f64;
+                sum_vl += vl * k as f64;
+                sum_ent += en.iter().sum::<f64>();
+                sum_kl += s.approx_kl * k as f64;
+                clipped += s.clipped;
+                seen += k;
+                epoch_kl += s.approx_kl;
+                epoch_mbs += 1;
+            }
+            st.epochs += 1;
+            if let Some(target) = cfg.guards.target_kl
+                && epoch_mbs > 0
+                && epoch_kl / epoch_mbs as f64 > target
+            {
+                st.guards.kl_early_stop = 1;
+                break;
+            }
+        }
+        let seen_f = seen.max(1) as f64;
+        st.policy_loss = sum_pl / seen_f;
+        st.value_loss = sum_vl / seen_f;
+        st.entropy = sum_ent / seen_f;
+        st.approx_kl = sum_kl / seen_f;
+        st.clip_fraction = clipped as f64 / seen_f;
+        st.explained_variance = explained_variance(&self.batch.values_old, &self.batch.returns);
+    }
+}
+
+/// Runs deterministic (mean-action) episodes on `env`; returns (success rate, mean return).
+pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
+    env: &mut E,
+    policy: &mut P,
+    norm: &InputNorm,
+    episodes: usize,
+    rng: &mut ChaCha8Rng,
+    iteration: usize,
+) -> Result<(f64, f64), TrainError> {
+    let spec = env.spec().clone();
+    let (od, gd, ad) = (spec.obs_dim, spec.goal_dim, spec.action_dim());
+    let (mut nobs, mut ngoal, mut act, mut clipped) = (vec![0.0; od], vec![0.0; gd], vec![0.0; ad], vec![0.0; ad]);
+    let (mut successes, mut total) = (0usize, 0.0);
+    for ep in 0..episodes {
+        let at = Location { iteration, env_index: usize::MAX, step: 0 };
+        let mut obs = reset_actor(env, rng, at)?;
+        for step in 0..spec.max_episode_steps {
+            norm.normalize_obs(&obs.observation, &mut nobs);
+            norm.normalize_goal(&obs.desired_goal, &mut ngoal);
+            policy.mode(Inputs::new(&nobs, &ngoal, od, gd), &mut act);
+            spec.action_space.clip_into(&act, &mut clipped);
+            let at = Location { iteration, env_index: usize::MAX, step: ep * spec.max_episode_steps + step };
+            let s = env.step(&clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
+            crate::rollout::check_obs(&s.obs, &spec, at)?;
+            total += s.reward;
+            let done = s.status.is_done() || step + 1 == spec.max_episode_steps;
+            if done {
+                successes += env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) as usize;
+                break;
+            }
+            obs = s.obs;
+        }
+    }
+    let n = episodes.max(1) as f64;
+    Ok((successes as f64 / n, total / n))
+}
+
+/// Trains a policy and a critic on `N` envs (actors) with PPO or HIPPO.
+///
+/// ```no_run
+/// use hippo_rl::{config::HippoConfig, envs::{PointReach, RewardType}, nn::{GaussianPolicy, ValueNet}, trainer::Trainer};
+/// use rand::SeedableRng;
+/// let cfg = HippoConfig { total_timesteps: 100_000, ..HippoConfig::default() }.check().unwrap();
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
+/// let env = PointReach::new(RewardType::Sparse);
+/// let policy = GaussianPolicy::new(6, 3, 3, &[64, 64], &mut rng);
+/// let value = ValueNet::new(6, 3, &[64, 64], &mut rng);
+/// let mut trainer = Trainer::new(cfg, vec![env.clone()], Some(env), policy, value).unwrap();
+/// let stats = trainer.train_iteration().unwrap();
+/// println!("{}", stats.success_rate);
+/// ```
+pub struct Trainer<E: GoalEnv, P: Policy, V: ValueFn> {
+    cfg: CheckedConfig,
+    envs: Vec<E>,
+    actors: Vec<ActorState>,
+    eval_env: Option<E>,
+    eval_rng: ChaCha8Rng,
+    learner: Learner<P, V>,
+    rng: ChaCha8Rng,
+    rollouts: Vec<Rollout>,
+    replay: VecDeque<Vec<Rollout>>,
+    iteration: usize,
+    timesteps: u64,
+    episodes: u64,
+    started: Option<Instant>,
+    wall_before: f64,
+}
+
+/// Seed of stream `k` of a run: distinct generators for the trainer, each actor and evaluation.
+fn stream_seed(seed: u64, k: u64) -> u64 {
+    // splitmix64 of (seed, k): well-spread seeds for nearby inputs
+    let mut z = seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
+    /// A trainer over `envs` (one actor each, all with the same spec), evaluating on `eval_env`.
+    /// Resets every env.
+    pub fn new(cfg: CheckedConfig, mut envs: Vec<E>, eval_env: Option<E>, policy: P, value: V) -> Result<Self, TrainError> {
+        let spec = envs.first().ok_or_else(|| TrainError::Setup("at least one env is needed".into()))?.spec().clone();
+        for (i, e) in envs.iter().enumerate().chain(eval_env.iter().map(|e| (usize::MAX, e))) {
+            if *e.spec() != spec {
+                return Err(TrainError::Setup(format!("env {i} has a different spec from env 0: all envs must be alike")));
+            }
+        }
+        if policy.action_dim() != spec.action_dim() {
+            return Err(TrainError::Setup(format!(
+                "the policy's action_dim is {} but the env's is {}",
+                policy.action_dim(),
+                spec.action_dim()
+            )));
+        }
+        if spec.max_episode_steps == 0 || spec.obs_dim == 0 || spec.goal_dim == 0 {
+            return Err(TrainError::Setup("env spec needs obs_dim, goal_dim and max_episode_steps of at least 1".into()));
+        }
+        let mut actors = Vec::with_capacity(envs.len());
+        for (i, env) in envs.iter_mut().enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 2 + i as u64));
+            let obs = reset_actor(env, &mut rng, Location { iteration: 0, env_index: i, step: 0 })?;
+            actors.push(ActorState { obs, episode_step: 0, episode_return: 0.0, rng });
+        }
+        let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs);
+        let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
+        let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
+        let n = envs.len();
+        Ok(Trainer {
+            learner: Learner { policy, value, norm, batch: Batch::default(), spec: spec.clone() },
+            rollouts: (0..n).map(|_| Rollout::new(spec.obs_dim, spec.goal_dim, spec.action_dim())).collect(),
+            cfg,
+            envs,
+            actors,
+            eval_env,
+            eval_rng,
+            rng,
+            replay: VecDeque::new(),
+            iteration: 0,
+            timesteps: 0,
+            episodes: 0,
+            started: None,
+            wall_before: 0.0,
+        })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &CheckedConfig {
+        &self.cfg
+    }
+
+    /// The policy.
+    pub fn policy(&self) -> &P {
+        &self.learner.policy
+    }
+
+    /// The policy, mutably.
+    pub fn policy_mut(&mut self) -> &mut P {
+        &mut self.learner.policy
+    }
+
+    /// The critic.
+    pub fn value_fn(&self) -> &V {
+        &self.learner.value
+    }
+
+    /// The input normaliser (needed to run the policy outside the trainer).
+    pub fn input_norm(&self) -> &InputNorm {
+        &self.learner.norm
+    }
+
+    /// Env steps so far.
+    pub fn timesteps(&self) -> u64 {
+        self.timesteps
+    }
+
+    /// Iterations done so far.
+    pub fn iteration(&self) -> usize {
+        self.iteration
+    }
+
+    /// Iterations the config's `total_timesteps` amounts to.
+    pub fn planned_iterations(&self) -> usize {
+        let per = (self.cfg.n_steps * self.envs.len()) as u64;
+        self.cfg.total_timesteps.div_ceil(per) as usize
+    }
+
+    fn learning_rate(&self) -> f64 {
+        if !self.cfg.anneal_lr {
+            return self.cfg.learning_rate;
+        }
+        let total = self.planned_iterations().max(1) as f64;
+        let frac = (1.0 - (self.iteration as f64 - 1.0) / total).max(0.0);
+        self.cfg.learning_rate * frac
+    }
+
+    /// One iteration: collect, relabel, recompute, GAE, update, evaluate.
+    pub fn train_iteration(&mut self) -> Result<IterationStats, TrainError> {
+        let t0 = Instant::now();
+        let started = *self.started.get_or_insert(t0);
+        self.iteration += 1;
+        let it = self.iteration;
+        let cfg = self.cfg.clone();
+        let mut st = IterationStats { iteration: it, ..Default::default() };
+
+        // 1. collect T steps per actor
+        let mut finished: Vec<EpisodeRecord> = Vec::new();
+        for (i, ((env, actor), out)) in self.envs.iter_mut().zip(&mut self.actors).zip(&mut self.rollouts).enumerate() {
+            collect(env, actor, &mut self.learner.policy, &self.learner.norm, cfg.n_steps, it, i, out, &mut finished)?;
+        }
+        self.timesteps += (cfg.n_steps * self.envs.len()) as u64;
+        self.episodes += finished.len() as u64;
+        for r in &self.rollouts {
+            self.learner.norm.update(&r.obs, &r.desired);
+            self.learner.norm.update(&[], &r.next_achieved);
+        }
+
+        // 2-4. original samples, then relabelled ones (this iteration's and the replayed ones)
+        self.learner.batch.clear();
+        let mut logp_orig = Vec::with_capacity(self.rollouts.len());
+        for r in &self.rollouts {
+            logp_orig.push(self.learner.add_original(r, &cfg, it, &mut st.guards)?);
+        }
+        st.samples_original = self.learner.batch.len();
+        if cfg.algo == Algo::Hippo {
+            let (mut kept, mut wsum) = (0usize, 0.0);
+            let env = &self.envs[0];
+            let fresh = self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice())));
+            let old = self.replay.iter().flatten().map(|r| (r, None));
+            for (r, lo) in fresh.chain(old) {
+                for _ in 0..cfg.hindsight.strategy.copies() {
+                    let (k, w) = self.learner.add_vicarious(r, lo, env, &cfg, it, &mut self.rng, &mut st.guards)?;
+                    kept += k;
+                    wsum += w;
+                }
+            }
+            st.samples_vicarious = kept;
+            st.mean_vicarious_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
+        }
+
+        // 5. optimise
+        let lr = self.learning_rate();
+        st.learning_rate = lr;
+        self.learner.update(&cfg, lr, &mut self.rng, &mut st);
+
+        // extended replay keeps the last n iterations' trajectories
+        if cfg.algo == Algo::Hippo && cfg.hindsight.replay_iterations > 0 {
+            let mut keep = if self.replay.len() >= cfg.hindsight.replay_iterations {
+                self.replay.pop_front().unwrap_or_default()
+            } else {
+                Vec::new()
+            };
+            keep.clone_from(&self.rollouts);
+            self.replay.push_back(keep);
+        }
+
+        // report
+        st.timesteps = self.timesteps;
+        st.episodes = self.episodes;
+        if finished.is_empty() {
+            st.mean_return = f64::NAN;
+            st.success_rate = f64::NAN;
+        } else {
+            let k = finished.len() as f64;
+            st.mean_return = finished.iter().map(|e| e.ret).sum::<f64>() / k;
+            st.success_rate = finished.iter().filter(|e| e.success).count() as f64 / k;
+        }
+        if cfg.eval_episodes > 0 && (it % cfg.eval_every == 0 || it == 1)
+            && let Some(env) = self.eval_env.as_mut()
+        {
+            let (s, r) = evaluate(env, &mut self.learner.policy, &self.learner.norm, cfg.eval_episodes, &mut self.eval_rng, it)?;
+            st.eval_success_rate = Some(s);
+            st.eval_mean_return = Some(r);
+        }
+        let now = Instant::now();
+        st.iteration_s = (now - t0).as_secs_f64();
+        st.wall_s = self.wall_before + (now - started).as_secs_f64();
+        st.env_steps_per_s = self.timesteps as f64 / st.wall_s.max(1e-9);
+        Ok(st)
+    }
+
+    /// Runs `iterations` iterations, handing each one's stats to `observer`; returns them all.
+    pub fn run(&mut self, iterations: usize, observer: &mut dyn Observer) -> Result<Vec<IterationStats>, TrainError> {
+        let mut all = Vec::with_capacity(iterations);
+        for _ in 0..iterations {
+            let st = self.train_iteration()?;
+            observer.observe(&st)?;
+            all.push(st);
+        }
+        observer.finish(all.last())?;
+        Ok(all)
+    }
+}
