@@ -1,0 +1,280 @@
+//! Properties of the pure maths: GAE, hindsight goals, reward relabelling, the clipped surrogate
+//! and the guard.
+
+use hippo_rl::env::EpisodeStatus::{self, *};
+use hippo_rl::gae::gae;
+use hippo_rl::importance::guard;
+use hippo_rl::ppo::{SurrogateParams, clipped_surrogate, value_loss};
+use hippo_rl::relabel::{SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
+use proptest::prelude::*;
+use rand::SeedableRng;
+
+fn status() -> impl Strategy<Value = EpisodeStatus> {
+    prop_oneof![6 => Just(Running), 1 => Just(Truncated), 1 => Just(Terminated)]
+}
+
+/// O(T^2) GAE straight from the definition: sum_k (gamma lambda)^k delta_{t+k} until the trajectory stops.
+fn naive_gae(r: &[f64], v: &[f64], nv: &[f64], s: &[EpisodeStatus], gamma: f64, lambda: f64) -> Vec<f64> {
+    let n = r.len();
+    let delta = |k: usize| {
+        let next = match s[k] {
+            Terminated => 0.0,
+            Truncated => nv[k],
+            Running if k + 1 == n => nv[k],
+            Running => v[k + 1],
+        };
+        r[k] + gamma * next - v[k]
+    };
+    (0..n)
+        .map(|t| {
+            let mut a = 0.0;
+            let mut coef = 1.0;
+            for k in t..n {
+                a += coef * delta(k);
+                if s[k] != Running {
+                    break;
+                }
+                coef *= gamma * lambda;
+            }
+            a
+        })
+        .collect()
+}
+
+fn rollout_data() -> impl Strategy<Value = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<EpisodeStatus>)> {
+    (1usize..60).prop_flat_map(|n| {
+        (
+            prop::collection::vec(-2.0..2.0f64, n),
+            prop::collection::vec(-5.0..5.0f64, n),
+            prop::collection::vec(-5.0..5.0f64, n),
+            prop::collection::vec(status(), n),
+        )
+    })
+}
+
+/// Distance-based sparse reward on `dim`-d goals, as FetchReach's.
+fn sparse(a: &[f64], d: &[f64]) -> f64 {
+    let dist = a.iter().zip(d).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
+    -((dist > 0.05) as u8 as f64)
+}
+
+proptest! {
+    #[test]
+    fn gae_equals_naive_reference((r, v, nv, s) in rollout_data(), gamma in 0.0..1.0f64, lambda in 0.0..1.0f64) {
+        let mut a = vec![0.0; r.len()];
+        gae(&r, &v, &nv, &s, gamma, lambda, &mut a);
+        let reference = naive_gae(&r, &v, &nv, &s, gamma, lambda);
+        for (x, y) in a.iter().zip(&reference) {
+            prop_assert!((x - y).abs() < 1e-9, "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn gae_with_lambda_one_is_discounted_return_minus_value((r, v, nv, s) in rollout_data(), gamma in 0.0..1.0f64) {
+        let n = r.len();
+        let mut a = vec![0.0; n];
+        gae(&r, &v, &nv, &s, gamma, 1.0, &mut a);
+        for t in 0..n {
+            // Monte-Carlo return with the bootstrap at the trajectory's end
+            let mut g = 0.0;
+            let mut disc = 1.0;
+            for k in t..n {
+                g += disc * r[k];
+                disc *= gamma;
+                match s[k] {
+                    Terminated => break,
+                    Truncated => { g += disc * nv[k]; break; }
+                    Running if k + 1 == n => { g += disc * nv[k]; }
+                    Running => {}
+                }
+            }
+            prop_assert!((a[t] - (g - v[t])).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn truncation_bootstraps_termination_does_not((r, v, nv, s) in rollout_data(), bump in 0.1..3.0f64, gamma in 0.1..1.0f64) {
+        let n = r.len();
+        let mut base = vec![0.0; n];
+        gae(&r, &v, &nv, &s, gamma, 0.9, &mut base);
+        for t in 0..n {
+            let mut nv2 = nv.clone();
+            nv2[t] += bump;
+            let mut a = vec![0.0; n];
+            gae(&r, &v, &nv2, &s, gamma, 0.9, &mut a);
+            let reads = s[t] == Truncated || (s[t] == Running && t + 1 == n);
+            let expected = if reads { gamma * bump } else { 0.0 };
+            prop_assert!((a[t] - base[t] - expected).abs() < 1e-9, "step {t} {:?}", s[t]);
+        }
+    }
+
+    #[test]
+    fn segment_goal_is_constant_and_is_the_achieved_goal_at_the_segment_end(
+        len in 1usize..60, horizon in 1usize..20, first in 0usize..30, ends: bool, seed: u64,
+    ) {
+        let gd = 3;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let next: Vec<f64> = (0..len * gd).map(|_| rand::RngExt::random::<f64>(&mut rng)).collect();
+        let mut g = vec![0.0; len * gd];
+        let mut c = vec![false; len];
+        segment_goals(&next, gd, horizon, first, ends, &mut g, &mut c);
+        for t in 0..len {
+            let ep_t = first + t;
+            let seg_end = ((ep_t / horizon + 1) * horizon - first).min(len); // exclusive piece index
+            prop_assert_eq!(&g[t * gd..(t + 1) * gd], &next[(seg_end - 1) * gd..seg_end * gd]);
+            let natural = (first + seg_end) % horizon == 0;
+            let closes = t + 1 == seg_end && (natural || (seg_end == len && ends));
+            prop_assert_eq!(c[t], closes, "step {}", t);
+        }
+    }
+
+    #[test]
+    fn long_segments_equal_final(len in 1usize..60, extra in 0usize..10, ends: bool, seed: u64) {
+        let gd = 2;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let next: Vec<f64> = (0..len * gd).map(|_| rand::RngExt::random::<f64>(&mut rng)).collect();
+        let (mut g1, mut g2) = (vec![0.0; len * gd], vec![0.0; len * gd]);
+        let (mut c1, mut c2) = (vec![false; len], vec![false; len]);
+        segment_goals(&next, gd, len + extra, 0, ends, &mut g1, &mut c1);
+        final_goals(&next, gd, ends, &mut g2, &mut c2);
+        prop_assert_eq!(g1, g2);
+        if ends { prop_assert_eq!(c1, c2); }
+    }
+
+    #[test]
+    fn relabelled_rewards_are_the_reward_of_next_achieved_under_the_new_goal(len in 1usize..60, horizon in 1usize..15, seed: u64, future: bool) {
+        let gd = 3;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let next: Vec<f64> = (0..len * gd).map(|_| 0.1 * rand::RngExt::random::<f64>(&mut rng)).collect();
+        let mut g = vec![0.0; len * gd];
+        let mut c = vec![false; len];
+        if future {
+            future_goals(&next, gd, &mut rng, &mut g, &mut c);
+        } else {
+            segment_goals(&next, gd, horizon, 0, true, &mut g, &mut c);
+        }
+        let mut r = vec![0.0; len];
+        relabel_rewards(&next, &g, gd, sparse, &mut r);
+        for t in 0..len {
+            prop_assert_eq!(r[t], sparse(&next[t * gd..(t + 1) * gd], &g[t * gd..(t + 1) * gd]));
+            // a segment's last step achieves its goal by construction
+            if !future && c[t] { prop_assert_eq!(r[t], 0.0); }
+        }
+    }
+
+    #[test]
+    fn relabelling_with_the_original_goal_is_the_identity(len in 1usize..60, seed: u64) {
+        let gd = 3;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let next: Vec<f64> = (0..len * gd).map(|_| 0.2 * rand::RngExt::random::<f64>(&mut rng)).collect();
+        let desired: Vec<f64> = (0..len * gd).map(|_| 0.2 * rand::RngExt::random::<f64>(&mut rng)).collect();
+        let original: Vec<f64> = (0..len).map(|t| sparse(&next[t * gd..(t + 1) * gd], &desired[t * gd..(t + 1) * gd])).collect();
+        let mut r = vec![0.0; len];
+        relabel_rewards(&next, &desired, gd, sparse, &mut r);
+        prop_assert_eq!(r, original);
+    }
+
+    #[test]
+    fn vicarious_status_keeps_terminations_and_marks_segment_ends(s in prop::collection::vec(status(), 1..40), seed: u64, terminal: bool) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let closes: Vec<bool> = s.iter().map(|_| rand::RngExt::random::<bool>(&mut rng)).collect();
+        let end = if terminal { SegmentEnd::Terminal } else { SegmentEnd::Bootstrap };
+        let mut out = vec![Running; s.len()];
+        vicarious_status(&s, &closes, end, &mut out);
+        for t in 0..s.len() {
+            let expected = if s[t] == Terminated { Terminated } else if closes[t] { end.status() } else { s[t] };
+            prop_assert_eq!(out[t], expected);
+        }
+    }
+
+    #[test]
+    fn at_theta_old_ratio_is_one_and_gradient_is_minus_advantage_over_batch(
+        adv in prop::collection::vec(-5.0..5.0f64, 1..100), logp in -20.0..5.0f64,
+    ) {
+        let b = adv.len();
+        let lp = vec![logp; b];
+        let p = SurrogateParams { clip_range: 0.2, dual_clip: Some(3.0), max_log_ratio: 20.0 };
+        let mut d = vec![0.0; b];
+        let st = clipped_surrogate(&lp, &lp, &adv, &vec![1.0; b], &p, &mut d);
+        prop_assert_eq!(st.clipped, 0);
+        prop_assert!(st.approx_kl.abs() < 1e-15);
+        for i in 0..b {
+            prop_assert!((d[i] + adv[i] / b as f64).abs() < 1e-12);
+        }
+        let mean: f64 = adv.iter().sum::<f64>() / b as f64;
+        prop_assert!((st.loss + mean).abs() < 1e-9);
+    }
+
+    #[test]
+    fn outside_the_clip_range_in_the_improving_direction_the_gradient_is_zero(
+        a in 0.01..5.0f64, excess in 0.01..3.0f64, eps in 0.05..0.5f64, negative: bool,
+    ) {
+        let p = SurrogateParams { clip_range: eps, dual_clip: None, max_log_ratio: 20.0 };
+        // A > 0 with rho > 1 + eps, or A < 0 with rho < 1 - eps: the clipped term is active
+        let (adv, rho) = if negative { (-a, (1.0 - eps) * (-excess).exp()) } else { (a, (1.0 + eps) * excess.exp()) };
+        let mut d = [1.0];
+        let st = clipped_surrogate(&[rho.ln()], &[0.0], &[adv], &[1.0], &p, &mut d);
+        prop_assert_eq!(d[0], 0.0);
+        prop_assert_eq!(st.clipped, 1);
+        // ...while on the pessimistic side the gradient flows: rho A with rho beyond the range
+        let (adv2, rho2) = if negative { (-a, (1.0 + eps) * excess.exp()) } else { (a, (1.0 - eps) * (-excess).exp()) };
+        let st2 = clipped_surrogate(&[rho2.ln()], &[0.0], &[adv2], &[1.0], &p, &mut d);
+        prop_assert!((d[0] + rho2 * adv2).abs() < 1e-9);
+        prop_assert_eq!(st2.clipped, 1);
+    }
+
+    #[test]
+    fn the_guard_keeps_non_finite_numbers_out_of_the_loss(
+        raw in prop::collection::vec(prop_oneof![
+            4 => -50.0..50.0f64,
+            1 => Just(f64::NAN), 1 => Just(f64::INFINITY), 1 => Just(f64::NEG_INFINITY), 1 => Just(-1e308)
+        ], 1..50),
+        orig in prop::collection::vec(-50.0..50.0f64, 50),
+        bound in prop::option::of(0.5..20.0f64),
+        adv in -5.0..5.0f64,
+    ) {
+        // what the guard keeps goes into the loss, which must then be finite with a finite gradient
+        let kept: Vec<(f64, f64)> = raw.iter().zip(&orig).filter(|(g, o)| guard(**g, **o, bound).is_none()).map(|(g, o)| (*g, *o)).collect();
+        for (g, o) in &kept {
+            prop_assert!(g.is_finite() && (g - o).is_finite());
+            if let Some(b) = bound { prop_assert!(g - o >= -b); }
+        }
+        if !kept.is_empty() {
+            let logp_old: Vec<f64> = kept.iter().map(|k| k.0).collect();
+            let logp: Vec<f64> = kept.iter().map(|k| k.1).collect();
+            let p = SurrogateParams { clip_range: 0.2, dual_clip: Some(3.0), max_log_ratio: 20.0 };
+            let mut d = vec![0.0; kept.len()];
+            let st = clipped_surrogate(&logp, &logp_old, &vec![adv; kept.len()], &vec![1.0; kept.len()], &p, &mut d);
+            prop_assert!(st.loss.is_finite() && st.approx_kl.is_finite());
+            prop_assert!(d.iter().all(|x| x.is_finite()));
+        }
+    }
+
+    #[test]
+    fn value_loss_gradient_matches_finite_differences(
+        v in prop::collection::vec(-3.0..3.0f64, 1..20), seed: u64, clip in prop::option::of(0.1..1.0f64),
+    ) {
+        let n = v.len();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut r = || rand::RngExt::random_range(&mut rng, -3.0..3.0f64);
+        let old: Vec<f64> = (0..n).map(|_| r()).collect();
+        let ret: Vec<f64> = (0..n).map(|_| r()).collect();
+        let mut d = vec![0.0; n];
+        value_loss(&v, &old, &ret, clip, 0.5, &mut d);
+        let h = 1e-6;
+        for i in 0..n {
+            let mut vp = v.clone();
+            vp[i] += h;
+            let mut vm = v.clone();
+            vm[i] -= h;
+            let mut scratch = vec![0.0; n];
+            let fd = (value_loss(&vp, &old, &ret, clip, 0.5, &mut scratch) - value_loss(&vm, &old, &ret, clip, 0.5, &mut scratch)) / (2.0 * h);
+            // kinks of the max/clip are measure-zero; skip points within h of one
+            let near_kink = clip.is_some_and(|c| ((v[i] - old[i]).abs() - c).abs() < 1e-4
+                || (((v[i] - ret[i]).powi(2) - (old[i] + (v[i] - old[i]).clamp(-c, c) - ret[i]).powi(2)).abs() < 1e-4));
+            if !near_kink {
+                prop_assert!((fd - d[i]).abs() < 1e-6, "i {i}: fd {fd} vs {}", d[i]);
+            }
+        }
+    }
+}
