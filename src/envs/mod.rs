@@ -1,1 +1,24 @@
 //! Ready-made goal environments.
+//!
+//! - [`PointReach`]: a dependency-free 3-d point-mass imitation of gymnasium-robotics'
+//!   `FetchReach-v4` (end-effector position as the achieved goal, 50-step episodes, sparse or
+//!   dense reward with a 0.05 distance threshold).
+
+mod point_reach;
+
+pub use point_reach::{PointReach, PointReachError};
+
+/// Which reward a FetchReach-style env returns (`FetchReach-v4` vs `FetchReachDense-v4`).
+///
+/// With `d = ||achieved - desired||_2` and the env's distance threshold (0.05 by default):
+/// - `Sparse`: `-1.0` when `d > threshold`, else `0.0` (an episode's return lies in
+///   `[-max_episode_steps, 0]`);
+/// - `Dense`: `-d`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+pub enum RewardType {
+    /// `-(d > threshold)`: `-1.0` or `0.0`.
+    #[default]
+    Sparse,
+    /// `-d`, the negative euclidean distance.
+    Dense,
+}

@@ -1,1 +1,43 @@
-//! Reference networks on faer.
+//! Reference networks on faer: the [`Policy`](crate::policy::Policy) and
+//! [`ValueFn`](crate::policy::ValueFn) implementations the trainer uses by default.
+//!
+//! - [`Mlp`]: tanh MLP with orthogonal init, batch-major (one sample per row), hand-written
+//!   backward pass.
+//! - [`Adam`]: the optimiser, over flat parameter storage.
+//! - [`GaussianPolicy`]: diagonal Gaussian with an MLP mean and a state-independent log-std.
+//! - [`ValueNet`]: an MLP critic `V(s, g)`.
+//! - [`RunningNorm`]: running mean / variance normalisation of observations and goals.
+//!
+//! All products use `Par::Seq` (parallelise across environments instead) and every buffer is
+//! kept between calls, so a training step allocates nothing once the largest batch has been seen.
+//!
+//! # Gradients do not accumulate across minibatches
+//!
+//! [`GaussianPolicy`] and [`ValueNet`] *overwrite* their kept gradient in each `backward`; it is
+//! cleared again by `apply_gradients` and `discard_gradients`. (The lower-level [`Mlp::backward`]
+//! adds to its gradient buffer; the wrappers zero it first.)
+
+mod adam;
+mod gaussian;
+mod mlp;
+mod normalize;
+mod value;
+
+pub use adam::Adam;
+pub use gaussian::GaussianPolicy;
+pub use mlp::{Mlp, orthogonal};
+pub use normalize::RunningNorm;
+pub use value::ValueNet;
+
+use crate::policy::Inputs;
+use faer::{MatMut, MatRef};
+
+/// Writes the rows `[obs_i, goal_i]` of `inputs` into `x` (`n x (obs_dim + goal_dim)`).
+fn fill_inputs(inputs: Inputs<'_>, mut x: MatMut<'_, f64>) {
+    let n = inputs.len();
+    let (od, gd) = (inputs.obs_dim, inputs.goal_dim);
+    x.as_mut().subcols_mut(0, od).copy_from(MatRef::from_row_major_slice(inputs.obs, n, od));
+    if gd > 0 {
+        x.subcols_mut(od, gd).copy_from(MatRef::from_row_major_slice(inputs.goals, n, gd));
+    }
+}

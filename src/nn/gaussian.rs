@@ -1,0 +1,441 @@
+//! The diagonal Gaussian policy with a state-independent log-std.
+
+use super::{Adam, Mlp, fill_inputs};
+use crate::policy::{Inputs, Policy};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::f64::consts::PI;
+
+/// `pi(a | s, g) = N(mu(s, g), diag(exp(log_std))^2)`: the mean is an [`Mlp`]
+/// (`obs_dim + goal_dim -> hidden -> action_dim`, output gain 0.01) of the row `[obs, goal]`; the
+/// log-std is a parameter vector shared by all states (initially 0, see
+/// [`GaussianPolicy::with_log_std_init`]).
+///
+/// - `log pi(a) = -0.5 * sum(((a - mu) / sigma)^2) - sum(log_std) - 0.5 * d * ln(2 pi)`
+/// - `H = sum(log_std) + 0.5 * d * (1 + ln(2 pi))`
+///
+/// One [`Adam`] (eps 1e-5 unless [`GaussianPolicy::with_adam_eps`]) updates all parameters: the
+/// MLP's, then `log_std`, which is also the order of [`GaussianPolicy::params`].
+///
+/// [`Policy::backward`] *overwrites* the kept gradient (it is not summed over minibatches);
+/// [`Policy::apply_gradients`] and [`Policy::discard_gradients`] clear it, and `apply_gradients`
+/// with no gradient kept does nothing. After `apply_gradients` the training forward is stale and a
+/// new `forward_train` is needed before the next `backward`.
+///
+/// ```
+/// use hippo_rl::nn::GaussianPolicy;
+/// use hippo_rl::policy::{Inputs, Policy};
+/// use rand::SeedableRng;
+/// let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(0);
+/// let mut pi = GaussianPolicy::new(4, 2, 3, &[64, 64], &mut rng).with_log_std_init(-0.5);
+/// let (obs, goals) = ([0.1; 8], [0.2; 4]); // two rows
+/// let inputs = Inputs::new(&obs, &goals, 4, 2);
+/// let (mut a, mut logp) = ([0.0; 6], [0.0; 2]);
+/// pi.sample(inputs, &mut rng, &mut a, &mut logp);
+/// let (mut lp, mut h) = ([0.0; 2], [0.0; 2]);
+/// pi.log_prob(inputs, &a, &mut lp, &mut h);
+/// assert!((lp[0] - logp[0]).abs() < 1e-12);
+/// ```
+#[derive(Debug, Clone)]
+pub struct GaussianPolicy {
+    obs_dim: usize,
+    goal_dim: usize,
+    action_dim: usize,
+    mean: Mlp,
+    log_std: Vec<f64>,
+    log_std_grad: Vec<f64>,
+    adam: Adam,
+    /// `(a - mu) / sigma` of the last `forward_train`, row-major `n x action_dim`.
+    z: Vec<f64>,
+    /// Rows of the last `forward_train`, while its activations are still valid.
+    train_rows: Option<usize>,
+    has_grad: bool,
+}
+
+impl GaussianPolicy {
+    /// A policy for `obs_dim`-wide observations and `goal_dim`-wide goals with hidden layers
+    /// `hidden` (e.g. `&[64, 64]`), orthogonally initialised from `rng`, log-std 0 and Adam eps
+    /// 1e-5.
+    #[track_caller]
+    pub fn new(obs_dim: usize, goal_dim: usize, action_dim: usize, hidden: &[usize], rng: &mut dyn Rng) -> Self {
+        let mean = Mlp::new(obs_dim + goal_dim, hidden, action_dim, 0.01, rng);
+        let adam = Adam::new(mean.num_params() + action_dim);
+        GaussianPolicy {
+            obs_dim,
+            goal_dim,
+            action_dim,
+            mean,
+            log_std: vec![0.0; action_dim],
+            log_std_grad: vec![0.0; action_dim],
+            adam,
+            z: Vec::new(),
+            train_rows: None,
+            has_grad: false,
+        }
+    }
+
+    /// Sets every log-std to `log_std` (builder style; the default is 0).
+    pub fn with_log_std_init(mut self, log_std: f64) -> Self {
+        self.log_std.fill(log_std);
+        self
+    }
+
+    /// Uses `eps` in Adam's denominator (builder style; the default is 1e-5).
+    pub fn with_adam_eps(mut self, eps: f64) -> Self {
+        self.adam.eps = eps;
+        self
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Goal width.
+    pub fn goal_dim(&self) -> usize {
+        self.goal_dim
+    }
+
+    /// The state-independent log standard deviations, one per action dimension.
+    pub fn log_std(&self) -> &[f64] {
+        &self.log_std
+    }
+
+    /// Overwrites the log standard deviations.
+    #[track_caller]
+    pub fn set_log_std(&mut self, log_std: &[f64]) {
+        self.log_std.copy_from_slice(log_std);
+    }
+
+    /// The mean network.
+    pub fn mean_net(&self) -> &Mlp {
+        &self.mean
+    }
+
+    /// The mean network, mutable.
+    pub fn mean_net_mut(&mut self) -> &mut Mlp {
+        &mut self.mean
+    }
+
+    /// The optimiser (its state, e.g. for a checkpoint).
+    pub fn adam(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// The optimiser, mutable (e.g. to restore a checkpoint).
+    pub fn adam_mut(&mut self) -> &mut Adam {
+        &mut self.adam
+    }
+
+    /// Total number of parameters: the MLP's plus `action_dim` log-stds.
+    pub fn num_params(&self) -> usize {
+        self.mean.num_params() + self.action_dim
+    }
+
+    /// All parameters as one vector: [`Mlp::params`] of the mean network, then `log_std`.
+    pub fn params(&self) -> Vec<f64> {
+        let mut p = Vec::with_capacity(self.num_params());
+        p.extend_from_slice(self.mean.params());
+        p.extend_from_slice(&self.log_std);
+        p
+    }
+
+    /// Overwrites all parameters from a vector laid out as [`GaussianPolicy::params`].
+    #[track_caller]
+    pub fn set_params(&mut self, params: &[f64]) {
+        assert_eq!(params.len(), self.num_params(), "expected {} parameters", self.num_params());
+        let (m, s) = params.split_at(self.mean.num_params());
+        self.mean.set_params(m);
+        self.log_std.copy_from_slice(s);
+    }
+
+    /// The kept gradient, laid out as [`GaussianPolicy::params`] (zeros when none is kept).
+    pub fn grads(&self) -> Vec<f64> {
+        let mut g = Vec::with_capacity(self.num_params());
+        g.extend_from_slice(self.mean.grads());
+        g.extend_from_slice(&self.log_std_grad);
+        g
+    }
+
+    #[track_caller]
+    fn check(&self, inputs: &Inputs<'_>) {
+        assert_eq!(
+            (inputs.obs_dim, inputs.goal_dim),
+            (self.obs_dim, self.goal_dim),
+            "inputs are (obs_dim, goal_dim) = ({}, {}), the policy takes ({}, {})",
+            inputs.obs_dim,
+            inputs.goal_dim,
+            self.obs_dim,
+            self.goal_dim
+        );
+    }
+
+    fn sum_log_std(&self) -> f64 {
+        self.log_std.iter().sum()
+    }
+
+    fn log_norm(&self) -> f64 {
+        0.5 * self.action_dim as f64 * (2.0 * PI).ln()
+    }
+
+    fn entropy_value(&self) -> f64 {
+        self.sum_log_std() + 0.5 * self.action_dim as f64 * (1.0 + (2.0 * PI).ln())
+    }
+
+    /// `log_prob` and entropy through either pass; for training also keeps `z = (a - mu) / sigma`.
+    #[track_caller]
+    fn evaluate(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64], train: bool) {
+        self.check(&inputs);
+        let (n, d) = (inputs.len(), self.action_dim);
+        assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
+        assert_eq!(logp.len(), n, "logp must hold {n} values");
+        assert_eq!(entropy.len(), n, "entropy must hold {n} values");
+        let (sum_ls, log_norm, h) = (self.sum_log_std(), self.log_norm(), self.entropy_value());
+        if train {
+            self.z.resize(n * d, 0.0);
+            self.train_rows = None;
+        }
+        let mu = self.mean.forward_filled(n, train, |x| fill_inputs(inputs, x));
+        for i in 0..n {
+            let mut sq = 0.0;
+            for j in 0..d {
+                let z = (actions[i * d + j] - mu[(i, j)]) * (-self.log_std[j]).exp();
+                if train {
+                    self.z[i * d + j] = z;
+                }
+                sq += z * z;
+            }
+            logp[i] = -0.5 * sq - sum_ls - log_norm;
+            entropy[i] = h;
+        }
+        if train {
+            self.train_rows = Some(n);
+        }
+    }
+}
+
+impl Policy for GaussianPolicy {
+    fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
+        self.check(&inputs);
+        let (n, d) = (inputs.len(), self.action_dim);
+        assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
+        assert_eq!(logp.len(), n, "logp must hold {n} values");
+        let (sum_ls, log_norm) = (self.sum_log_std(), self.log_norm());
+        let mu = self.mean.forward_filled(n, false, |x| fill_inputs(inputs, x));
+        for i in 0..n {
+            let mut sq = 0.0;
+            for j in 0..d {
+                let eps: f64 = StandardNormal.sample(rng);
+                actions[i * d + j] = mu[(i, j)] + self.log_std[j].exp() * eps;
+                sq += eps * eps;
+            }
+            logp[i] = -0.5 * sq - sum_ls - log_norm;
+        }
+    }
+
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
+        self.check(&inputs);
+        let (n, d) = (inputs.len(), self.action_dim);
+        assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
+        let mu = self.mean.forward_filled(n, false, |x| fill_inputs(inputs, x));
+        for i in 0..n {
+            for j in 0..d {
+                actions[i * d + j] = mu[(i, j)];
+            }
+        }
+    }
+
+    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+        self.evaluate(inputs, actions, logp, entropy, false);
+    }
+
+    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+        self.evaluate(inputs, actions, logp, entropy, true);
+    }
+
+    /// Overwrites the kept gradient with that of `sum_i(dlogp_i * logp_i + dentropy_i * H_i)`.
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
+        let n = self.train_rows.expect("GaussianPolicy::backward needs a forward_train since the last apply_gradients");
+        let d = self.action_dim;
+        assert_eq!(dlogp.len(), n, "dlogp must hold {n} values (the last forward_train)");
+        assert_eq!(dentropy.len(), n, "dentropy must hold {n} values (the last forward_train)");
+        // d logp / d mu_j = z_j / sigma_j; d logp / d log_std_j = z_j^2 - 1; dH / d log_std_j = 1.
+        let dent: f64 = dentropy.iter().sum();
+        self.log_std_grad.fill(dent);
+        for (zi, &c) in self.z.chunks_exact(d).zip(dlogp) {
+            for (g, &z) in self.log_std_grad.iter_mut().zip(zi) {
+                *g += c * (z * z - 1.0);
+            }
+        }
+        let (z, log_std) = (&self.z, &self.log_std);
+        self.mean.zero_grads();
+        self.mean.backward_filled(|mut dmu| {
+            for j in 0..d {
+                let inv_sigma = (-log_std[j]).exp();
+                for i in 0..n {
+                    dmu[(i, j)] = dlogp[i] * z[i * d + j] * inv_sigma;
+                }
+            }
+        });
+        self.has_grad = true;
+        self.mean.grad_sq_norm() + self.log_std_grad.iter().map(|g| g * g).sum::<f64>()
+    }
+
+    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+        if !self.has_grad {
+            return;
+        }
+        for g in self.mean.grads_mut().iter_mut().chain(self.log_std_grad.iter_mut()) {
+            *g *= scale;
+        }
+        let (p, g) = self.mean.params_and_grads_mut();
+        self.adam.step_parts(&mut [(p, g), (&mut self.log_std, &self.log_std_grad)], lr);
+        self.discard_gradients();
+        self.train_rows = None;
+    }
+
+    fn discard_gradients(&mut self) {
+        self.mean.zero_grads();
+        self.log_std_grad.fill(0.0);
+        self.has_grad = false;
+    }
+
+    fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
+        let mut clamped = 0;
+        for s in &mut self.log_std {
+            let c = s.clamp(min, max);
+            if c != *s {
+                *s = c;
+                clamped += 1;
+            }
+        }
+        clamped
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::ChaCha8Rng;
+
+    fn policy() -> GaussianPolicy {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut pi = GaussianPolicy::new(3, 2, 2, &[8], &mut rng);
+        pi.set_log_std(&[-0.3, 0.4]);
+        pi
+    }
+
+    #[test]
+    fn log_prob_and_entropy_match_a_hand_computation() {
+        let mut pi = policy();
+        let (obs, goals) = ([0.5, -1.0, 2.0], [0.1, 0.2]);
+        let inputs = Inputs::new(&obs, &goals, 3, 2);
+        let mut mu = [0.0; 2];
+        pi.mode(inputs, &mut mu);
+        let a = [0.7, -0.2];
+        let (s0, s1) = (f64::exp(-0.3), f64::exp(0.4));
+        let expect = -0.5 * (((a[0] - mu[0]) / s0).powi(2) + ((a[1] - mu[1]) / s1).powi(2)) - (-0.3 + 0.4) - (2.0 * PI).ln();
+        let (mut lp, mut h) = ([0.0], [0.0]);
+        pi.log_prob(inputs, &a, &mut lp, &mut h);
+        assert!((lp[0] - expect).abs() < 1e-12, "{} vs {expect}", lp[0]);
+        // Entropy of N(mu, s^2) per dimension: 0.5 * ln(2 pi e s^2).
+        let h_expect = 0.5 * (2.0 * PI * std::f64::consts::E * s0 * s0).ln() + 0.5 * (2.0 * PI * std::f64::consts::E * s1 * s1).ln();
+        assert!((h[0] - h_expect).abs() < 1e-12);
+        let (mut lp2, mut h2) = ([0.0], [0.0]);
+        pi.forward_train(inputs, &a, &mut lp2, &mut h2);
+        assert_eq!((lp, h), (lp2, h2));
+    }
+
+    #[test]
+    fn mode_is_the_mean_and_initial_means_are_small() {
+        let mut pi = policy();
+        let obs = [1.0, 1.0, 1.0];
+        let inputs = Inputs::new(&obs, &[0.0, 0.0], 3, 2);
+        let mut mu = [0.0; 2];
+        pi.mode(inputs, &mut mu);
+        let mut y = [0.0; 2];
+        pi.mean_net_mut().forward_rows(&[1.0, 1.0, 1.0, 0.0, 0.0], &mut y);
+        assert_eq!(mu, y);
+        // Output gain 0.01 and |tanh| < 1 over 8 hidden units.
+        assert!(mu.iter().all(|m| m.abs() < 0.01 * 8f64.sqrt()));
+    }
+
+    #[test]
+    fn samples_have_the_right_moments_and_logp() {
+        let mut pi = policy();
+        let n = 20_000;
+        let obs = vec![0.3; n * 3];
+        let goals = vec![-0.4; n * 2];
+        let inputs = Inputs::new(&obs, &goals, 3, 2);
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let (mut a, mut lp) = (vec![0.0; n * 2], vec![0.0; n]);
+        pi.sample(inputs, &mut rng, &mut a, &mut lp);
+        let mut mu = vec![0.0; n * 2];
+        pi.mode(inputs, &mut mu);
+        for (j, ls) in [-0.3f64, 0.4].into_iter().enumerate() {
+            let mean = (0..n).map(|i| a[i * 2 + j] - mu[i * 2 + j]).sum::<f64>() / n as f64;
+            let var = (0..n).map(|i| (a[i * 2 + j] - mu[i * 2 + j]).powi(2)).sum::<f64>() / n as f64;
+            let sigma2 = (2.0 * ls).exp();
+            assert!(mean.abs() < 4.0 * (sigma2 / n as f64).sqrt(), "mean {mean}");
+            assert!((var / sigma2 - 1.0).abs() < 0.05, "var {var} vs {sigma2}");
+        }
+        let (mut lp2, mut h) = (vec![0.0; n], vec![0.0; n]);
+        pi.log_prob(inputs, &a, &mut lp2, &mut h);
+        for (x, y) in lp.iter().zip(&lp2) {
+            assert!((x - y).abs() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn bound_log_std_clamps_and_counts() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let mut pi = GaussianPolicy::new(1, 1, 4, &[4], &mut rng);
+        pi.set_log_std(&[-30.0, 0.0, 1.5, 5.0]);
+        assert_eq!(pi.bound_log_std(-20.0, 2.0), 2);
+        assert_eq!(pi.log_std(), &[-20.0, 0.0, 1.5, 2.0]);
+        assert_eq!(pi.bound_log_std(-20.0, 2.0), 0);
+    }
+
+    #[test]
+    fn builders_set_log_std_and_eps() {
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        let pi = GaussianPolicy::new(2, 1, 3, &[4], &mut rng).with_log_std_init(-0.5).with_adam_eps(1e-8);
+        assert_eq!(pi.log_std(), &[-0.5; 3]);
+        assert_eq!(pi.adam().eps, 1e-8);
+        assert_eq!(pi.adam().len(), pi.num_params());
+        assert_eq!(pi.params().len(), pi.num_params());
+    }
+
+    #[test]
+    fn a_step_raises_the_log_prob_of_the_action() {
+        let mut pi = policy();
+        let (obs, goals) = ([0.5, -1.0, 2.0, 0.0, 0.3, 0.3], [0.1, 0.2, 0.0, 0.0]);
+        let inputs = Inputs::new(&obs, &goals, 3, 2);
+        let a = [1.0, -1.0, 0.5, 0.5];
+        let (mut lp, mut h) = ([0.0; 2], [0.0; 2]);
+        pi.forward_train(inputs, &a, &mut lp, &mut h);
+        let before: f64 = lp.iter().sum();
+        // Loss = -mean(logp).
+        pi.backward(&[-0.5, -0.5], &[0.0, 0.0]);
+        pi.apply_gradients(1.0, 1e-2);
+        pi.log_prob(inputs, &a, &mut lp, &mut h);
+        assert!(lp.iter().sum::<f64>() > before);
+    }
+
+    #[test]
+    #[should_panic(expected = "needs a forward_train")]
+    fn backward_after_apply_needs_a_new_forward() {
+        let mut pi = policy();
+        let inputs = Inputs::new(&[0.0; 3], &[0.0; 2], 3, 2);
+        let (mut lp, mut h) = ([0.0], [0.0]);
+        pi.forward_train(inputs, &[0.0, 0.0], &mut lp, &mut h);
+        pi.backward(&[1.0], &[0.0]);
+        pi.apply_gradients(1.0, 1e-3);
+        pi.backward(&[1.0], &[0.0]);
+    }
+}

@@ -1,0 +1,221 @@
+//! The MLP critic.
+
+use super::{Adam, Mlp, fill_inputs};
+use crate::policy::{Inputs, ValueFn};
+use rand::Rng;
+
+/// `V(s, g)`: an [`Mlp`] `obs_dim + goal_dim -> hidden -> 1` (output gain 1.0) of the row
+/// `[obs, goal]`, with its own [`Adam`] (eps 1e-5 unless [`ValueNet::with_adam_eps`]).
+///
+/// [`ValueFn::backward`] *overwrites* the kept gradient; [`ValueFn::apply_gradients`] and
+/// [`ValueFn::discard_gradients`] clear it, and `apply_gradients` with no gradient kept does
+/// nothing. After `apply_gradients` a new `forward_train` is needed before the next `backward`.
+///
+/// ```
+/// use hippo_rl::nn::ValueNet;
+/// use hippo_rl::policy::{Inputs, ValueFn};
+/// use rand::SeedableRng;
+/// let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(0);
+/// let mut v = ValueNet::new(4, 2, &[64, 64], &mut rng);
+/// let (obs, goals) = ([0.1; 8], [0.2; 4]);
+/// let mut out = [0.0; 2];
+/// v.value(Inputs::new(&obs, &goals, 4, 2), &mut out);
+/// assert_eq!(out[0], out[1]);
+/// ```
+#[derive(Debug, Clone)]
+pub struct ValueNet {
+    obs_dim: usize,
+    goal_dim: usize,
+    net: Mlp,
+    adam: Adam,
+    /// Rows of the last `forward_train`, while its activations are still valid.
+    train_rows: Option<usize>,
+    has_grad: bool,
+}
+
+impl ValueNet {
+    /// A critic for `obs_dim`-wide observations and `goal_dim`-wide goals with hidden layers
+    /// `hidden` (e.g. `&[64, 64]`), orthogonally initialised from `rng`, Adam eps 1e-5.
+    #[track_caller]
+    pub fn new(obs_dim: usize, goal_dim: usize, hidden: &[usize], rng: &mut dyn Rng) -> Self {
+        let net = Mlp::new(obs_dim + goal_dim, hidden, 1, 1.0, rng);
+        let adam = Adam::new(net.num_params());
+        ValueNet { obs_dim, goal_dim, net, adam, train_rows: None, has_grad: false }
+    }
+
+    /// Uses `eps` in Adam's denominator (builder style; the default is 1e-5).
+    pub fn with_adam_eps(mut self, eps: f64) -> Self {
+        self.adam.eps = eps;
+        self
+    }
+
+    /// Observation width.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Goal width.
+    pub fn goal_dim(&self) -> usize {
+        self.goal_dim
+    }
+
+    /// The network.
+    pub fn net(&self) -> &Mlp {
+        &self.net
+    }
+
+    /// The network, mutable.
+    pub fn net_mut(&mut self) -> &mut Mlp {
+        &mut self.net
+    }
+
+    /// The optimiser (its state, e.g. for a checkpoint).
+    pub fn adam(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// The optimiser, mutable (e.g. to restore a checkpoint).
+    pub fn adam_mut(&mut self) -> &mut Adam {
+        &mut self.adam
+    }
+
+    /// Number of parameters.
+    pub fn num_params(&self) -> usize {
+        self.net.num_params()
+    }
+
+    /// All parameters, flat ([`Mlp::params`]).
+    pub fn params(&self) -> &[f64] {
+        self.net.params()
+    }
+
+    /// Overwrites all parameters from a flat vector.
+    #[track_caller]
+    pub fn set_params(&mut self, params: &[f64]) {
+        self.net.set_params(params);
+    }
+
+    /// The kept gradient, laid out as [`ValueNet::params`] (zeros when none is kept).
+    pub fn grads(&self) -> &[f64] {
+        self.net.grads()
+    }
+
+    #[track_caller]
+    fn run(&mut self, inputs: Inputs<'_>, out: &mut [f64], train: bool) {
+        assert_eq!(
+            (inputs.obs_dim, inputs.goal_dim),
+            (self.obs_dim, self.goal_dim),
+            "inputs are (obs_dim, goal_dim) = ({}, {}), the critic takes ({}, {})",
+            inputs.obs_dim,
+            inputs.goal_dim,
+            self.obs_dim,
+            self.goal_dim
+        );
+        let n = inputs.len();
+        assert_eq!(out.len(), n, "out must hold {n} values");
+        if train {
+            self.train_rows = None;
+        }
+        let v = self.net.forward_filled(n, train, |x| fill_inputs(inputs, x));
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = v[(i, 0)];
+        }
+        if train {
+            self.train_rows = Some(n);
+        }
+    }
+}
+
+impl ValueFn for ValueNet {
+    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
+        self.run(inputs, out, false);
+    }
+
+    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
+        self.run(inputs, out, true);
+    }
+
+    /// Overwrites the kept gradient with that of `sum_i(dvalue_i * V_i)`.
+    fn backward(&mut self, dvalue: &[f64]) -> f64 {
+        let n = self.train_rows.expect("ValueNet::backward needs a forward_train since the last apply_gradients");
+        assert_eq!(dvalue.len(), n, "dvalue must hold {n} values (the last forward_train)");
+        self.net.zero_grads();
+        self.net.backward_filled(|mut d| {
+            for (i, &g) in dvalue.iter().enumerate() {
+                d[(i, 0)] = g;
+            }
+        });
+        self.has_grad = true;
+        self.net.grad_sq_norm()
+    }
+
+    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+        if !self.has_grad {
+            return;
+        }
+        for g in self.net.grads_mut() {
+            *g *= scale;
+        }
+        let (p, g) = self.net.params_and_grads_mut();
+        self.adam.step(p, g, lr);
+        self.discard_gradients();
+        self.train_rows = None;
+    }
+
+    fn discard_gradients(&mut self) {
+        self.net.zero_grads();
+        self.has_grad = false;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::ChaCha8Rng;
+
+    #[test]
+    fn value_equals_the_mlp_on_the_concatenated_row() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let mut v = ValueNet::new(2, 3, &[6, 6], &mut rng);
+        let (obs, goals) = ([0.5, -0.5, 1.0, 2.0], [0.1, 0.2, 0.3, -0.1, -0.2, -0.3]);
+        let mut out = [0.0; 2];
+        v.value(Inputs::new(&obs, &goals, 2, 3), &mut out);
+        let rows = [0.5, -0.5, 0.1, 0.2, 0.3, 1.0, 2.0, -0.1, -0.2, -0.3];
+        let mut y = [0.0; 2];
+        v.net_mut().forward_rows(&rows, &mut y);
+        assert_eq!(out, y);
+    }
+
+    #[test]
+    fn empty_batches_are_fine() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let mut v = ValueNet::new(2, 1, &[4], &mut rng);
+        let inputs = Inputs::new(&[], &[], 2, 1);
+        v.value(inputs, &mut []);
+        v.forward_train(inputs, &mut []);
+        assert_eq!(v.backward(&[]), 0.0);
+    }
+
+    #[test]
+    fn regression_steps_reduce_the_error() {
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let mut v = ValueNet::new(1, 1, &[16], &mut rng);
+        let obs: Vec<f64> = (0..32).map(|i| i as f64 / 16.0 - 1.0).collect();
+        let goals = vec![0.5; 32];
+        let target: Vec<f64> = obs.iter().map(|x| 3.0 * x).collect();
+        let inputs = Inputs::new(&obs, &goals, 1, 1);
+        let mut out = vec![0.0; 32];
+        let mse = |out: &[f64]| out.iter().zip(&target).map(|(o, t)| (o - t).powi(2)).sum::<f64>() / 32.0;
+        v.value(inputs, &mut out);
+        let start = mse(&out);
+        for _ in 0..200 {
+            v.forward_train(inputs, &mut out);
+            let d: Vec<f64> = out.iter().zip(&target).map(|(o, t)| 2.0 * (o - t) / 32.0).collect();
+            v.backward(&d);
+            v.apply_gradients(1.0, 1e-2);
+        }
+        v.value(inputs, &mut out);
+        assert!(mse(&out) < 0.1 * start, "{} vs {start}", mse(&out));
+    }
+}

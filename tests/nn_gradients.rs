@@ -1,0 +1,401 @@
+//! Finite-difference checks of the hand-written backward passes in `hippo_rl::nn`, and of the
+//! gradient bookkeeping of the surrogate-gradient protocol (overwrite, apply, discard).
+
+use faer::Mat;
+use hippo_rl::nn::{GaussianPolicy, Mlp, ValueNet};
+use hippo_rl::policy::{Inputs, Policy, ValueFn};
+use rand::rngs::ChaCha8Rng;
+use rand::{RngExt, SeedableRng};
+
+/// Central-difference step.
+const H: f64 = 1e-5;
+
+fn uniform(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> Vec<f64> {
+    (0..n).map(|_| scale * (2.0 * rng.random::<f64>() - 1.0)).collect()
+}
+
+/// Central differences of `f` at `params`, one coordinate at a time.
+fn fd_gradient(params: &[f64], mut f: impl FnMut(&[f64]) -> f64) -> Vec<f64> {
+    let mut p = params.to_vec();
+    (0..p.len())
+        .map(|k| {
+            let x = p[k];
+            p[k] = x + H;
+            let up = f(&p);
+            p[k] = x - H;
+            let down = f(&p);
+            p[k] = x;
+            (up - down) / (2.0 * H)
+        })
+        .collect()
+}
+
+/// Asserts `|a - b| <= 1e-6 * max(|a|, |b|) + 1e-9` for every coordinate, and that the gradient is
+/// not trivially zero (a check of zeros against zeros would prove nothing).
+#[track_caller]
+fn assert_close(analytic: &[f64], numeric: &[f64], what: &str) {
+    assert_eq!(analytic.len(), numeric.len());
+    let mut worst = 0.0_f64;
+    for (k, (a, n)) in analytic.iter().zip(numeric).enumerate() {
+        let err = (a - n).abs();
+        let tol = 1e-6 * a.abs().max(n.abs()) + 1e-9;
+        assert!(err <= tol, "{what}: gradient {k} is {a}, finite differences give {n}");
+        worst = worst.max(err / (a.abs().max(n.abs()) + 1e-12));
+    }
+    let nonzero = analytic.iter().filter(|g| g.abs() > 1e-6).count();
+    assert!(nonzero * 2 > analytic.len(), "{what}: only {nonzero} of {} gradient entries are non-zero", analytic.len());
+    eprintln!("{what}: {} parameters, worst relative error {worst:.2e}", analytic.len());
+}
+
+fn sq_norm(g: &[f64]) -> f64 {
+    g.iter().map(|x| x * x).sum()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Mlp
+
+#[test]
+fn mlp_backward_matches_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(100);
+    let (n, din, dout) = (5, 4, 3);
+    let mut net = Mlp::new(din, &[7, 6], dout, 1.0, &mut rng);
+    // Random biases too, so that their gradients are exercised away from zero.
+    let p: Vec<f64> = net.params().iter().zip(uniform(&mut rng, net.num_params(), 0.3)).map(|(w, u)| w + u).collect();
+    net.set_params(&p);
+    let x = Mat::<f64>::from_fn(n, din, |_, _| 2.0 * rng.random::<f64>() - 1.0);
+    let dy = Mat::<f64>::from_fn(n, dout, |_, _| 2.0 * rng.random::<f64>() - 1.0);
+
+    net.zero_grads();
+    net.forward_train(x.as_ref());
+    let mut dx = Mat::<f64>::zeros(n, din);
+    net.backward_with_input_grad(dy.as_ref(), dx.as_mut());
+    let analytic = net.grads().to_vec();
+
+    let mut probe = net.clone();
+    let surrogate = |probe: &mut Mlp, x: &Mat<f64>| {
+        let y = probe.forward(x.as_ref());
+        let mut s = 0.0;
+        for i in 0..n {
+            for j in 0..dout {
+                s += dy[(i, j)] * y[(i, j)];
+            }
+        }
+        s
+    };
+    let numeric = fd_gradient(&p, |q| {
+        probe.set_params(q);
+        surrogate(&mut probe, &x)
+    });
+    assert_close(&analytic, &numeric, "Mlp parameters");
+    assert!((net.grad_sq_norm() - sq_norm(&analytic)).abs() <= 1e-12 * sq_norm(&analytic));
+
+    // dL/dinput as well.
+    probe.set_params(&p);
+    let xs: Vec<f64> = (0..n * din).map(|k| x[(k / din, k % din)]).collect();
+    let numeric_dx = fd_gradient(&xs, |xq| {
+        let xm = Mat::<f64>::from_fn(n, din, |i, j| xq[i * din + j]);
+        surrogate(&mut probe, &xm)
+    });
+    let analytic_dx: Vec<f64> = (0..n * din).map(|k| dx[(k / din, k % din)]).collect();
+    assert_close(&analytic_dx, &numeric_dx, "Mlp input");
+}
+
+#[test]
+fn mlp_backward_matches_finite_differences_without_hidden_layers_and_with_deep_ones() {
+    for hidden in [&[][..], &[3, 4, 5][..]] {
+        let mut rng = ChaCha8Rng::seed_from_u64(101);
+        let (n, din, dout) = (4, 3, 2);
+        let mut net = Mlp::new(din, hidden, dout, 1.3, &mut rng);
+        let p: Vec<f64> = net.params().iter().zip(uniform(&mut rng, net.num_params(), 0.3)).map(|(w, u)| w + u).collect();
+        net.set_params(&p);
+        let x = Mat::<f64>::from_fn(n, din, |_, _| 2.0 * rng.random::<f64>() - 1.0);
+        let dy = Mat::<f64>::from_fn(n, dout, |_, _| 2.0 * rng.random::<f64>() - 1.0);
+        net.forward_train(x.as_ref());
+        net.backward(dy.as_ref());
+        let analytic = net.grads().to_vec();
+        let mut probe = net.clone();
+        let numeric = fd_gradient(&p, |q| {
+            probe.set_params(q);
+            let y = probe.forward(x.as_ref());
+            (0..n).flat_map(|i| (0..dout).map(move |j| (i, j))).map(|(i, j)| dy[(i, j)] * y[(i, j)]).sum()
+        });
+        assert_close(&analytic, &numeric, &format!("Mlp {hidden:?}"));
+    }
+}
+
+#[test]
+fn mlp_gradient_is_right_after_the_batch_grows_and_shrinks() {
+    // Buffers are reused between batch sizes: a smaller batch after a larger one must not see
+    // stale rows.
+    let mut rng = ChaCha8Rng::seed_from_u64(102);
+    let mut net = Mlp::new(2, &[5], 1, 1.0, &mut rng);
+    let big = Mat::<f64>::from_fn(9, 2, |_, _| 2.0 * rng.random::<f64>() - 1.0);
+    let small = Mat::<f64>::from_fn(3, 2, |i, j| big[(i, j)]);
+    let dbig = Mat::<f64>::from_fn(9, 1, |i, _| if i < 3 { 1.0 } else { 0.0 });
+    let dsmall = Mat::<f64>::from_fn(3, 1, |_, _| 1.0);
+    net.forward_train(big.as_ref());
+    net.backward(dbig.as_ref());
+    let g_big = net.grads().to_vec();
+    net.zero_grads();
+    net.forward_train(small.as_ref());
+    net.backward(dsmall.as_ref());
+    for (a, b) in g_big.iter().zip(net.grads()) {
+        assert!((a - b).abs() < 1e-14);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// GaussianPolicy
+
+struct PolicyCase {
+    pi: GaussianPolicy,
+    obs: Vec<f64>,
+    goals: Vec<f64>,
+    actions: Vec<f64>,
+    n: usize,
+}
+
+const OBS: usize = 3;
+const GOAL: usize = 2;
+const ACT: usize = 2;
+
+impl PolicyCase {
+    fn new(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = 6;
+        let mut pi = GaussianPolicy::new(OBS, GOAL, ACT, &[6, 5], &mut rng);
+        // Move away from the init (output gain 0.01, log-std 0) so every term matters.
+        let p: Vec<f64> = pi.params().iter().zip(uniform(&mut rng, pi.num_params(), 0.4)).map(|(w, u)| w + u).collect();
+        pi.set_params(&p);
+        PolicyCase {
+            pi,
+            obs: uniform(&mut rng, n * OBS, 1.5),
+            goals: uniform(&mut rng, n * GOAL, 1.5),
+            actions: uniform(&mut rng, n * ACT, 1.0),
+            n,
+        }
+    }
+
+    fn inputs(&self) -> Inputs<'_> {
+        Inputs::new(&self.obs, &self.goals, OBS, GOAL)
+    }
+
+    /// Runs forward_train and backward(c, e) and returns the norm from backward.
+    fn backward(&mut self, c: &[f64], e: &[f64]) -> f64 {
+        let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
+        let inputs = Inputs::new(&self.obs, &self.goals, OBS, GOAL);
+        self.pi.forward_train(inputs, &self.actions, &mut lp, &mut h);
+        self.pi.backward(c, e)
+    }
+}
+
+fn policy_surrogate(case: &PolicyCase, pi: &mut GaussianPolicy, c: &[f64], e: &[f64]) -> f64 {
+    let (mut lp, mut h) = (vec![0.0; case.n], vec![0.0; case.n]);
+    pi.log_prob(case.inputs(), &case.actions, &mut lp, &mut h);
+    (0..case.n).map(|i| c[i] * lp[i] + e[i] * h[i]).sum()
+}
+
+#[test]
+fn policy_backward_matches_finite_differences() {
+    let mut case = PolicyCase::new(200);
+    let mut rng = ChaCha8Rng::seed_from_u64(201);
+    let c = uniform(&mut rng, case.n, 1.0);
+    let e = uniform(&mut rng, case.n, 1.0);
+    let norm = case.backward(&c, &e);
+    let analytic = case.pi.grads();
+    let p = case.pi.params();
+    let mut probe = case.pi.clone();
+    let numeric = fd_gradient(&p, |q| {
+        probe.set_params(q);
+        policy_surrogate(&case, &mut probe, &c, &e)
+    });
+    assert_close(&analytic, &numeric, "GaussianPolicy");
+    // The log-std part specifically (the last ACT entries).
+    let k = case.pi.num_params() - ACT;
+    assert!(analytic[k..].iter().all(|g| g.abs() > 1e-6));
+    assert!((norm - sq_norm(&analytic)).abs() <= 1e-12 * norm, "backward returned {norm}");
+}
+
+#[test]
+fn policy_entropy_gradient_reaches_only_log_std() {
+    let mut case = PolicyCase::new(202);
+    let zeros = vec![0.0; case.n];
+    let e = vec![0.25; case.n];
+    let norm = case.backward(&zeros, &e);
+    let g = case.pi.grads();
+    let k = case.pi.num_params() - ACT;
+    assert!(g[..k].iter().all(|&x| x == 0.0));
+    // dH/dlog_std_j = 1 for every row.
+    for &x in &g[k..] {
+        assert!((x - 0.25 * case.n as f64).abs() < 1e-12);
+    }
+    assert!((norm - ACT as f64 * (0.25 * case.n as f64).powi(2)).abs() < 1e-12);
+}
+
+#[test]
+fn policy_backward_overwrites_instead_of_accumulating() {
+    let mut case = PolicyCase::new(203);
+    let mut rng = ChaCha8Rng::seed_from_u64(204);
+    let (c1, e1) = (uniform(&mut rng, case.n, 1.0), uniform(&mut rng, case.n, 1.0));
+    let (c2, e2) = (uniform(&mut rng, case.n, 1.0), uniform(&mut rng, case.n, 1.0));
+    let mut fresh = PolicyCase::new(203);
+    fresh.backward(&c2, &e2);
+    let only_second = fresh.pi.grads();
+
+    case.backward(&c1, &e1);
+    case.backward(&c2, &e2);
+    assert_eq!(case.pi.grads(), only_second);
+    // Twice the same: not doubled.
+    case.backward(&c2, &e2);
+    assert_eq!(case.pi.grads(), only_second);
+}
+
+#[test]
+fn policy_apply_with_scale_zero_leaves_weights_and_clears_the_gradient() {
+    let mut case = PolicyCase::new(205);
+    let mut rng = ChaCha8Rng::seed_from_u64(206);
+    let (c, e) = (uniform(&mut rng, case.n, 1.0), uniform(&mut rng, case.n, 1.0));
+    let before = case.pi.params();
+    assert!(case.backward(&c, &e) > 0.0);
+    // On Adam's first step a zero gradient (scale 0) moves nothing.
+    case.pi.apply_gradients(0.0, 1e-3);
+    assert_eq!(case.pi.params(), before);
+    assert_eq!(case.pi.adam().steps(), 1);
+    assert!(case.pi.grads().iter().all(|&g| g == 0.0));
+    // Apply with nothing kept is a no-op (no step, no move).
+    case.pi.apply_gradients(1.0, 1e-3);
+    assert_eq!(case.pi.params(), before);
+    assert_eq!(case.pi.adam().steps(), 1);
+}
+
+#[test]
+fn policy_apply_steps_against_the_gradient() {
+    let mut case = PolicyCase::new(207);
+    let mut rng = ChaCha8Rng::seed_from_u64(208);
+    let (c, e) = (uniform(&mut rng, case.n, 1.0), uniform(&mut rng, case.n, 1.0));
+    let before = case.pi.params();
+    case.backward(&c, &e);
+    let g = case.pi.grads();
+    let lr = 1e-3;
+    case.pi.apply_gradients(0.5, lr);
+    let after = case.pi.params();
+    for k in 0..g.len() {
+        let step = after[k] - before[k];
+        let sg = 0.5 * g[k].abs();
+        if sg > 1e-7 {
+            // Adam's first step: -lr * sg / (sg + eps) * sign(g), i.e. about -lr * sign(g) whatever
+            // the scale.
+            let expect = -lr * sg / (sg + 1e-5) * g[k].signum();
+            assert!((step - expect).abs() < 1e-9 * lr, "param {k}: step {step}, expected {expect}");
+        }
+    }
+    assert!(case.pi.grads().iter().all(|&g| g == 0.0));
+}
+
+#[test]
+fn policy_discard_keeps_weights_and_the_next_backward_starts_from_zero() {
+    let mut rng = ChaCha8Rng::seed_from_u64(209);
+    let n = PolicyCase::new(210).n;
+    let (c1, e1) = (uniform(&mut rng, n, 1.0), uniform(&mut rng, n, 1.0));
+    let (c2, e2) = (uniform(&mut rng, n, 1.0), uniform(&mut rng, n, 1.0));
+
+    let mut case = PolicyCase::new(210);
+    let before = case.pi.params();
+    case.backward(&c1, &e1);
+    case.pi.discard_gradients();
+    assert_eq!(case.pi.params(), before);
+    assert!(case.pi.grads().iter().all(|&g| g == 0.0));
+    assert_eq!(case.pi.adam().steps(), 0);
+    case.pi.apply_gradients(1.0, 1e-3);
+    assert_eq!(case.pi.params(), before, "apply after discard must not move the weights");
+    case.backward(&c2, &e2);
+    case.pi.apply_gradients(1.0, 1e-3);
+
+    let mut reference = PolicyCase::new(210);
+    reference.backward(&c2, &e2);
+    reference.pi.apply_gradients(1.0, 1e-3);
+    assert_eq!(case.pi.params(), reference.pi.params());
+}
+
+// ---------------------------------------------------------------------------------------------
+// ValueNet
+
+struct ValueCase {
+    v: ValueNet,
+    obs: Vec<f64>,
+    goals: Vec<f64>,
+    n: usize,
+}
+
+impl ValueCase {
+    fn new(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = 7;
+        let mut v = ValueNet::new(OBS, GOAL, &[6, 5], &mut rng);
+        let p: Vec<f64> = v.params().iter().zip(uniform(&mut rng, v.num_params(), 0.3)).map(|(w, u)| w + u).collect();
+        v.set_params(&p);
+        ValueCase { v, obs: uniform(&mut rng, n * OBS, 1.5), goals: uniform(&mut rng, n * GOAL, 1.5), n }
+    }
+
+    fn backward(&mut self, d: &[f64]) -> f64 {
+        let mut out = vec![0.0; self.n];
+        self.v.forward_train(Inputs::new(&self.obs, &self.goals, OBS, GOAL), &mut out);
+        self.v.backward(d)
+    }
+}
+
+#[test]
+fn value_backward_matches_finite_differences() {
+    let mut case = ValueCase::new(300);
+    let mut rng = ChaCha8Rng::seed_from_u64(301);
+    let d = uniform(&mut rng, case.n, 1.0);
+    let norm = case.backward(&d);
+    let analytic = case.v.grads().to_vec();
+    let mut probe = case.v.clone();
+    let (obs, goals, n) = (case.obs.clone(), case.goals.clone(), case.n);
+    let numeric = fd_gradient(case.v.params(), |q| {
+        probe.set_params(q);
+        let mut out = vec![0.0; n];
+        probe.value(Inputs::new(&obs, &goals, OBS, GOAL), &mut out);
+        out.iter().zip(&d).map(|(v, d)| v * d).sum()
+    });
+    assert_close(&analytic, &numeric, "ValueNet");
+    assert!((norm - sq_norm(&analytic)).abs() <= 1e-12 * norm, "backward returned {norm}");
+}
+
+#[test]
+fn value_backward_overwrites_apply_and_discard_behave() {
+    let mut rng = ChaCha8Rng::seed_from_u64(302);
+    let n = ValueCase::new(303).n;
+    let (d1, d2) = (uniform(&mut rng, n, 1.0), uniform(&mut rng, n, 1.0));
+
+    let mut fresh = ValueCase::new(303);
+    fresh.backward(&d2);
+    let only_second = fresh.v.grads().to_vec();
+
+    let mut case = ValueCase::new(303);
+    let before = case.v.params().to_vec();
+    case.backward(&d1);
+    case.backward(&d2);
+    assert_eq!(case.v.grads(), &only_second[..]);
+
+    case.v.discard_gradients();
+    assert_eq!(case.v.params(), &before[..]);
+    assert!(case.v.grads().iter().all(|&g| g == 0.0));
+
+    case.backward(&d1);
+    case.v.apply_gradients(0.0, 1e-3);
+    assert_eq!(case.v.params(), &before[..]);
+    assert!(case.v.grads().iter().all(|&g| g == 0.0));
+
+    // A real step goes against the gradient.
+    let g = {
+        case.backward(&d2);
+        case.v.grads().to_vec()
+    };
+    let pre = case.v.params().to_vec();
+    case.v.apply_gradients(1.0, 1e-3);
+    let moved = case.v.params().iter().zip(&pre).zip(&g).filter(|((a, b), g)| g.abs() > 1e-3 && (*a - *b) * **g >= 0.0).count();
+    assert_eq!(moved, 0, "some parameters moved along their gradient");
+    assert!(case.v.params().iter().zip(&pre).any(|(a, b)| a != b));
+}
