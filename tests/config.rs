@@ -1,0 +1,62 @@
+//! The config: serde round trip, unknown fields rejected, errors that name the field.
+
+use hippo_rl::config::{Algo, HippoConfig, ImportanceCorrection, Minibatch};
+use hippo_rl::relabel::{GoalStrategy, SegmentEnd};
+
+#[test]
+fn serde_round_trip_keeps_every_field() {
+    let mut cfg = HippoConfig { algo: Algo::Ppo, seed: 42, minibatch: Minibatch::Size(64), ..HippoConfig::default() };
+    cfg.hindsight.strategy = GoalStrategy::Future { k: 4 };
+    cfg.hindsight.segment_end = SegmentEnd::Bootstrap;
+    cfg.hindsight.importance = ImportanceCorrection::Truncated { max: 1.5 };
+    cfg.hindsight.replay_iterations = 3;
+    cfg.guards.target_kl = Some(0.05);
+    let json = serde_json::to_string_pretty(&cfg).unwrap();
+    let back: HippoConfig = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, cfg);
+    assert_eq!(HippoConfig::from_json(&json).unwrap().get(), &cfg);
+}
+
+#[test]
+fn defaults_are_the_papers_settings() {
+    let c = HippoConfig::default();
+    assert_eq!((c.n_steps, c.n_epochs, c.minibatch), (2048, 10, Minibatch::Count(32)));
+    assert_eq!((c.gamma, c.gae_lambda, c.clip_range, c.ent_coef, c.learning_rate), (0.99, 0.95, 0.2, 0.0, 3e-4));
+    assert_eq!(c.hindsight.strategy, GoalStrategy::Segment { horizon: 10 });
+    assert_eq!(c.minibatch.size_for(2048), 64);
+    assert_eq!(Minibatch::Size(64).size_for(4096), 64);
+}
+
+#[test]
+fn partial_json_fills_defaults_and_unknown_fields_are_errors() {
+    let c = HippoConfig::from_json(r#"{"algo": "hippo", "hindsight": {"replay_iterations": 2}}"#).unwrap();
+    assert_eq!(c.hindsight.replay_iterations, 2);
+    assert_eq!(c.n_steps, 2048);
+    let e = HippoConfig::from_json(r#"{"n_step": 10}"#).unwrap_err();
+    assert!(e.to_string().contains("unknown field `n_step`"), "{e}");
+    let e = HippoConfig::from_json(r#"{"guards": {"dual": 3.0}}"#).unwrap_err();
+    assert!(e.to_string().contains("unknown field `dual`"), "{e}");
+}
+
+#[test]
+fn errors_name_the_field() {
+    let cases: Vec<(HippoConfig, &str)> = vec![
+        (HippoConfig { n_epochs: 0, ..Default::default() }, "invalid config `n_epochs`: 0 must be at least 1"),
+        (HippoConfig { minibatch: Minibatch::Size(0), ..Default::default() }, "invalid config `minibatch.Size`: 0 must be at least 1"),
+        (HippoConfig { gamma: 1.5, ..Default::default() }, "invalid config `gamma`: 1.5 must be in [0, 1]"),
+        (HippoConfig { learning_rate: f64::NAN, ..Default::default() }, "invalid config `learning_rate`: NaN must be a positive finite number"),
+        (HippoConfig { clip_range: 1.0, ..Default::default() }, "invalid config `clip_range`: 1 must be below 1"),
+    ];
+    for (cfg, msg) in cases {
+        assert_eq!(cfg.check().unwrap_err().to_string(), msg);
+    }
+    let mut c = HippoConfig::default();
+    c.hindsight.strategy = GoalStrategy::Segment { horizon: 0 };
+    assert_eq!(c.check().unwrap_err().field, "hindsight.strategy.Segment.horizon");
+    let mut c = HippoConfig::default();
+    c.guards.dual_clip = Some(0.5);
+    assert_eq!(c.check().unwrap_err().field, "guards.dual_clip");
+    let mut c = HippoConfig::default();
+    c.guards.log_std_min = 3.0;
+    assert_eq!(c.check().unwrap_err().field, "guards.log_std_min");
+}

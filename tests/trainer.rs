@@ -1,0 +1,194 @@
+//! End-to-end facts about the trainer: batch composition, replay, reproducibility, and typed errors
+//! on a misbehaving env.
+
+use hippo_rl::config::{Algo, HippoConfig, ImportanceCorrection, Minibatch};
+use hippo_rl::env::{ActionSpace, EnvSpec, EpisodeStatus, GoalEnv, GoalObs, Step};
+use hippo_rl::envs::{PointReach, RewardType};
+use hippo_rl::error::TrainError;
+use hippo_rl::nn::{GaussianPolicy, ValueNet};
+use hippo_rl::relabel::{GoalStrategy, SegmentEnd};
+use hippo_rl::stats::IterationStats;
+use hippo_rl::trainer::Trainer;
+use rand::{Rng, SeedableRng};
+
+fn small(algo: Algo) -> HippoConfig {
+    HippoConfig { algo, n_steps: 256, total_timesteps: 256 * 4, n_epochs: 2, eval_episodes: 2, ..HippoConfig::default() }
+}
+
+fn models(seed: u64) -> (GaussianPolicy, ValueNet) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (GaussianPolicy::new(6, 3, 3, &[16, 16], &mut rng), ValueNet::new(6, 3, &[16, 16], &mut rng))
+}
+
+fn run(cfg: HippoConfig, n_envs: usize, iterations: usize) -> Vec<IterationStats> {
+    let (p, v) = models(cfg.seed);
+    let env = PointReach::new(RewardType::Sparse);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone(); n_envs], Some(env), p, v).unwrap();
+    t.run(iterations, &mut ()).unwrap()
+}
+
+#[test]
+fn ppo_has_no_vicarious_samples_and_hippo_doubles_the_batch() {
+    let ppo = run(small(Algo::Ppo), 1, 2);
+    assert!(ppo.iter().all(|s| s.samples_original == 256 && s.samples_vicarious == 0));
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    let hippo = run(cfg, 1, 2);
+    for s in &hippo {
+        assert_eq!(s.samples_original, 256);
+        assert_eq!(s.samples_vicarious + s.guards.dropped_non_finite, 256);
+    }
+}
+
+#[test]
+fn future_k_makes_k_copies_and_replay_adds_old_iterations() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    cfg.hindsight.strategy = GoalStrategy::Future { k: 3 };
+    assert!(run(cfg.clone(), 1, 1).iter().all(|s| s.samples_vicarious == 3 * 256));
+    cfg.hindsight.strategy = GoalStrategy::Segment { horizon: 5 };
+    cfg.hindsight.replay_iterations = 2;
+    let st = run(cfg, 1, 4);
+    let vic: Vec<usize> = st.iter().map(|s| s.samples_vicarious).collect();
+    assert_eq!(vic, vec![256, 512, 768, 768]);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_run_and_another_seed_does_not() {
+    let strip = |v: Vec<IterationStats>| -> Vec<(f64, f64, f64, Option<f64>)> {
+        v.into_iter().map(|s| (s.mean_return, s.policy_loss, s.value_loss, s.eval_success_rate)).collect()
+    };
+    let mut cfg = small(Algo::Hippo);
+    cfg.seed = 7;
+    let a = strip(run(cfg.clone(), 2, 2));
+    let b = strip(run(cfg.clone(), 2, 2));
+    assert_eq!(a, b);
+    cfg.seed = 8;
+    assert_ne!(a, strip(run(cfg, 2, 2)));
+}
+
+#[test]
+fn every_option_runs_and_stays_finite() {
+    let mut variants = Vec::new();
+    for importance in [ImportanceCorrection::None, ImportanceCorrection::Truncated { max: 2.0 }, ImportanceCorrection::PerDecisionWeighted] {
+        for segment_end in [SegmentEnd::Bootstrap, SegmentEnd::Terminal] {
+            for strategy in [GoalStrategy::Segment { horizon: 10 }, GoalStrategy::Final, GoalStrategy::Future { k: 2 }] {
+                let mut c = small(Algo::Hippo);
+                c.hindsight.importance = importance;
+                c.hindsight.segment_end = segment_end;
+                c.hindsight.strategy = strategy;
+                variants.push(c);
+            }
+        }
+    }
+    let mut c = small(Algo::Hippo);
+    c.minibatch = Minibatch::Size(50);
+    c.guards.target_kl = Some(1e-9); // fires at once
+    c.guards.dual_clip = None;
+    c.clip_range_vf = None;
+    c.normalize_inputs = false;
+    variants.push(c);
+    for cfg in variants {
+        for s in run(cfg.clone(), 1, 2) {
+            assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite(), "{cfg:?}");
+            assert!(s.mean_vicarious_weight.is_finite() && s.mean_vicarious_weight > 0.0, "{cfg:?}");
+            if cfg.guards.target_kl.is_some() {
+                assert_eq!((s.epochs, s.guards.kl_early_stop), (1, 1));
+            } else {
+                assert_eq!(s.epochs, 2);
+            }
+        }
+    }
+}
+
+#[test]
+fn learning_rate_anneals_linearly() {
+    let st = run(small(Algo::Ppo), 1, 4);
+    let lrs: Vec<f64> = st.iter().map(|s| s.learning_rate).collect();
+    for (i, lr) in lrs.iter().enumerate() {
+        assert!((lr - 3e-4 * (1.0 - i as f64 / 4.0)).abs() < 1e-15);
+    }
+}
+
+/// An env that misbehaves at a chosen step.
+#[derive(Clone)]
+struct Faulty {
+    spec: EnvSpec,
+    t: usize,
+    fault_at: usize,
+    fault: Fault,
+}
+
+#[derive(Clone, Copy)]
+enum Fault {
+    NanReward,
+    ShortObservation,
+    Error,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("the simulator exploded")]
+struct Boom;
+
+impl GoalEnv for Faulty {
+    type Error = Boom;
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+    fn reset(&mut self, _: &mut dyn Rng) -> Result<GoalObs, Boom> {
+        Ok(GoalObs { observation: vec![0.0; 2], achieved_goal: vec![0.0], desired_goal: vec![1.0] })
+    }
+    fn step(&mut self, _: &[f64]) -> Result<Step, Boom> {
+        self.t += 1;
+        let mut obs = GoalObs { observation: vec![0.0; 2], achieved_goal: vec![0.0], desired_goal: vec![1.0] };
+        let mut reward = -1.0;
+        if self.t == self.fault_at {
+            match self.fault {
+                Fault::NanReward => reward = f64::NAN,
+                Fault::ShortObservation => {
+                    obs.observation.pop();
+                }
+                Fault::Error => return Err(Boom),
+            }
+        }
+        Ok(Step { obs, reward, status: EpisodeStatus::Running })
+    }
+    fn reward(&self, a: &[f64], d: &[f64]) -> f64 {
+        if (a[0] - d[0]).abs() > 0.1 { -1.0 } else { 0.0 }
+    }
+    fn is_success(&self, a: &[f64], d: &[f64]) -> bool {
+        (a[0] - d[0]).abs() <= 0.1
+    }
+}
+
+fn faulty(fault: Fault) -> TrainError {
+    let spec = EnvSpec { obs_dim: 2, goal_dim: 1, action_space: ActionSpace::uniform_box(1, -1.0, 1.0), max_episode_steps: 10 };
+    let env = Faulty { spec, t: 0, fault_at: 300, fault };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let p = GaussianPolicy::new(2, 1, 1, &[8], &mut rng);
+    let v = ValueNet::new(2, 1, &[8], &mut rng);
+    let mut t = Trainer::new(small(Algo::Hippo).check().unwrap(), vec![env], None, p, v).unwrap();
+    t.train_iteration().unwrap();
+    t.train_iteration().unwrap_err()
+}
+
+#[test]
+fn env_faults_are_typed_errors_that_say_where() {
+    let e = faulty(Fault::NanReward);
+    assert!(matches!(e, TrainError::EnvNonFinite { what: "reward", .. }), "{e}");
+    assert_eq!(e.to_string(), "env gave a non-finite `reward` at iteration 2, env 0, step 43: the env must return finite values");
+    let e = faulty(Fault::ShortObservation);
+    assert!(matches!(e, TrainError::EnvShape { what: "observation", expected: 2, got: 1, .. }), "{e}");
+    let e = faulty(Fault::Error);
+    assert!(e.to_string().starts_with("env error at iteration 2, env 0, step 43: the simulator exploded"), "{e}");
+}
+
+#[test]
+fn mismatched_models_are_rejected_at_setup() {
+    let env = PointReach::new(RewardType::Sparse);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let p = GaussianPolicy::new(6, 3, 2, &[8], &mut rng);
+    let v = ValueNet::new(6, 3, &[8], &mut rng);
+    let e = Trainer::new(small(Algo::Ppo).check().unwrap(), vec![env], None, p, v).err().unwrap();
+    assert_eq!(e.to_string(), "setup: the policy's action_dim is 2 but the env's is 3");
+}
