@@ -40,7 +40,7 @@
 //! - [Env contract](#env-contract): [`check_env`], [`check_env_seed`], [`CheckConfig`],
 //!   [`EnvCheckError`].
 //! - Strategies and sampling: [`goal_vec`], [`action_for`], [`random_action`].
-//! - Relabelling checkers: reserved (see the end of this file).
+//! - Relabelling checkers: [`check_relabelling`].
 //!
 //! # Env contract
 //!
@@ -549,7 +549,133 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 // Relabelling checkers
 // ================================================================================================
 //
-// Reserved for checkers of the hindsight relabelling pipeline (to be added here): for example,
-// that relabelled rewards `R(ag_{t+1}, g'_t)` match `GoalEnv::reward`, that segment goals are the
-// achieved goal at each segment's end, and that recomputed `log pi_old` / `V` under `g'` are
-// finite. Add them below this line and list them in the module docs' "Sections".
+// Checks of the relabelling maths on trajectories of the user's own env: the pieces the trainer
+// relabels are built here exactly as the trainer builds them (`Rollout::pieces`, the functions of
+// `crate::relabel`), so a failure points at the env's reward, its goals or its statuses.
+
+/// Plays random episodes of the env (seeds drawn as in [`check_env`]) and checks the relabelling
+/// maths on them for `strategy`:
+///
+/// - relabelling with the original goals gives back the env's own rewards (the identity);
+/// - every relabelled reward is `reward(ag_{t+1}, g'_t)`, and every hindsight goal is an
+///   achieved goal of the same episode at or after step `t + 1`;
+/// - for `Segment` and `Final`: the goal is constant inside a segment and equals the achieved
+///   goal at the segment's end, where the step counts as a success;
+/// - the vicarious statuses keep every termination and never run past an episode's end.
+///
+/// ```
+/// use hippo_rl::envs::{PointReach, RewardType};
+/// use hippo_rl::relabel::GoalStrategy;
+/// use hippo_rl::testing::{check_relabelling, CheckConfig};
+///
+/// let config = CheckConfig::default().with_cases(8);
+/// for strategy in [GoalStrategy::Segment { horizon: 10 }, GoalStrategy::Final, GoalStrategy::Future { k: 2 }] {
+///     check_relabelling(|| PointReach::new(RewardType::Sparse), strategy, &config).unwrap();
+/// }
+/// ```
+pub fn check_relabelling<E: GoalEnv>(
+    make_env: impl Fn() -> E,
+    strategy: crate::relabel::GoalStrategy,
+    config: &CheckConfig,
+) -> Result<(), EnvCheckError> {
+    let mut seeds = ChaCha8Rng::seed_from_u64(config.runner_seed ^ 0x5245_4c41_4245_4c00);
+    for _ in 0..config.cases {
+        let seed: u64 = seeds.random();
+        relabel_case(&make_env, strategy, seed, config).map_err(|message| EnvCheckError::Failed { seed, message })?;
+    }
+    Ok(())
+}
+
+fn relabel_case<E: GoalEnv>(
+    make_env: &impl Fn() -> E,
+    strategy: crate::relabel::GoalStrategy,
+    seed: u64,
+    config: &CheckConfig,
+) -> Result<(), String> {
+    use crate::relabel::{GoalStrategy, SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
+    let mut env = make_env();
+    let spec = env.spec().clone();
+    let gd = spec.goal_dim;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut act_rng = ChaCha8Rng::seed_from_u64(seed ^ 0xAC7);
+    for episode in 0..config.episodes_per_case.max(1) {
+        env.reset(&mut rng).map_err(|e| format!("reset failed: {e}"))?;
+        let (mut next_ag, mut desired, mut rewards, mut status) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..spec.max_episode_steps {
+            let a = random_action(&spec.action_space, &mut act_rng);
+            let s = env.step(&a).map_err(|e| format!("step failed: {e}"))?;
+            if s.obs.achieved_goal.len() != gd || s.obs.desired_goal.len() != gd {
+                return Err(format!("episode {episode}: goal length differs from the spec's {gd}"));
+            }
+            next_ag.extend_from_slice(&s.obs.achieved_goal);
+            desired.extend_from_slice(&s.obs.desired_goal);
+            rewards.push(s.reward);
+            status.push(s.status);
+            if s.status.is_done() {
+                break;
+            }
+        }
+        let n = rewards.len();
+        let ends = status.last().is_some_and(|s| s.is_done());
+        // the identity
+        let mut r = vec![0.0; n];
+        relabel_rewards(&next_ag, &desired, gd, |a, d| env.reward(a, d), &mut r);
+        for t in 0..n {
+            if (r[t] - rewards[t]).abs() > config.reward_tolerance || r[t].is_nan() != rewards[t].is_nan() {
+                return Err(format!(
+                    "episode {episode}, step {t}: relabelling with the original goal gives {} but the env's reward was {}",
+                    r[t], rewards[t]
+                ));
+            }
+        }
+        // hindsight goals
+        let mut goals = vec![0.0; n * gd];
+        let mut closes = vec![false; n];
+        match strategy {
+            GoalStrategy::Segment { horizon } => segment_goals(&next_ag, gd, horizon.max(1), 0, ends, &mut goals, &mut closes),
+            GoalStrategy::Final => final_goals(&next_ag, gd, ends, &mut goals, &mut closes),
+            GoalStrategy::Future { .. } => future_goals(&next_ag, gd, &mut rng, &mut goals, &mut closes),
+        }
+        relabel_rewards(&next_ag, &goals, gd, |a, d| env.reward(a, d), &mut r);
+        for t in 0..n {
+            let g = &goals[t * gd..(t + 1) * gd];
+            let ag = &next_ag[t * gd..(t + 1) * gd];
+            let expected = env.reward(ag, g);
+            if r[t] != expected && !(r[t].is_nan() && expected.is_nan()) {
+                return Err(format!("episode {episode}, step {t}: relabelled reward {} is not reward(ag_t+1, g') = {expected}", r[t]));
+            }
+            if !(t..n).any(|u| &next_ag[u * gd..(u + 1) * gd] == g) {
+                return Err(format!("episode {episode}, step {t}: hindsight goal {g:?} is no achieved goal at or after step {}", t + 1));
+            }
+        }
+        if !matches!(strategy, GoalStrategy::Future { .. }) {
+            let mut t = 0;
+            while t < n {
+                let end = (t..n).find(|&u| closes[u]).unwrap_or(n - 1);
+                let g_end = &next_ag[end * gd..(end + 1) * gd];
+                for u in t..=end {
+                    if &goals[u * gd..(u + 1) * gd] != g_end {
+                        return Err(format!("episode {episode}, step {u}: the goal changes inside the segment ending at step {end}"));
+                    }
+                }
+                if !env.is_success(g_end, g_end) {
+                    return Err(format!("episode {episode}, step {end}: reaching the segment's own goal {g_end:?} is not a success"));
+                }
+                t = end + 1;
+            }
+        }
+        for end in [SegmentEnd::Bootstrap, SegmentEnd::Terminal] {
+            let mut vs = vec![crate::env::EpisodeStatus::Running; n];
+            vicarious_status(&status, &closes, end, &mut vs);
+            for t in 0..n {
+                if status[t] == crate::env::EpisodeStatus::Terminated && vs[t] != status[t] {
+                    return Err(format!("episode {episode}, step {t}: a termination became {:?}", vs[t]));
+                }
+                if status[t].is_done() && !vs[t].is_done() {
+                    return Err(format!("episode {episode}, step {t}: the vicarious trajectory runs past the episode's end"));
+                }
+            }
+        }
+    }
+    Ok(())
+}

@@ -466,6 +466,21 @@ mod checker {
     }
 
     #[test]
+    fn check_relabelling_passes_point_reach_and_catches_an_inconsistent_reward() {
+        use hippo_rl::relabel::GoalStrategy;
+        use hippo_rl::testing::check_relabelling;
+        let config = CheckConfig::default().with_cases(8);
+        let strategies = [GoalStrategy::Segment { horizon: 7 }, GoalStrategy::Final, GoalStrategy::Future { k: 1 }];
+        for strategy in strategies {
+            check_relabelling(|| Faulty::new(Fault::None), strategy, &config).unwrap();
+            let msg = check_relabelling(|| Faulty::new(Fault::RewardOffset), strategy, &config).unwrap_err().to_string();
+            assert!(msg.contains("relabelling with the original goal gives"), "{msg}");
+        }
+        let msg = check_relabelling(|| Faulty::new(Fault::SelfNotSuccess), GoalStrategy::Final, &config).unwrap_err().to_string();
+        assert!(msg.contains("is not a success"), "{msg}");
+    }
+
+    #[test]
     fn check_env_catches_faults() {
         let config = CheckConfig::default().with_cases(8).with_bad_action_length_check(true);
         check_env(|| Faulty::new(Fault::None), &config).unwrap();
