@@ -22,7 +22,12 @@ struct BadAction(usize);
 
 impl Plane {
     fn new() -> Self {
-        let spec = EnvSpec { obs_dim: 2, goal_dim: 2, action_space: ActionSpace::uniform_box(2, -1.0, 1.0), max_episode_steps: 30 };
+        let spec = EnvSpec {
+            obs_dim: 2,
+            goal_dim: 2,
+            action_space: ActionSpace::uniform_box(2, -1.0, 1.0),
+            max_episode_steps: 30,
+        };
         Plane { spec, pos: [0.0; 2], goal: [0.0; 2], t: 0 }
     }
     fn obs(&self) -> GoalObs {
@@ -71,7 +76,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut trainer = Trainer::new(cfg, vec![Plane::new()], Some(Plane::new()), policy, value)?;
     let iterations = trainer.planned_iterations();
     let mut print = FnObserver(|s: &hippo_rl::stats::IterationStats| {
-        println!("{:>6} steps  success {:.2}  eval {:.2}", s.timesteps, s.success_rate, s.eval_success_rate.unwrap_or(f64::NAN));
+        println!(
+            "{:>6} steps  success {:.2}  eval {:.2}",
+            s.timesteps,
+            s.success_rate,
+            s.eval_success_rate.unwrap_or(f64::NAN)
+        );
     });
     trainer.run(iterations, &mut print)?;
     Ok(())

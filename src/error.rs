@@ -56,7 +56,9 @@ pub enum TrainError {
         at: Location,
     },
     /// The model gave a NaN or infinity where it must not.
-    #[error("model gave a non-finite `{what}` in iteration {iteration}: check the policy/value implementation or lower the learning rate")]
+    #[error(
+        "model gave a non-finite `{what}` in iteration {iteration}: check the policy/value implementation or lower the learning rate"
+    )]
     ModelNonFinite {
         /// Which value.
         what: &'static str,

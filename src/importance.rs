@@ -92,11 +92,18 @@ fn per_decision_weighted(log_ratio: &[f64], pieces: &[Range<usize>], episode_ste
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::ops::Range;
 
     #[test]
     fn truncated_weights_are_capped() {
         let mut w = [0.0; 3];
-        importance_weights(ImportanceCorrection::Truncated { max: 2.0 }, &[0.0, 5.0, f64::NAN], &[0..3], &[0, 1, 2], &mut w);
+        importance_weights(
+            ImportanceCorrection::Truncated { max: 2.0 },
+            &[0.0, 5.0, f64::NAN],
+            &[Range { start: 0, end: 3 }],
+            &[0, 1, 2],
+            &mut w,
+        );
         assert_eq!(w[0], 1.0);
         assert!((w[1] - 2.0).abs() < 1e-12);
         assert_eq!(w[2], 0.0);

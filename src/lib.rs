@@ -5,7 +5,7 @@
 //! they actually achieved. See the README and `docs/algorithm.md`.
 //!
 //! Modules, in the order an iteration uses them:
-//! - [`env`]: the [`env::GoalEnv`] contract; [`envs`]: ready-made envs ([`envs::PointReach`]).
+//! - [`mod@env`]: the [`env::GoalEnv`] contract; [`envs`]: ready-made envs ([`envs::PointReach`]).
 //! - [`policy`]: the [`policy::Policy`] / [`policy::ValueFn`] contract and its gradient protocol;
 //!   [`nn`]: reference networks on faer.
 //! - [`rollout`]: collection; [`relabel`]: hindsight goals and rewards; [`gae`]: advantages;

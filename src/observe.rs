@@ -244,9 +244,11 @@ impl ProgressObserver {
         let bar = std::io::stderr().is_terminal().then(|| {
             let b = indicatif::ProgressBar::new(total_timesteps);
             b.set_style(
-                indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}")
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                    .progress_chars("=> "),
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
             );
             b
         });
@@ -263,7 +265,7 @@ impl Observer for ProgressObserver {
                 b.set_position(s.timesteps.min(self.total));
                 b.set_message(msg);
             }
-            None if s.iteration % self.every == 0 || s.iteration == 1 => {
+            None if s.iteration.is_multiple_of(self.every) || s.iteration == 1 => {
                 eprintln!("[{:>8}/{} steps, {:.0}s] {msg}", s.timesteps, self.total, s.wall_s);
             }
             None => {}

@@ -93,7 +93,14 @@ pub fn clipped_surrogate(
 /// The value loss `0.5 * mean(max((V - R)^2, (V_clip - R)^2))`, `V_clip = V_old + clip(V - V_old, -c, c)`
 /// (or plain `0.5 * mean((V - R)^2)` without `clip`), scaled by `coef`. Writes `dL/dV_i` into `dv`.
 #[track_caller]
-pub fn value_loss(values: &[f64], values_old: &[f64], returns: &[f64], clip: Option<f64>, coef: f64, dv: &mut [f64]) -> f64 {
+pub fn value_loss(
+    values: &[f64],
+    values_old: &[f64],
+    returns: &[f64],
+    clip: Option<f64>,
+    coef: f64,
+    dv: &mut [f64],
+) -> f64 {
     let b = values.len();
     assert!(values_old.len() == b && returns.len() == b && dv.len() == b);
     let inv_b = 1.0 / b.max(1) as f64;
@@ -107,11 +114,7 @@ pub fn value_loss(values: &[f64], values_old: &[f64], returns: &[f64], clip: Opt
                 let d = v - values_old[i];
                 let vc = values_old[i] + d.clamp(-c, c);
                 let e2 = vc - r;
-                if e1 * e1 >= e2 * e2 {
-                    (e1 * e1, e1)
-                } else {
-                    (e2 * e2, if d.abs() < c { e2 } else { 0.0 })
-                }
+                if e1 * e1 >= e2 * e2 { (e1 * e1, e1) } else { (e2 * e2, if d.abs() < c { e2 } else { 0.0 }) }
             }
         };
         loss += 0.5 * sq * inv_b;

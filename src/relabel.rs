@@ -125,7 +125,12 @@ pub fn relabel_rewards(
 /// Statuses of the vicarious trajectory: a step that ends its episode keeps its status, except
 /// that a truncation which also closes a segment follows `segment_end`; any other segment end
 /// gets `segment_end.status()`; the rest run on.
-pub fn vicarious_status(original: &[EpisodeStatus], closes: &[bool], segment_end: SegmentEnd, out: &mut [EpisodeStatus]) {
+pub fn vicarious_status(
+    original: &[EpisodeStatus],
+    closes: &[bool],
+    segment_end: SegmentEnd,
+    out: &mut [EpisodeStatus],
+) {
     for ((o, &s), &c) in out.iter_mut().zip(original).zip(closes) {
         *o = match s {
             EpisodeStatus::Terminated => EpisodeStatus::Terminated,

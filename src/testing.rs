@@ -592,7 +592,9 @@ fn relabel_case<E: GoalEnv>(
     seed: u64,
     config: &CheckConfig,
 ) -> Result<(), String> {
-    use crate::relabel::{GoalStrategy, SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
+    use crate::relabel::{
+        GoalStrategy, SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status,
+    };
     let mut env = make_env();
     let spec = env.spec().clone();
     let gd = spec.goal_dim;
@@ -632,7 +634,9 @@ fn relabel_case<E: GoalEnv>(
         let mut goals = vec![0.0; n * gd];
         let mut closes = vec![false; n];
         match strategy {
-            GoalStrategy::Segment { horizon } => segment_goals(&next_ag, gd, horizon.max(1), 0, ends, &mut goals, &mut closes),
+            GoalStrategy::Segment { horizon } => {
+                segment_goals(&next_ag, gd, horizon.max(1), 0, ends, &mut goals, &mut closes)
+            }
             GoalStrategy::Final => final_goals(&next_ag, gd, ends, &mut goals, &mut closes),
             GoalStrategy::Future { .. } => future_goals(&next_ag, gd, &mut rng, &mut goals, &mut closes),
         }
@@ -642,10 +646,16 @@ fn relabel_case<E: GoalEnv>(
             let ag = &next_ag[t * gd..(t + 1) * gd];
             let expected = env.reward(ag, g);
             if r[t] != expected && !(r[t].is_nan() && expected.is_nan()) {
-                return Err(format!("episode {episode}, step {t}: relabelled reward {} is not reward(ag_t+1, g') = {expected}", r[t]));
+                return Err(format!(
+                    "episode {episode}, step {t}: relabelled reward {} is not reward(ag_t+1, g') = {expected}",
+                    r[t]
+                ));
             }
             if !(t..n).any(|u| &next_ag[u * gd..(u + 1) * gd] == g) {
-                return Err(format!("episode {episode}, step {t}: hindsight goal {g:?} is no achieved goal at or after step {}", t + 1));
+                return Err(format!(
+                    "episode {episode}, step {t}: hindsight goal {g:?} is no achieved goal at or after step {}",
+                    t + 1
+                ));
             }
         }
         if !matches!(strategy, GoalStrategy::Future { .. }) {
@@ -655,11 +665,15 @@ fn relabel_case<E: GoalEnv>(
                 let g_end = &next_ag[end * gd..(end + 1) * gd];
                 for u in t..=end {
                     if &goals[u * gd..(u + 1) * gd] != g_end {
-                        return Err(format!("episode {episode}, step {u}: the goal changes inside the segment ending at step {end}"));
+                        return Err(format!(
+                            "episode {episode}, step {u}: the goal changes inside the segment ending at step {end}"
+                        ));
                     }
                 }
                 if !env.is_success(g_end, g_end) {
-                    return Err(format!("episode {episode}, step {end}: reaching the segment's own goal {g_end:?} is not a success"));
+                    return Err(format!(
+                        "episode {episode}, step {end}: reaching the segment's own goal {g_end:?} is not a success"
+                    ));
                 }
                 t = end + 1;
             }
@@ -672,7 +686,9 @@ fn relabel_case<E: GoalEnv>(
                     return Err(format!("episode {episode}, step {t}: a termination became {:?}", vs[t]));
                 }
                 if status[t].is_done() && !vs[t].is_done() {
-                    return Err(format!("episode {episode}, step {t}: the vicarious trajectory runs past the episode's end"));
+                    return Err(format!(
+                        "episode {episode}, step {t}: the vicarious trajectory runs past the episode's end"
+                    ));
                 }
             }
         }

@@ -12,13 +12,15 @@ use crate::importance::{Drop, guard, importance_weights};
 use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
-use crate::ppo::{SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, normalize_advantages, value_loss};
+use crate::ppo::{
+    SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, normalize_advantages, value_loss,
+};
 use crate::relabel::{GoalStrategy, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
 use crate::stats::{GuardCounts, IterationStats};
-use rand_chacha::ChaCha8Rng;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 use std::time::Instant;
 
@@ -148,7 +150,13 @@ impl<P: Policy, V: ValueFn> Learner<P, V> {
     }
 
     /// Original samples: the rollout under its own goals. Returns `log pi_old(a|s,g)`.
-    fn add_original(&mut self, r: &Rollout, cfg: &CheckedConfig, it: usize, counts: &mut GuardCounts) -> Result<Vec<f64>, TrainError> {
+    fn add_original(
+        &mut self,
+        r: &Rollout,
+        cfg: &CheckedConfig,
+        it: usize,
+        counts: &mut GuardCounts,
+    ) -> Result<Vec<f64>, TrainError> {
         let norm_obs = self.normalized_obs(r);
         let e = self.evaluate(r, &norm_obs, &r.desired, &r.rewards, &r.status, cfg, it)?;
         for t in 0..r.len() {
@@ -186,7 +194,9 @@ impl<P: Policy, V: ValueFn> Learner<P, V> {
             let g = &mut goals[p.start * gd..p.end * gd];
             let c = &mut closes[p.clone()];
             match h.strategy {
-                GoalStrategy::Segment { horizon } => segment_goals(next, gd, horizon, r.episode_step[p.start], ends, g, c),
+                GoalStrategy::Segment { horizon } => {
+                    segment_goals(next, gd, horizon, r.episode_step[p.start], ends, g, c)
+                }
                 GoalStrategy::Final => final_goals(next, gd, ends, g, c),
                 GoalStrategy::Future { .. } => future_goals(next, gd, rng, g, c),
             }
@@ -243,10 +253,12 @@ impl<P: Policy, V: ValueFn> Learner<P, V> {
         };
         let mut order: Vec<usize> = (0..n).collect();
         let (mut m_obs, mut m_goals, mut m_act) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut m_lpo, mut m_vo, mut m_adv, mut m_ret, mut m_w) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut m_lpo, mut m_vo, mut m_adv, mut m_ret, mut m_w) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut logp, mut ent, mut v) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
         let (mut dlogp, mut dent, mut dv) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
-        let (mut sum_pl, mut sum_vl, mut sum_ent, mut sum_kl, mut clipped, mut seen) = (0.0, 0.0, 0.0, 0.0, 0usize, 0usize);
+        let (mut sum_pl, mut sum_vl, mut sum_ent, mut sum_kl, mut clipped, mut seen) =
+            (0.0, 0.0, 0.0, 0.0, 0usize, 0usize);
         st.epochs = 0;
         for _epoch in 0..cfg.n_epochs {
             order.shuffle(rng);
@@ -286,7 +298,8 @@ impl<P: Policy, V: ValueFn> Learner<P, V> {
                 st.guards.log_ratio_clamped += s.log_ratio_clamped;
                 st.guards.dual_clipped += s.dual_clipped;
                 let losses_finite = s.loss.is_finite() && el.is_finite() && vl.is_finite() && s.approx_kl.is_finite();
-                let g2 = if losses_finite { self.policy.backward(dlp, den) + self.value.backward(dvv) } else { f64::NAN };
+                let g2 =
+                    if losses_finite { self.policy.backward(dlp, den) + self.value.backward(dvv) } else { f64::NAN };
                 if !g2.is_finite() {
                     // nothing non-finite reaches the weights
                     self.policy.discard_gradients();
@@ -407,11 +420,19 @@ fn stream_seed(seed: u64, k: u64) -> u64 {
 impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
     /// A trainer over `envs` (one actor each, all with the same spec), evaluating on `eval_env`.
     /// Resets every env.
-    pub fn new(cfg: CheckedConfig, mut envs: Vec<E>, eval_env: Option<E>, policy: P, value: V) -> Result<Self, TrainError> {
+    pub fn new(
+        cfg: CheckedConfig,
+        mut envs: Vec<E>,
+        eval_env: Option<E>,
+        policy: P,
+        value: V,
+    ) -> Result<Self, TrainError> {
         let spec = envs.first().ok_or_else(|| TrainError::Setup("at least one env is needed".into()))?.spec().clone();
         for (i, e) in envs.iter().enumerate().chain(eval_env.iter().map(|e| (usize::MAX, e))) {
             if *e.spec() != spec {
-                return Err(TrainError::Setup(format!("env {i} has a different spec from env 0: all envs must be alike")));
+                return Err(TrainError::Setup(format!(
+                    "env {i} has a different spec from env 0: all envs must be alike"
+                )));
             }
         }
         if policy.action_dim() != spec.action_dim() {
@@ -422,7 +443,9 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
             )));
         }
         if spec.max_episode_steps == 0 || spec.obs_dim == 0 || spec.goal_dim == 0 {
-            return Err(TrainError::Setup("env spec needs obs_dim, goal_dim and max_episode_steps of at least 1".into()));
+            return Err(TrainError::Setup(
+                "env spec needs obs_dim, goal_dim and max_episode_steps of at least 1".into(),
+            ));
         }
         let mut actors = Vec::with_capacity(envs.len());
         for (i, env) in envs.iter_mut().enumerate() {
@@ -573,10 +596,12 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
             st.mean_return = finished.iter().map(|e| e.ret).sum::<f64>() / k;
             st.success_rate = finished.iter().filter(|e| e.success).count() as f64 / k;
         }
-        if cfg.eval_episodes > 0 && (it % cfg.eval_every == 0 || it == 1)
+        if cfg.eval_episodes > 0
+            && (it.is_multiple_of(cfg.eval_every) || it == 1)
             && let Some(env) = self.eval_env.as_mut()
         {
-            let (s, r) = evaluate(env, &mut self.learner.policy, &self.learner.norm, cfg.eval_episodes, &mut self.eval_rng, it)?;
+            let (s, r) =
+                evaluate(env, &mut self.learner.policy, &self.learner.norm, cfg.eval_episodes, &mut self.eval_rng, it)?;
             st.eval_success_rate = Some(s);
             st.eval_mean_return = Some(r);
         }

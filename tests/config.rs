@@ -42,9 +42,15 @@ fn partial_json_fills_defaults_and_unknown_fields_are_errors() {
 fn errors_name_the_field() {
     let cases: Vec<(HippoConfig, &str)> = vec![
         (HippoConfig { n_epochs: 0, ..Default::default() }, "invalid config `n_epochs`: 0 must be at least 1"),
-        (HippoConfig { minibatch: Minibatch::Size(0), ..Default::default() }, "invalid config `minibatch.Size`: 0 must be at least 1"),
+        (
+            HippoConfig { minibatch: Minibatch::Size(0), ..Default::default() },
+            "invalid config `minibatch.Size`: 0 must be at least 1",
+        ),
         (HippoConfig { gamma: 1.5, ..Default::default() }, "invalid config `gamma`: 1.5 must be in [0, 1]"),
-        (HippoConfig { learning_rate: f64::NAN, ..Default::default() }, "invalid config `learning_rate`: NaN must be a positive finite number"),
+        (
+            HippoConfig { learning_rate: f64::NAN, ..Default::default() },
+            "invalid config `learning_rate`: NaN must be a positive finite number",
+        ),
         (HippoConfig { clip_range: 1.0, ..Default::default() }, "invalid config `clip_range`: 1 must be below 1"),
     ];
     for (cfg, msg) in cases {

@@ -473,10 +473,13 @@ mod checker {
         let strategies = [GoalStrategy::Segment { horizon: 7 }, GoalStrategy::Final, GoalStrategy::Future { k: 1 }];
         for strategy in strategies {
             check_relabelling(|| Faulty::new(Fault::None), strategy, &config).unwrap();
-            let msg = check_relabelling(|| Faulty::new(Fault::RewardOffset), strategy, &config).unwrap_err().to_string();
+            let msg =
+                check_relabelling(|| Faulty::new(Fault::RewardOffset), strategy, &config).unwrap_err().to_string();
             assert!(msg.contains("relabelling with the original goal gives"), "{msg}");
         }
-        let msg = check_relabelling(|| Faulty::new(Fault::SelfNotSuccess), GoalStrategy::Final, &config).unwrap_err().to_string();
+        let msg = check_relabelling(|| Faulty::new(Fault::SelfNotSuccess), GoalStrategy::Final, &config)
+            .unwrap_err()
+            .to_string();
         assert!(msg.contains("is not a success"), "{msg}");
     }
 

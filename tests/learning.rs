@@ -11,7 +11,9 @@ use rand::SeedableRng;
 const BUDGET: u64 = 40_960;
 
 fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
-    let cfg = HippoConfig { algo, seed, total_timesteps: BUDGET, eval_episodes: 20, ..HippoConfig::default() }.check().unwrap();
+    let cfg = HippoConfig { algo, seed, total_timesteps: BUDGET, eval_episodes: 20, ..HippoConfig::default() }
+        .check()
+        .unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let policy = GaussianPolicy::new(6, 3, 3, &[64, 64], &mut rng);
     let value = ValueNet::new(6, 3, &[64, 64], &mut rng);

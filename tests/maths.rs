@@ -1,5 +1,6 @@
 //! Properties of the pure maths: GAE, hindsight goals, reward relabelling, the clipped surrogate
 //! and the guard.
+#![allow(clippy::needless_range_loop)] // index loops mirror the formulas they check
 
 use hippo_rl::env::EpisodeStatus::{self, *};
 use hippo_rl::gae::gae;

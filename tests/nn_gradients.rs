@@ -106,7 +106,8 @@ fn mlp_backward_matches_finite_differences_without_hidden_layers_and_with_deep_o
         let mut rng = ChaCha8Rng::seed_from_u64(101);
         let (n, din, dout) = (4, 3, 2);
         let mut net = Mlp::new(din, hidden, dout, 1.3, &mut rng);
-        let p: Vec<f64> = net.params().iter().zip(uniform(&mut rng, net.num_params(), 0.3)).map(|(w, u)| w + u).collect();
+        let p: Vec<f64> =
+            net.params().iter().zip(uniform(&mut rng, net.num_params(), 0.3)).map(|(w, u)| w + u).collect();
         net.set_params(&p);
         let x = Mat::<f64>::from_fn(n, din, |_, _| 2.0 * rng.random::<f64>() - 1.0);
         let dy = Mat::<f64>::from_fn(n, dout, |_, _| 2.0 * rng.random::<f64>() - 1.0);
@@ -395,7 +396,8 @@ fn value_backward_overwrites_apply_and_discard_behave() {
     };
     let pre = case.v.params().to_vec();
     case.v.apply_gradients(1.0, 1e-3);
-    let moved = case.v.params().iter().zip(&pre).zip(&g).filter(|((a, b), g)| g.abs() > 1e-3 && (*a - *b) * **g >= 0.0).count();
+    let moved =
+        case.v.params().iter().zip(&pre).zip(&g).filter(|((a, b), g)| g.abs() > 1e-3 && (*a - *b) * **g >= 0.0).count();
     assert_eq!(moved, 0, "some parameters moved along their gradient");
     assert!(case.v.params().iter().zip(&pre).any(|(a, b)| a != b));
 }

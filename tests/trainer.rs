@@ -12,7 +12,14 @@ use hippo_rl::trainer::Trainer;
 use rand::{Rng, SeedableRng};
 
 fn small(algo: Algo) -> HippoConfig {
-    HippoConfig { algo, n_steps: 256, total_timesteps: 256 * 4, n_epochs: 2, eval_episodes: 2, ..HippoConfig::default() }
+    HippoConfig {
+        algo,
+        n_steps: 256,
+        total_timesteps: 256 * 4,
+        n_epochs: 2,
+        eval_episodes: 2,
+        ..HippoConfig::default()
+    }
 }
 
 fn models(seed: u64) -> (GaussianPolicy, ValueNet) {
@@ -70,9 +77,14 @@ fn the_same_seed_gives_the_same_run_and_another_seed_does_not() {
 #[test]
 fn every_option_runs_and_stays_finite() {
     let mut variants = Vec::new();
-    for importance in [ImportanceCorrection::None, ImportanceCorrection::Truncated { max: 2.0 }, ImportanceCorrection::PerDecisionWeighted] {
+    for importance in [
+        ImportanceCorrection::None,
+        ImportanceCorrection::Truncated { max: 2.0 },
+        ImportanceCorrection::PerDecisionWeighted,
+    ] {
         for segment_end in [SegmentEnd::Bootstrap, SegmentEnd::Terminal] {
-            for strategy in [GoalStrategy::Segment { horizon: 10 }, GoalStrategy::Final, GoalStrategy::Future { k: 2 }] {
+            for strategy in [GoalStrategy::Segment { horizon: 10 }, GoalStrategy::Final, GoalStrategy::Future { k: 2 }]
+            {
                 let mut c = small(Algo::Hippo);
                 c.hindsight.importance = importance;
                 c.hindsight.segment_end = segment_end;
@@ -162,7 +174,12 @@ impl GoalEnv for Faulty {
 }
 
 fn faulty(fault: Fault) -> TrainError {
-    let spec = EnvSpec { obs_dim: 2, goal_dim: 1, action_space: ActionSpace::uniform_box(1, -1.0, 1.0), max_episode_steps: 10 };
+    let spec = EnvSpec {
+        obs_dim: 2,
+        goal_dim: 1,
+        action_space: ActionSpace::uniform_box(1, -1.0, 1.0),
+        max_episode_steps: 10,
+    };
     let env = Faulty { spec, t: 0, fault_at: 300, fault };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let p = GaussianPolicy::new(2, 1, 1, &[8], &mut rng);
@@ -176,7 +193,10 @@ fn faulty(fault: Fault) -> TrainError {
 fn env_faults_are_typed_errors_that_say_where() {
     let e = faulty(Fault::NanReward);
     assert!(matches!(e, TrainError::EnvNonFinite { what: "reward", .. }), "{e}");
-    assert_eq!(e.to_string(), "env gave a non-finite `reward` at iteration 2, env 0, step 43: the env must return finite values");
+    assert_eq!(
+        e.to_string(),
+        "env gave a non-finite `reward` at iteration 2, env 0, step 43: the env must return finite values"
+    );
     let e = faulty(Fault::ShortObservation);
     assert!(matches!(e, TrainError::EnvShape { what: "observation", expected: 2, got: 1, .. }), "{e}");
     let e = faulty(Fault::Error);

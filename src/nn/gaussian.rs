@@ -339,12 +339,14 @@ mod tests {
         pi.mode(inputs, &mut mu);
         let a = [0.7, -0.2];
         let (s0, s1) = (f64::exp(-0.3), f64::exp(0.4));
-        let expect = -0.5 * (((a[0] - mu[0]) / s0).powi(2) + ((a[1] - mu[1]) / s1).powi(2)) - (-0.3 + 0.4) - (2.0 * PI).ln();
+        let expect =
+            -0.5 * (((a[0] - mu[0]) / s0).powi(2) + ((a[1] - mu[1]) / s1).powi(2)) - (-0.3 + 0.4) - (2.0 * PI).ln();
         let (mut lp, mut h) = ([0.0], [0.0]);
         pi.log_prob(inputs, &a, &mut lp, &mut h);
         assert!((lp[0] - expect).abs() < 1e-12, "{} vs {expect}", lp[0]);
         // Entropy of N(mu, s^2) per dimension: 0.5 * ln(2 pi e s^2).
-        let h_expect = 0.5 * (2.0 * PI * std::f64::consts::E * s0 * s0).ln() + 0.5 * (2.0 * PI * std::f64::consts::E * s1 * s1).ln();
+        let h_expect = 0.5 * (2.0 * PI * std::f64::consts::E * s0 * s0).ln()
+            + 0.5 * (2.0 * PI * std::f64::consts::E * s1 * s1).ln();
         assert!((h[0] - h_expect).abs() < 1e-12);
         let (mut lp2, mut h2) = ([0.0], [0.0]);
         pi.forward_train(inputs, &a, &mut lp2, &mut h2);

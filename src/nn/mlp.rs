@@ -4,8 +4,6 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-
-
 /// `tanh`, about 2x faster than libm's here and within a few ulps of it (tested below): an odd
 /// Taylor polynomial near 0, where `1 - 2 / (e^{2x} + 1)` would cancel, and that formula elsewhere.
 #[inline]
@@ -401,7 +399,13 @@ impl Mlp {
             if l > 0 {
                 // dA = dZ W^T, then through tanh: dZ_prev = dA * (1 - A^2).
                 let prev = &mut lower[l - 1];
-                seq_matmul(prev.as_mut().subrows_mut(0, n), Accum::Replace, dz.as_ref().subrows(0, n), w.transpose(), 1.0);
+                seq_matmul(
+                    prev.as_mut().subrows_mut(0, n),
+                    Accum::Replace,
+                    dz.as_ref().subrows(0, n),
+                    w.transpose(),
+                    1.0,
+                );
                 let a = &ws.acts[l];
                 for j in 0..layer.fan_in {
                     let aj = &a.col_as_slice(j)[..n];
@@ -417,7 +421,13 @@ impl Mlp {
 
     #[track_caller]
     fn check_input(&self, input: MatRef<'_, f64>) {
-        assert_eq!(input.ncols(), self.input_dim(), "input has {} columns, the network takes {}", input.ncols(), self.input_dim());
+        assert_eq!(
+            input.ncols(),
+            self.input_dim(),
+            "input has {} columns, the network takes {}",
+            input.ncols(),
+            self.input_dim()
+        );
     }
 }
 

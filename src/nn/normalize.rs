@@ -101,7 +101,8 @@ impl RunningNorm {
         let tot = self.count + batch_count;
         for j in 0..d {
             let delta = batch_mean[j] - self.mean[j];
-            let m2 = self.var[j] * self.count + batch_var[j] * batch_count + delta * delta * self.count * batch_count / tot;
+            let m2 =
+                self.var[j] * self.count + batch_var[j] * batch_count + delta * delta * self.count * batch_count / tot;
             self.mean[j] += delta * batch_count / tot;
             self.var[j] = m2 / tot;
         }
