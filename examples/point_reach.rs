@@ -116,19 +116,31 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         Box::new(SummaryObserver::new(args.out.join("summary.json"), summary)),
         Box::new(ProgressObserver::new(cfg.total_timesteps)),
     ];
-    let stats = trainer.run(iterations, &mut observers)?;
-    if let Some(last) = stats.last() {
-        eprintln!(
-            "{} on sparse={} PointReach: {} steps in {:.1}s ({:.0} steps/s), success {:.2}, eval success {}",
-            cfg.algo,
-            matches!(reward, RewardType::Sparse),
-            last.timesteps,
-            last.wall_s,
-            last.env_steps_per_s,
-            last.success_rate,
-            last.eval_success_rate.map_or("-".into(), |e| format!("{e:.2}")),
-        );
-    }
-    println!("{}", args.out.join("summary.json").display());
+    trainer.run(iterations, &mut observers)?;
+    drop(observers); // flushes the CSV
+
+    // show the result
+    let path = args.out.join("summary.json");
+    let text = std::fs::read_to_string(&path)?;
+    let s: RunSummary = serde_json::from_str(&text)?;
+    let f2 = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+    println!(
+        "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s)",
+        s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s
+    );
+    println!(
+        "  deterministic eval success {} (first >= 0.9 at {} steps, lowest after that {}); training success {:.2}",
+        f2(s.eval_success_rate),
+        s.steps_to_eval_success_0_9.map_or("never".to_string(), |v| v.to_string()),
+        f2(s.min_eval_success_after_0_9),
+        s.final_success_rate
+    );
+    let g = &s.guards;
+    println!(
+        "  guards: {} relabelled samples dropped by the log-ratio bound, {} non-finite, {} dual-clipped, {} skipped updates",
+        g.dropped_log_ratio, g.dropped_non_finite, g.dual_clipped, g.skipped_updates
+    );
+    println!("  metrics: {}", args.out.join("metrics.csv").display());
+    println!("  summary: {}", path.display());
     Ok(())
 }
