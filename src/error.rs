@@ -13,9 +13,18 @@ pub struct Location {
     pub step: usize,
 }
 
+impl Location {
+    /// The `env_index` of the evaluation env.
+    pub const EVAL_ENV: usize = usize::MAX;
+}
+
 impl std::fmt::Display for Location {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "iteration {}, env {}, step {}", self.iteration, self.env_index, self.step)
+        if self.env_index == Location::EVAL_ENV {
+            write!(f, "iteration {}, evaluation env, step {}", self.iteration, self.step)
+        } else {
+            write!(f, "iteration {}, env {}, step {}", self.iteration, self.env_index, self.step)
+        }
     }
 }
 

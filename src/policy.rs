@@ -47,7 +47,11 @@ impl<'a> Inputs<'a> {
     /// inside the pipeline, never user input).
     #[track_caller]
     pub fn new(obs: &'a [f64], goals: &'a [f64], obs_dim: usize, goal_dim: usize) -> Self {
-        assert!(obs_dim > 0 && obs.len().is_multiple_of(obs_dim), "obs length {} is not a multiple of {obs_dim}", obs.len());
+        assert!(
+            obs_dim > 0 && obs.len().is_multiple_of(obs_dim),
+            "obs length {} is not a multiple of {obs_dim}",
+            obs.len()
+        );
         let n = obs.len() / obs_dim;
         assert_eq!(goals.len(), n * goal_dim, "goals length does not match {n} rows of {goal_dim}");
         Inputs { obs, goals, obs_dim, goal_dim }

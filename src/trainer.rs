@@ -354,14 +354,14 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
     let (mut nobs, mut ngoal, mut act, mut clipped) = (vec![0.0; od], vec![0.0; gd], vec![0.0; ad], vec![0.0; ad]);
     let (mut successes, mut total) = (0usize, 0.0);
     for ep in 0..episodes {
-        let at = Location { iteration, env_index: usize::MAX, step: 0 };
+        let at = Location { iteration, env_index: Location::EVAL_ENV, step: 0 };
         let mut obs = reset_actor(env, rng, at)?;
         for step in 0..spec.max_episode_steps {
             norm.normalize_obs(&obs.observation, &mut nobs);
             norm.normalize_goal(&obs.desired_goal, &mut ngoal);
             policy.mode(Inputs::new(&nobs, &ngoal, od, gd), &mut act);
             spec.action_space.clip_into(&act, &mut clipped);
-            let at = Location { iteration, env_index: usize::MAX, step: ep * spec.max_episode_steps + step };
+            let at = Location { iteration, env_index: Location::EVAL_ENV, step: ep * spec.max_episode_steps + step };
             let s = env.step(&clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
             crate::rollout::check_obs(&s.obs, &spec, at)?;
             total += s.reward;
@@ -428,10 +428,12 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
         value: V,
     ) -> Result<Self, TrainError> {
         let spec = envs.first().ok_or_else(|| TrainError::Setup("at least one env is needed".into()))?.spec().clone();
-        for (i, e) in envs.iter().enumerate().chain(eval_env.iter().map(|e| (usize::MAX, e))) {
+        let names =
+            (0..envs.len()).map(|i| format!("env {i}")).chain(eval_env.iter().map(|_| "the evaluation env".into()));
+        for (name, e) in names.zip(envs.iter().chain(eval_env.iter())) {
             if *e.spec() != spec {
                 return Err(TrainError::Setup(format!(
-                    "env {i} has a different spec from env 0: all envs must be alike"
+                    "{name} has a different spec from env 0: all envs must be alike"
                 )));
             }
         }

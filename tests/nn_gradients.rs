@@ -401,3 +401,261 @@ fn value_backward_overwrites_apply_and_discard_behave() {
     assert_eq!(moved, 0, "some parameters moved along their gradient");
     assert!(case.v.params().iter().zip(&pre).any(|(a, b)| a != b));
 }
+
+// ---------------------------------------------------------------------------------------------
+// CategoricalPolicy
+
+use hippo_rl::config::{Algo, HippoConfig};
+use hippo_rl::env::{ActionSpace, EnvSpec, EpisodeStatus, GoalEnv, GoalObs, Step};
+use hippo_rl::nn::CategoricalPolicy;
+use hippo_rl::trainer::Trainer;
+
+const CAT_ACTIONS: usize = 4;
+
+struct CategoricalCase {
+    pi: CategoricalPolicy,
+    obs: Vec<f64>,
+    goals: Vec<f64>,
+    actions: Vec<f64>,
+    n: usize,
+}
+
+impl CategoricalCase {
+    fn new(seed: u64) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = 8;
+        let mut pi = CategoricalPolicy::new(OBS, GOAL, CAT_ACTIONS, &[6, 5], &mut rng);
+        // Move away from the near-uniform init (output gain 0.01) so every term matters.
+        let p: Vec<f64> = pi.params().iter().zip(uniform(&mut rng, pi.num_params(), 0.5)).map(|(w, u)| w + u).collect();
+        pi.set_params(&p);
+        // Every action appears (two rows each), in a shuffled order.
+        let actions = [2.0, 0.0, 3.0, 1.0, 1.0, 3.0, 0.0, 2.0].to_vec();
+        CategoricalCase {
+            pi,
+            obs: uniform(&mut rng, n * OBS, 1.5),
+            goals: uniform(&mut rng, n * GOAL, 1.5),
+            actions,
+            n,
+        }
+    }
+
+    fn inputs(&self) -> Inputs<'_> {
+        Inputs::new(&self.obs, &self.goals, OBS, GOAL)
+    }
+
+    /// Runs forward_train and backward(c, e) and returns the norm from backward.
+    fn backward(&mut self, c: &[f64], e: &[f64]) -> f64 {
+        let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
+        let inputs = Inputs::new(&self.obs, &self.goals, OBS, GOAL);
+        self.pi.forward_train(inputs, &self.actions, &mut lp, &mut h);
+        self.pi.backward(c, e)
+    }
+
+    fn surrogate(&self, pi: &mut CategoricalPolicy, c: &[f64], e: &[f64]) -> f64 {
+        let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
+        pi.log_prob(self.inputs(), &self.actions, &mut lp, &mut h);
+        (0..self.n).map(|i| c[i] * lp[i] + e[i] * h[i]).sum()
+    }
+}
+
+#[test]
+fn categorical_backward_matches_finite_differences() {
+    let mut case = CategoricalCase::new(400);
+    let mut rng = ChaCha8Rng::seed_from_u64(401);
+    let c = uniform(&mut rng, case.n, 1.0);
+    let e = uniform(&mut rng, case.n, 1.0);
+    let norm = case.backward(&c, &e);
+    let analytic = case.pi.grads().to_vec();
+    let p = case.pi.params().to_vec();
+    let mut probe = case.pi.clone();
+    let numeric = fd_gradient(&p, |q| {
+        probe.set_params(q);
+        case.surrogate(&mut probe, &c, &e)
+    });
+    assert_close(&analytic, &numeric, "CategoricalPolicy");
+    assert!((norm - sq_norm(&analytic)).abs() <= 1e-12 * norm, "backward returned {norm}");
+}
+
+#[test]
+fn categorical_logp_and_entropy_terms_match_finite_differences_separately() {
+    let mut rng = ChaCha8Rng::seed_from_u64(402);
+    let n = CategoricalCase::new(403).n;
+    let zeros = vec![0.0; n];
+    let w = uniform(&mut rng, n, 1.0);
+    for (c, e, what) in [(&w, &zeros, "CategoricalPolicy logp only"), (&zeros, &w, "CategoricalPolicy entropy only")] {
+        let mut case = CategoricalCase::new(403);
+        let norm = case.backward(c, e);
+        let analytic = case.pi.grads().to_vec();
+        let p = case.pi.params().to_vec();
+        let mut probe = case.pi.clone();
+        let numeric = fd_gradient(&p, |q| {
+            probe.set_params(q);
+            case.surrogate(&mut probe, c, e)
+        });
+        assert_close(&analytic, &numeric, what);
+        assert!((norm - sq_norm(&analytic)).abs() <= 1e-12 * norm, "{what}: backward returned {norm}");
+    }
+}
+
+#[test]
+fn categorical_backward_overwrites_apply_and_discard_behave() {
+    let mut rng = ChaCha8Rng::seed_from_u64(404);
+    let n = CategoricalCase::new(405).n;
+    let (c1, e1) = (uniform(&mut rng, n, 1.0), uniform(&mut rng, n, 1.0));
+    let (c2, e2) = (uniform(&mut rng, n, 1.0), uniform(&mut rng, n, 1.0));
+
+    let mut fresh = CategoricalCase::new(405);
+    fresh.backward(&c2, &e2);
+    let only_second = fresh.pi.grads().to_vec();
+
+    let mut case = CategoricalCase::new(405);
+    let before = case.pi.params().to_vec();
+    case.backward(&c1, &e1);
+    case.backward(&c2, &e2);
+    assert_eq!(case.pi.grads(), &only_second[..]);
+    case.backward(&c2, &e2);
+    assert_eq!(case.pi.grads(), &only_second[..], "the same backward twice must not double");
+
+    case.pi.discard_gradients();
+    assert_eq!(case.pi.params(), &before[..]);
+    assert!(case.pi.grads().iter().all(|&g| g == 0.0));
+    case.pi.apply_gradients(1.0, 1e-3);
+    assert_eq!(case.pi.params(), &before[..], "apply after discard must not move the weights");
+    assert_eq!(case.pi.adam().steps(), 0);
+
+    // On Adam's first step a zero gradient (scale 0) moves nothing, and the gradient is cleared.
+    case.backward(&c1, &e1);
+    case.pi.apply_gradients(0.0, 1e-3);
+    assert_eq!(case.pi.params(), &before[..]);
+    assert_eq!(case.pi.adam().steps(), 1);
+    assert!(case.pi.grads().iter().all(|&g| g == 0.0));
+
+    // A real step goes against the gradient.
+    case.backward(&c2, &e2);
+    let g = case.pi.grads().to_vec();
+    let pre = case.pi.params().to_vec();
+    case.pi.apply_gradients(1.0, 1e-3);
+    let along = case
+        .pi
+        .params()
+        .iter()
+        .zip(&pre)
+        .zip(&g)
+        .filter(|((a, b), g)| g.abs() > 1e-3 && (*a - *b) * **g >= 0.0)
+        .count();
+    assert_eq!(along, 0, "some parameters moved along their gradient");
+    assert!(case.pi.params().iter().zip(&pre).any(|(a, b)| a != b));
+}
+
+/// A 1-d chain of positions `0..=10`; actions left / stay / right (indices 0, 1, 2); the goal is a
+/// random position; sparse reward 0 on the goal and -1 elsewhere; 20-step episodes, truncated.
+#[derive(Clone)]
+struct Chain {
+    spec: EnvSpec,
+    pos: i64,
+    goal: i64,
+    t: usize,
+}
+
+const CHAIN_MAX: i64 = 10;
+
+impl Chain {
+    fn new() -> Self {
+        let spec =
+            EnvSpec { obs_dim: 1, goal_dim: 1, action_space: ActionSpace::Discrete { n: 3 }, max_episode_steps: 20 };
+        Chain { spec, pos: 0, goal: 0, t: 0 }
+    }
+
+    fn obs(&self) -> GoalObs {
+        GoalObs {
+            observation: vec![self.pos as f64],
+            achieved_goal: vec![self.pos as f64],
+            desired_goal: vec![self.goal as f64],
+        }
+    }
+}
+
+impl GoalEnv for Chain {
+    type Error = std::convert::Infallible;
+
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, rng: &mut dyn rand::Rng) -> Result<GoalObs, Self::Error> {
+        self.pos = rng.random_range(0..=CHAIN_MAX);
+        self.goal = rng.random_range(0..=CHAIN_MAX);
+        self.t = 0;
+        Ok(self.obs())
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Step, Self::Error> {
+        let delta = (action[0] as i64).clamp(0, 2) - 1;
+        self.pos = (self.pos + delta).clamp(0, CHAIN_MAX);
+        self.t += 1;
+        let obs = self.obs();
+        let reward = self.reward(&obs.achieved_goal, &obs.desired_goal);
+        let status =
+            if self.t >= self.spec.max_episode_steps { EpisodeStatus::Truncated } else { EpisodeStatus::Running };
+        Ok(Step { obs, reward, status })
+    }
+
+    fn reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
+        if self.is_success(achieved, desired) { 0.0 } else { -1.0 }
+    }
+
+    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        (achieved[0] - desired[0]).abs() < 0.5
+    }
+}
+
+/// Success rate of uniformly random actions on [`Chain`] (about 0.1).
+fn chain_random_success(episodes: usize) -> f64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(500);
+    let mut env = Chain::new();
+    let mut successes = 0;
+    for _ in 0..episodes {
+        let mut obs = env.reset(&mut rng).unwrap();
+        for _ in 0..env.spec().max_episode_steps {
+            obs = env.step(&[rng.random_range(0..3usize) as f64]).unwrap().obs;
+        }
+        successes += env.is_success(&obs.achieved_goal, &obs.desired_goal) as usize;
+    }
+    successes as f64 / episodes as f64
+}
+
+#[test]
+fn the_trainer_trains_a_categorical_policy_with_hindsight() {
+    let iterations = 60;
+    let cfg = HippoConfig {
+        algo: Algo::Hippo,
+        seed: 1,
+        n_steps: 256,
+        total_timesteps: 256 * iterations as u64,
+        eval_episodes: 20,
+        ..HippoConfig::default()
+    }
+    .check()
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let policy = CategoricalPolicy::new(1, 1, 3, &[32, 32], &mut rng);
+    let value = ValueNet::new(1, 1, &[32, 32], &mut rng);
+    let env = Chain::new();
+    let mut t = Trainer::new(cfg, vec![env.clone()], Some(env), policy, value).unwrap();
+    let start = std::time::Instant::now();
+    let stats = t.run(iterations, &mut ()).unwrap();
+    let elapsed = start.elapsed();
+    for s in &stats {
+        assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite(), "{s:?}");
+        assert!(s.entropy.is_finite() && s.entropy > 0.0 && s.entropy <= 3f64.ln() + 1e-12, "{s:?}");
+        assert!(s.samples_vicarious > 0, "no vicarious samples: {s:?}");
+        assert_eq!(s.guards.skipped_updates, 0);
+    }
+    // Deterministic eval over the last five iterations (20 episodes each), against random actions.
+    let last: f64 = stats.iter().rev().take(5).map(|s| s.eval_success_rate.unwrap()).sum::<f64>() / 5.0;
+    let random = chain_random_success(2000);
+    eprintln!("{iterations} iterations in {elapsed:.2?}: final eval success {last:.2}, random actions {random:.2}");
+    assert!(random < 0.2, "random actions succeed {random}");
+    assert!(last >= 0.8, "final eval success {last} (random actions: {random})");
+    assert!(stats[stats.len() - 1].mean_return > stats[0].mean_return);
+}

@@ -5,6 +5,7 @@
 //!   backward pass.
 //! - [`Adam`]: the optimiser, over flat parameter storage.
 //! - [`GaussianPolicy`]: diagonal Gaussian with an MLP mean and a state-independent log-std.
+//! - [`CategoricalPolicy`]: softmax over `n` discrete actions with MLP logits.
 //! - [`ValueNet`]: an MLP critic `V(s, g)`.
 //! - [`RunningNorm`]: running mean / variance normalisation of observations and goals.
 //!
@@ -18,12 +19,14 @@
 //! adds to its gradient buffer; the wrappers zero it first.)
 
 mod adam;
+mod categorical;
 mod gaussian;
 mod mlp;
 mod normalize;
 mod value;
 
 pub use adam::Adam;
+pub use categorical::CategoricalPolicy;
 pub use gaussian::GaussianPolicy;
 pub use mlp::{Mlp, orthogonal};
 pub use normalize::RunningNorm;
