@@ -1,0 +1,4 @@
+fn main() {
+    eprintln!("xtask: not written yet");
+    std::process::exit(2);
+}
