@@ -280,3 +280,61 @@ impl Observer for ProgressObserver {
         Ok(())
     }
 }
+
+/// Draws the learning curve (training and deterministic-evaluation success against env steps) as an
+/// SVG file when the run finishes (feature `plot`; plotters' SVG backend, no system fonts needed).
+#[cfg(feature = "plot")]
+pub struct CurveObserver {
+    path: PathBuf,
+    title: String,
+    stats: Vec<IterationStats>,
+}
+
+#[cfg(feature = "plot")]
+impl CurveObserver {
+    /// Writes to `path` on finish, with `title` above the plot.
+    pub fn new(path: impl AsRef<Path>, title: impl Into<String>) -> Self {
+        CurveObserver { path: path.as_ref().to_path_buf(), title: title.into(), stats: Vec::new() }
+    }
+}
+
+#[cfg(feature = "plot")]
+impl Observer for CurveObserver {
+    fn observe(&mut self, stats: &IterationStats) -> Result<(), TrainError> {
+        self.stats.push(stats.clone());
+        Ok(())
+    }
+
+    fn finish(&mut self, _: Option<&IterationStats>) -> Result<(), TrainError> {
+        write_learning_curve(&self.path, &self.title, &self.stats)
+    }
+}
+
+/// Writes `path`: success rates of `stats` against env steps, as SVG (feature `plot`).
+#[cfg(feature = "plot")]
+pub fn write_learning_curve(path: &Path, title: &str, stats: &[IterationStats]) -> Result<(), TrainError> {
+    use plotters::prelude::*;
+    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let max_x = stats.last().map_or(1, |s| s.timesteps).max(1) as f64;
+        let root = SVGBackend::new(path, (800, 480)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..max_x, 0.0..1.02)?;
+        chart.configure_mesh().x_desc("env steps").y_desc("success rate").draw()?;
+        let train: Vec<(f64, f64)> =
+            stats.iter().filter(|s| s.success_rate.is_finite()).map(|s| (s.timesteps as f64, s.success_rate)).collect();
+        let eval: Vec<(f64, f64)> =
+            stats.iter().filter_map(|s| s.eval_success_rate.map(|e| (s.timesteps as f64, e))).collect();
+        let key = |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
+        chart.draw_series(LineSeries::new(train, BLUE.stroke_width(2)))?.label("training success").legend(key(BLUE));
+        chart.draw_series(LineSeries::new(eval, RED.stroke_width(2)))?.label("deterministic eval success").legend(key(RED));
+        chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).border_style(BLACK).draw()?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| io_err(path, std::io::Error::other(e.to_string())))
+}

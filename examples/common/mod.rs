@@ -1,14 +1,12 @@
 //! What the `point_reach` and `fetch_reach` examples share: the command line, the run with its
 //! observers, the printed result and the plot.
 
-pub mod plot;
-
 use clap::{Parser, ValueEnum};
 use hippo_rl::config::{Algo, HippoConfig};
 use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::RewardType;
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
-use hippo_rl::observe::{CsvObserver, Observer, ProgressObserver, RunSummary, SummaryObserver};
+use hippo_rl::observe::{CsvObserver, CurveObserver, Observer, ProgressObserver, RunSummary, SummaryObserver};
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 use std::error::Error;
@@ -125,16 +123,16 @@ pub fn train<E: GoalEnv>(
         ..Default::default()
     };
     let summary_path = args.out.join("summary.json");
+    let curve = args.out.join("curve.svg");
+    let title = format!("{} on {reward} {env_name}, seed {}", cfg.algo, cfg.seed);
     let mut observers: Vec<Box<dyn Observer>> = vec![
+        Box::new(CurveObserver::new(&curve, title)),
         Box::new(CsvObserver::create(args.out.join("metrics.csv"))?),
         Box::new(SummaryObserver::new(&summary_path, summary)),
         Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * args.n_envs) as u64)),
     ];
-    let stats = trainer.run(iterations, &mut observers)?;
+    trainer.run(iterations, &mut observers)?;
     drop(observers); // flushes the CSV
-    let curve = args.out.join("curve.svg");
-    let title = format!("{} on {reward} {env_name}, seed {}", cfg.algo, cfg.seed);
-    plot::learning_curve(&curve, &title, &stats).map_err(|e| format!("cannot draw {}: {e}", curve.display()))?;
 
     // show the result
     let s: RunSummary = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
@@ -143,11 +141,13 @@ pub fn train<E: GoalEnv>(
         "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s)",
         s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s
     );
+    let reached = match s.steps_to_eval_success_0_9 {
+        Some(at) => format!("reached 0.9 at {at} steps, lowest after that {}", f2(s.min_eval_success_after_0_9)),
+        None => "never reached 0.9".to_string(),
+    };
     println!(
-        "  deterministic eval success {} (first >= 0.9 at {} steps, lowest after that {}); training success {:.2}",
+        "  deterministic eval success {} ({reached}); training success {:.2}",
         f2(s.eval_success_rate),
-        s.steps_to_eval_success_0_9.map_or("never".to_string(), |v| v.to_string()),
-        f2(s.min_eval_success_after_0_9),
         s.final_success_rate
     );
     let g = &s.guards;
