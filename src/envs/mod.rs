@@ -3,9 +3,16 @@
 //! - [`PointReach`]: a dependency-free 3-d point-mass imitation of gymnasium-robotics'
 //!   `FetchReach-v4` (end-effector position as the achieved goal, 50-step episodes, sparse or
 //!   dense reward with a 0.05 distance threshold).
+//! - [`FetchReach`] (crate feature `mujoco`): a faithful port of gymnasium-robotics'
+//!   `FetchReach-v4` / `FetchReachDense-v4` on MuJoCo 3.17, its model loaded once
+//!   ([`FetchModel`]) and shared between envs.
 
+#[cfg(feature = "mujoco")]
+mod fetch_reach;
 mod point_reach;
 
+#[cfg(feature = "mujoco")]
+pub use fetch_reach::{FetchModel, FetchReach, FetchReachError};
 pub use point_reach::{PointReach, PointReachError};
 
 /// Which reward a FetchReach-style env returns (`FetchReach-v4` vs `FetchReachDense-v4`).
