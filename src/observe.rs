@@ -329,9 +329,13 @@ pub fn write_learning_curve(path: &Path, title: &str, stats: &[IterationStats]) 
             stats.iter().filter(|s| s.success_rate.is_finite()).map(|s| (s.timesteps as f64, s.success_rate)).collect();
         let eval: Vec<(f64, f64)> =
             stats.iter().filter_map(|s| s.eval_success_rate.map(|e| (s.timesteps as f64, e))).collect();
-        let key = |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
+        let key =
+            |c: RGBColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2));
         chart.draw_series(LineSeries::new(train, BLUE.stroke_width(2)))?.label("training success").legend(key(BLUE));
-        chart.draw_series(LineSeries::new(eval, RED.stroke_width(2)))?.label("deterministic eval success").legend(key(RED));
+        chart
+            .draw_series(LineSeries::new(eval, RED.stroke_width(2)))?
+            .label("deterministic eval success")
+            .legend(key(RED));
         chart.configure_series_labels().position(SeriesLabelPosition::LowerRight).border_style(BLACK).draw()?;
         root.present()?;
         Ok(())
