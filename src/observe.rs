@@ -324,7 +324,12 @@ pub fn write_learning_curve(path: &Path, title: &str, stats: &[IterationStats]) 
             .x_label_area_size(40)
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..max_x, 0.0..1.02)?;
-        chart.configure_mesh().x_desc("env steps").y_desc("success rate").draw()?;
+        chart
+            .configure_mesh()
+            .x_desc("env steps")
+            .y_desc("success rate")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .draw()?;
         let train: Vec<(f64, f64)> =
             stats.iter().filter(|s| s.success_rate.is_finite()).map(|s| (s.timesteps as f64, s.success_rate)).collect();
         let eval: Vec<(f64, f64)> =
