@@ -691,12 +691,6 @@ impl FetchReach {
         debug_assert_eq!(ids.nq, qpos.len());
         GoalObs { observation, achieved_goal: grip.to_vec(), desired_goal: self.goal.to_vec() }
     }
-
-    #[inline]
-    fn distance(a: &[f64], b: &[f64]) -> f64 {
-        debug_assert_eq!(a.len(), b.len(), "FetchReach: goal lengths differ");
-        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
-    }
 }
 
 impl GoalEnv for FetchReach {
@@ -744,7 +738,7 @@ impl GoalEnv for FetchReach {
     }
 
     fn reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
-        let d = Self::distance(achieved, desired);
+        let d = super::goal_distance(achieved, desired);
         match self.reward_type {
             RewardType::Sparse => {
                 if d > Self::DISTANCE_THRESHOLD {
@@ -758,6 +752,6 @@ impl GoalEnv for FetchReach {
     }
 
     fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
-        Self::distance(achieved, desired) < Self::DISTANCE_THRESHOLD
+        super::goal_distance(achieved, desired) < Self::DISTANCE_THRESHOLD
     }
 }

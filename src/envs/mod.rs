@@ -29,3 +29,10 @@ pub enum RewardType {
     /// `-d`, the negative euclidean distance.
     Dense,
 }
+
+/// Euclidean distance between two goals: the `d` of both envs' rewards and success tests.
+#[inline]
+pub(crate) fn goal_distance(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len(), "goal lengths differ");
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}

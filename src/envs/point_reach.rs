@@ -381,12 +381,6 @@ impl PointReach {
         observation.extend_from_slice(&self.vel);
         GoalObs { observation, achieved_goal: self.pos.to_vec(), desired_goal: self.goal.to_vec() }
     }
-
-    #[inline]
-    fn distance(a: &[f64], b: &[f64]) -> f64 {
-        debug_assert_eq!(a.len(), b.len(), "PointReach: goal lengths differ");
-        a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
-    }
 }
 
 impl GoalEnv for PointReach {
@@ -464,7 +458,7 @@ impl GoalEnv for PointReach {
     }
 
     fn reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
-        let d = Self::distance(achieved, desired);
+        let d = super::goal_distance(achieved, desired);
         match self.reward_type {
             RewardType::Sparse => {
                 if d > self.distance_threshold {
@@ -478,7 +472,7 @@ impl GoalEnv for PointReach {
     }
 
     fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
-        Self::distance(achieved, desired) < self.distance_threshold
+        super::goal_distance(achieved, desired) < self.distance_threshold
     }
 }
 

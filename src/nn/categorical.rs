@@ -327,11 +327,7 @@ impl Policy for CategoricalPolicy {
         if !self.has_grad {
             return;
         }
-        for g in self.logits.grads_mut() {
-            *g *= scale;
-        }
-        let (p, g) = self.logits.params_and_grads_mut();
-        self.adam.step(p, g, lr);
+        self.logits.scaled_adam_step(&mut self.adam, scale, lr);
         self.discard_gradients();
         self.train_rows = None;
     }

@@ -249,6 +249,14 @@ impl Mlp {
         &mut self.grads
     }
 
+    /// Multiplies the gradient by `scale` (the global-norm clip factor) and takes one `adam` step.
+    pub fn scaled_adam_step(&mut self, adam: &mut super::Adam, scale: f64, lr: f64) {
+        for g in &mut self.grads {
+            *g *= scale;
+        }
+        adam.step(&mut self.params, &self.grads, lr);
+    }
+
     /// Parameters and gradient at once, for an optimiser step.
     pub fn params_and_grads_mut(&mut self) -> (&mut [f64], &[f64]) {
         (&mut self.params, &self.grads)

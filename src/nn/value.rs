@@ -153,11 +153,7 @@ impl ValueFn for ValueNet {
         if !self.has_grad {
             return;
         }
-        for g in self.net.grads_mut() {
-            *g *= scale;
-        }
-        let (p, g) = self.net.params_and_grads_mut();
-        self.adam.step(p, g, lr);
+        self.net.scaled_adam_step(&mut self.adam, scale, lr);
         self.discard_gradients();
         self.train_rows = None;
     }
