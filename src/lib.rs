@@ -37,3 +37,8 @@ pub use env::{EpisodeStatus, GoalEnv};
 pub use error::TrainError;
 pub use policy::{Policy, ValueFn};
 pub use trainer::Trainer;
+
+/// The README's code examples, compiled as doctests.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;
