@@ -148,8 +148,9 @@ fn mlp_gradient_is_right_after_the_batch_grows_and_shrinks() {
 // ---------------------------------------------------------------------------------------------
 // GaussianPolicy
 
-struct PolicyCase {
-    pi: GaussianPolicy,
+/// A policy with a fixed batch of inputs and actions, for gradient checks of any `Policy`.
+struct PolicyCase<P> {
+    pi: P,
     obs: Vec<f64>,
     goals: Vec<f64>,
     actions: Vec<f64>,
@@ -160,7 +161,7 @@ const OBS: usize = 3;
 const GOAL: usize = 2;
 const ACT: usize = 2;
 
-impl PolicyCase {
+impl PolicyCase<GaussianPolicy> {
     fn new(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let n = 6;
@@ -176,7 +177,9 @@ impl PolicyCase {
             n,
         }
     }
+}
 
+impl<P: Policy> PolicyCase<P> {
     fn inputs(&self) -> Inputs<'_> {
         Inputs::new(&self.obs, &self.goals, OBS, GOAL)
     }
@@ -188,12 +191,13 @@ impl PolicyCase {
         self.pi.forward_train(inputs, &self.actions, &mut lp, &mut h);
         self.pi.backward(c, e)
     }
-}
 
-fn policy_surrogate(case: &PolicyCase, pi: &mut GaussianPolicy, c: &[f64], e: &[f64]) -> f64 {
-    let (mut lp, mut h) = (vec![0.0; case.n], vec![0.0; case.n]);
-    pi.log_prob(case.inputs(), &case.actions, &mut lp, &mut h);
-    (0..case.n).map(|i| c[i] * lp[i] + e[i] * h[i]).sum()
+    /// `sum_i c_i * logp_i + e_i * H_i` under `pi` (a probe copy with perturbed parameters).
+    fn surrogate(&self, pi: &mut P, c: &[f64], e: &[f64]) -> f64 {
+        let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
+        pi.log_prob(self.inputs(), &self.actions, &mut lp, &mut h);
+        (0..self.n).map(|i| c[i] * lp[i] + e[i] * h[i]).sum()
+    }
 }
 
 #[test]
@@ -208,7 +212,7 @@ fn policy_backward_matches_finite_differences() {
     let mut probe = case.pi.clone();
     let numeric = fd_gradient(&p, |q| {
         probe.set_params(q);
-        policy_surrogate(&case, &mut probe, &c, &e)
+        case.surrogate(&mut probe, &c, &e)
     });
     assert_close(&analytic, &numeric, "GaussianPolicy");
     // The log-std part specifically (the last ACT entries).
@@ -412,16 +416,8 @@ use hippo_rl::trainer::Trainer;
 
 const CAT_ACTIONS: usize = 4;
 
-struct CategoricalCase {
-    pi: CategoricalPolicy,
-    obs: Vec<f64>,
-    goals: Vec<f64>,
-    actions: Vec<f64>,
-    n: usize,
-}
-
-impl CategoricalCase {
-    fn new(seed: u64) -> Self {
+impl PolicyCase<CategoricalPolicy> {
+    fn categorical(seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let n = 8;
         let mut pi = CategoricalPolicy::new(OBS, GOAL, CAT_ACTIONS, &[6, 5], &mut rng);
@@ -430,37 +426,13 @@ impl CategoricalCase {
         pi.set_params(&p);
         // Every action appears (two rows each), in a shuffled order.
         let actions = [2.0, 0.0, 3.0, 1.0, 1.0, 3.0, 0.0, 2.0].to_vec();
-        CategoricalCase {
-            pi,
-            obs: uniform(&mut rng, n * OBS, 1.5),
-            goals: uniform(&mut rng, n * GOAL, 1.5),
-            actions,
-            n,
-        }
-    }
-
-    fn inputs(&self) -> Inputs<'_> {
-        Inputs::new(&self.obs, &self.goals, OBS, GOAL)
-    }
-
-    /// Runs forward_train and backward(c, e) and returns the norm from backward.
-    fn backward(&mut self, c: &[f64], e: &[f64]) -> f64 {
-        let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
-        let inputs = Inputs::new(&self.obs, &self.goals, OBS, GOAL);
-        self.pi.forward_train(inputs, &self.actions, &mut lp, &mut h);
-        self.pi.backward(c, e)
-    }
-
-    fn surrogate(&self, pi: &mut CategoricalPolicy, c: &[f64], e: &[f64]) -> f64 {
-        let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
-        pi.log_prob(self.inputs(), &self.actions, &mut lp, &mut h);
-        (0..self.n).map(|i| c[i] * lp[i] + e[i] * h[i]).sum()
+        PolicyCase { pi, obs: uniform(&mut rng, n * OBS, 1.5), goals: uniform(&mut rng, n * GOAL, 1.5), actions, n }
     }
 }
 
 #[test]
 fn categorical_backward_matches_finite_differences() {
-    let mut case = CategoricalCase::new(400);
+    let mut case = PolicyCase::categorical(400);
     let mut rng = ChaCha8Rng::seed_from_u64(401);
     let c = uniform(&mut rng, case.n, 1.0);
     let e = uniform(&mut rng, case.n, 1.0);
@@ -479,11 +451,11 @@ fn categorical_backward_matches_finite_differences() {
 #[test]
 fn categorical_logp_and_entropy_terms_match_finite_differences_separately() {
     let mut rng = ChaCha8Rng::seed_from_u64(402);
-    let n = CategoricalCase::new(403).n;
+    let n = PolicyCase::categorical(403).n;
     let zeros = vec![0.0; n];
     let w = uniform(&mut rng, n, 1.0);
     for (c, e, what) in [(&w, &zeros, "CategoricalPolicy logp only"), (&zeros, &w, "CategoricalPolicy entropy only")] {
-        let mut case = CategoricalCase::new(403);
+        let mut case = PolicyCase::categorical(403);
         let norm = case.backward(c, e);
         let analytic = case.pi.grads().to_vec();
         let p = case.pi.params().to_vec();
@@ -500,15 +472,15 @@ fn categorical_logp_and_entropy_terms_match_finite_differences_separately() {
 #[test]
 fn categorical_backward_overwrites_apply_and_discard_behave() {
     let mut rng = ChaCha8Rng::seed_from_u64(404);
-    let n = CategoricalCase::new(405).n;
+    let n = PolicyCase::categorical(405).n;
     let (c1, e1) = (uniform(&mut rng, n, 1.0), uniform(&mut rng, n, 1.0));
     let (c2, e2) = (uniform(&mut rng, n, 1.0), uniform(&mut rng, n, 1.0));
 
-    let mut fresh = CategoricalCase::new(405);
+    let mut fresh = PolicyCase::categorical(405);
     fresh.backward(&c2, &e2);
     let only_second = fresh.pi.grads().to_vec();
 
-    let mut case = CategoricalCase::new(405);
+    let mut case = PolicyCase::categorical(405);
     let before = case.pi.params().to_vec();
     case.backward(&c1, &e1);
     case.backward(&c2, &e2);
