@@ -1,0 +1,93 @@
+//! Pins the learning results of fixed-seed runs: every statistic of every iteration (wall-clock
+//! fields aside) must match the recorded values in `tests/fixtures/pinned/`.
+//!
+//! Speed work must not change what is learned. The tolerance (relative 1e-9) only admits the
+//! last-bit differences that another CPU's SIMD kernels can give; any change to the arithmetic of
+//! the pipeline moves these numbers by far more. Re-record (`HIPPO_RL_BLESS=1 cargo test --test
+//! pinned`) only for a change that is meant to change results, and say so in the changelog.
+
+use hippo_rl::config::{Algo, HippoConfig};
+use hippo_rl::env::GoalEnv;
+use hippo_rl::envs::{PointReach, RewardType};
+use hippo_rl::nn::{GaussianPolicy, ValueNet};
+use hippo_rl::stats::IterationStats;
+use hippo_rl::trainer::Trainer;
+use rand::SeedableRng;
+use serde_json::Value;
+use std::path::PathBuf;
+
+fn run<E: GoalEnv + Clone>(cfg: HippoConfig, env: E, n_envs: usize, iterations: usize) -> Vec<IterationStats> {
+    let spec = env.spec().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
+    let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[64, 64], &mut rng);
+    let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut rng);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone(); n_envs], Some(env), policy, value).unwrap();
+    let mut stats = t.run(iterations, &mut ()).unwrap();
+    for s in &mut stats {
+        (s.wall_s, s.iteration_s, s.env_steps_per_s) = (0.0, 0.0, 0.0);
+    }
+    stats
+}
+
+/// Compares two JSON values, numbers to a relative tolerance; returns the first difference.
+fn diff(path: &str, a: &Value, b: &Value) -> Option<String> {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            let close = x == y || (x - y).abs() <= 1e-9 * x.abs().max(y.abs());
+            (!close).then(|| format!("{path}: {x:e} now, {y:e} recorded"))
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            x.iter().zip(y).enumerate().find_map(|(i, (p, q))| diff(&format!("{path}[{i}]"), p, q))
+        }
+        (Value::Object(x), Value::Object(y)) if x.len() == y.len() => x.iter().find_map(|(k, p)| match y.get(k) {
+            Some(q) => diff(&format!("{path}.{k}"), p, q),
+            None => Some(format!("{path}.{k}: not recorded")),
+        }),
+        _ => (a != b).then(|| format!("{path}: {a} now, {b} recorded")),
+    }
+}
+
+fn check(name: &str, stats: &[IterationStats]) {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pinned").join(format!("{name}.json"));
+    let now = serde_json::to_value(stats).unwrap();
+    if std::env::var_os("HIPPO_RL_BLESS").is_some() {
+        std::fs::write(&path, serde_json::to_string_pretty(&now).unwrap() + "\n").unwrap();
+        eprintln!("recorded {}", path.display());
+        return;
+    }
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}; record it with HIPPO_RL_BLESS=1", path.display()));
+    let recorded: Value = serde_json::from_str(&text).unwrap();
+    if let Some(d) = diff(name, &now, &recorded) {
+        panic!("learning results changed: {d}");
+    }
+}
+
+#[test]
+fn hippo_on_point_reach_with_replay_is_unchanged() {
+    let mut cfg = HippoConfig { algo: Algo::Hippo, seed: 7, eval_episodes: 5, ..HippoConfig::default() };
+    cfg.hindsight.replay_iterations = 2;
+    check("point_reach_hippo", &run(cfg, PointReach::new(RewardType::Sparse), 1, 4));
+}
+
+#[test]
+fn ppo_on_dense_point_reach_is_unchanged() {
+    let cfg = HippoConfig { algo: Algo::Ppo, seed: 3, eval_episodes: 5, ..HippoConfig::default() };
+    check("point_reach_ppo_dense", &run(cfg, PointReach::new(RewardType::Dense), 1, 2));
+}
+
+#[test]
+fn hippo_with_two_actors_is_unchanged() {
+    let cfg = HippoConfig { algo: Algo::Hippo, seed: 5, n_steps: 1024, eval_episodes: 5, ..HippoConfig::default() };
+    check("point_reach_hippo_2_actors", &run(cfg, PointReach::new(RewardType::Sparse), 2, 3));
+}
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn hippo_on_fetch_reach_is_unchanged() {
+    use hippo_rl::envs::FetchReach;
+    let cfg = HippoConfig { algo: Algo::Hippo, seed: 1, eval_episodes: 5, ..HippoConfig::default() };
+    let env = FetchReach::with_default_model(RewardType::Sparse).unwrap();
+    check("fetch_reach_hippo", &run(cfg, env, 1, 2));
+}
