@@ -11,7 +11,7 @@
 //! - [`rollout`]: collection; [`relabel`]: hindsight goals and rewards; [`gae`]: advantages;
 //!   [`importance`]: weights and the log-ratio guard; [`ppo`]: the losses and their gradients.
 //! - [`config`]: the validated configuration; [`trainer`]: the iteration; [`stats`] and
-//!   [`observe`]: what a run reports.
+//!   [`observe`]: what a run reports; [`memory`]: the process's resident set for them.
 #![warn(missing_docs)]
 
 pub mod config;
@@ -20,6 +20,7 @@ pub mod envs;
 pub mod error;
 pub mod gae;
 pub mod importance;
+pub mod memory;
 pub mod nn;
 pub mod normalize;
 pub mod observe;

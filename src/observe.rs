@@ -75,7 +75,11 @@ pub const CSV_COLUMNS: &[&str] = &[
     "kl_early_stop",
     "wall_s",
     "iteration_s",
+    "collect_s",
+    "learn_s",
+    "eval_s",
     "env_steps_per_s",
+    "rss_mib",
 ];
 
 fn opt(v: Option<f64>) -> String {
@@ -113,7 +117,11 @@ pub fn csv_row(s: &IterationStats) -> String {
         g.kl_early_stop.to_string(),
         format!("{:.3}", s.wall_s),
         format!("{:.3}", s.iteration_s),
+        format!("{:.3}", s.collect_s),
+        format!("{:.3}", s.learn_s),
+        format!("{:.3}", s.eval_s),
         format!("{:.1}", s.env_steps_per_s),
+        s.rss_mib.map(|m| format!("{m:.1}")).unwrap_or_default(),
     ]
     .join(",")
 }
@@ -160,6 +168,18 @@ pub struct RunSummary {
     pub wall_s: f64,
     /// Training env steps per second.
     pub env_steps_per_s: f64,
+    /// Seconds spent collecting experience, summed over iterations.
+    #[serde(default)]
+    pub collect_s: f64,
+    /// Seconds spent learning (relabelling, recomputation, GAE, update), summed over iterations.
+    #[serde(default)]
+    pub learn_s: f64,
+    /// Seconds spent in deterministic evaluation, summed over iterations.
+    #[serde(default)]
+    pub eval_s: f64,
+    /// Peak resident set size of the process at the end of the run, MiB (Linux).
+    #[serde(default)]
+    pub peak_rss_mib: Option<f64>,
     /// Training success rate of the last iteration.
     pub final_success_rate: f64,
     /// Deterministic-evaluation success rate of the last evaluation.
@@ -200,6 +220,9 @@ impl Observer for SummaryObserver {
         m.iterations = s.iteration;
         m.wall_s = s.wall_s;
         m.env_steps_per_s = s.env_steps_per_s;
+        m.collect_s += s.collect_s;
+        m.learn_s += s.learn_s;
+        m.eval_s += s.eval_s;
         m.final_success_rate = s.success_rate;
         m.final_mean_return = s.mean_return;
         if let Some(e) = s.eval_success_rate {
@@ -225,6 +248,7 @@ impl Observer for SummaryObserver {
     }
 
     fn finish(&mut self, _: Option<&IterationStats>) -> Result<(), TrainError> {
+        self.summary.peak_rss_mib = crate::memory::peak_resident_mib();
         let text = serde_json::to_string_pretty(&self.summary).map_err(|e| io_err(&self.path, e.into()))?;
         std::fs::write(&self.path, text + "\n").map_err(|e| io_err(&self.path, e))
     }

@@ -68,6 +68,14 @@ pub struct IterationStats {
     pub wall_s: f64,
     /// Seconds this iteration took.
     pub iteration_s: f64,
+    /// Seconds of it spent collecting experience (policy inference and env steps).
+    pub collect_s: f64,
+    /// Seconds of it spent learning: relabelling, recomputation, GAE and the update epochs.
+    pub learn_s: f64,
+    /// Seconds of it spent in deterministic evaluation.
+    pub eval_s: f64,
+    /// Resident set size of the process at the end of the iteration, MiB (Linux; `None` elsewhere).
+    pub rss_mib: Option<f64>,
     /// Env steps per second over the run so far (`time/fps`).
     pub env_steps_per_s: f64,
 }

@@ -541,6 +541,8 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
         for (i, ((env, actor), out)) in self.envs.iter_mut().zip(&mut self.actors).zip(&mut self.rollouts).enumerate() {
             collect(env, actor, &mut self.learner.policy, &self.learner.norm, cfg.n_steps, it, i, out, &mut finished)?;
         }
+        let t_learn = Instant::now();
+        st.collect_s = (t_learn - t0).as_secs_f64();
         self.timesteps += (cfg.n_steps * self.envs.len()) as u64;
         self.episodes += finished.len() as u64;
         for r in &self.rollouts {
@@ -587,6 +589,8 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
             self.replay.push_back(keep);
         }
 
+        st.learn_s = t_learn.elapsed().as_secs_f64();
+
         // report
         st.timesteps = self.timesteps;
         st.episodes = self.episodes;
@@ -602,15 +606,18 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
             && (it.is_multiple_of(cfg.eval_every) || it == 1)
             && let Some(env) = self.eval_env.as_mut()
         {
+            let t_eval = Instant::now();
             let (s, r) =
                 evaluate(env, &mut self.learner.policy, &self.learner.norm, cfg.eval_episodes, &mut self.eval_rng, it)?;
             st.eval_success_rate = Some(s);
             st.eval_mean_return = Some(r);
+            st.eval_s = t_eval.elapsed().as_secs_f64();
         }
         let now = Instant::now();
         st.iteration_s = (now - t0).as_secs_f64();
         st.wall_s = self.wall_before + (now - started).as_secs_f64();
         st.env_steps_per_s = self.timesteps as f64 / st.wall_s.max(1e-9);
+        st.rss_mib = crate::memory::resident_mib();
         Ok(st)
     }
 

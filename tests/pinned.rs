@@ -22,11 +22,16 @@ fn run<E: GoalEnv + Clone>(cfg: HippoConfig, env: E, n_envs: usize, iterations: 
     let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[64, 64], &mut rng);
     let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut rng);
     let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone(); n_envs], Some(env), policy, value).unwrap();
-    let mut stats = t.run(iterations, &mut ()).unwrap();
-    for s in &mut stats {
-        (s.wall_s, s.iteration_s, s.env_steps_per_s) = (0.0, 0.0, 0.0);
+    t.run(iterations, &mut ()).unwrap()
+}
+
+/// The stats as JSON without their wall-clock and memory fields (`*_s`, `*_per_s`, `*_mib`).
+fn without_timings(stats: &[IterationStats]) -> Value {
+    let mut v = serde_json::to_value(stats).unwrap();
+    for row in v.as_array_mut().unwrap() {
+        row.as_object_mut().unwrap().retain(|k, _| !k.ends_with("_s") && !k.ends_with("_mib"));
     }
-    stats
+    v
 }
 
 /// Compares two JSON values, numbers to a relative tolerance; returns the first difference.
@@ -50,7 +55,7 @@ fn diff(path: &str, a: &Value, b: &Value) -> Option<String> {
 
 fn check(name: &str, stats: &[IterationStats]) {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pinned").join(format!("{name}.json"));
-    let now = serde_json::to_value(stats).unwrap();
+    let now = without_timings(stats);
     if std::env::var_os("HIPPO_RL_BLESS").is_some() {
         std::fs::write(&path, serde_json::to_string_pretty(&now).unwrap() + "\n").unwrap();
         eprintln!("recorded {}", path.display());
