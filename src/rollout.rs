@@ -7,6 +7,8 @@ use crate::normalize::InputNorm;
 use crate::policy::{Inputs, Policy};
 use rand_chacha::ChaCha8Rng;
 use std::ops::Range;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// One actor's steps of one iteration, raw (not normalised), row-major.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -140,39 +142,23 @@ pub fn reset_actor<E: GoalEnv>(env: &mut E, rng: &mut ChaCha8Rng, at: Location) 
     Ok(obs)
 }
 
-/// Runs `n_steps` steps of one actor with the policy's sampled actions, appending to `out`
-/// (cleared first) and pushing every finished episode into `episodes`.
-#[allow(clippy::too_many_arguments)]
-pub fn collect<E: GoalEnv, P: Policy + ?Sized>(
-    env: &mut E,
-    actor: &mut ActorState,
-    policy: &mut P,
-    norm: &InputNorm,
-    n_steps: usize,
-    iteration: usize,
-    env_index: usize,
-    out: &mut Rollout,
-    episodes: &mut Vec<EpisodeRecord>,
-) -> Result<(), TrainError> {
-    let spec = env.spec().clone();
-    let (od, gd, ad) = (spec.obs_dim, spec.goal_dim, spec.action_dim());
-    out.clear();
-    let mut nobs = vec![0.0; od];
-    let mut ngoal = vec![0.0; gd];
-    let mut action = vec![0.0; ad];
-    let mut clipped = vec![0.0; ad];
-    let mut logp = [0.0];
-    for step in 0..n_steps {
-        let at = Location { iteration, env_index, step };
-        norm.normalize_obs(&actor.obs.observation, &mut nobs);
-        norm.normalize_goal(&actor.obs.desired_goal, &mut ngoal);
-        policy.sample(Inputs::new(&nobs, &ngoal, od, gd), &mut actor.rng, &mut action, &mut logp);
-        if action.iter().any(|a| !a.is_finite()) || !logp[0].is_finite() {
-            return Err(TrainError::ModelNonFinite { what: "sampled action or its log-probability", iteration });
-        }
-        spec.action_space.clip_into(&action, &mut clipped);
-        let result = env.step(&clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
-        check_obs(&result.obs, &spec, at)?;
+/// One actor's view during [`collect`]: its env, state and outputs, and the action chosen for it.
+struct Lane<'a, E> {
+    env: &'a mut E,
+    actor: &'a mut ActorState,
+    out: &'a mut Rollout,
+    episodes: &'a mut Vec<EpisodeRecord>,
+    action: Vec<f64>,
+    clipped: Vec<f64>,
+    logp: f64,
+}
+
+impl<E: GoalEnv> Lane<'_, E> {
+    /// Steps the env with the chosen (clipped) action and records the step; resets after a done.
+    fn advance(&mut self, spec: &EnvSpec, at: Location) -> Result<(), TrainError> {
+        let (actor, out) = (&mut *self.actor, &mut *self.out);
+        let result = self.env.step(&self.clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
+        check_obs(&result.obs, spec, at)?;
         if !result.reward.is_finite() {
             return Err(TrainError::EnvNonFinite { what: "reward", at });
         }
@@ -184,25 +170,188 @@ pub fn collect<E: GoalEnv, P: Policy + ?Sized>(
         out.desired.extend_from_slice(&actor.obs.desired_goal);
         out.next_obs.extend_from_slice(&result.obs.observation);
         out.next_achieved.extend_from_slice(&result.obs.achieved_goal);
-        out.actions.extend_from_slice(&action);
-        out.logp_behaviour.push(logp[0]);
+        out.actions.extend_from_slice(&self.action);
+        out.logp_behaviour.push(self.logp);
         out.rewards.push(result.reward);
         out.status.push(status);
         out.episode_step.push(actor.episode_step);
         actor.episode_return += result.reward;
         actor.episode_step += 1;
         if status.is_done() {
-            episodes.push(EpisodeRecord {
+            self.episodes.push(EpisodeRecord {
                 ret: actor.episode_return,
                 length: actor.episode_step,
-                success: env.is_success(&result.obs.achieved_goal, &result.obs.desired_goal),
+                success: self.env.is_success(&result.obs.achieved_goal, &result.obs.desired_goal),
             });
-            actor.obs = reset_actor(env, &mut actor.rng, at)?;
+            actor.obs = reset_actor(self.env, &mut actor.rng, at)?;
             actor.episode_step = 0;
             actor.episode_return = 0.0;
         } else {
             actor.obs = result.obs;
         }
+        Ok(())
     }
-    Ok(())
+}
+
+/// Runs `n_steps` steps of every actor in lockstep with the policy's sampled actions: at each
+/// step the policy samples each actor's action in actor order (on the calling thread, from that
+/// actor's generator), then the envs step, split over `threads` threads (the calling one and
+/// `threads - 1` helpers started for this call).
+///
+/// Rollout `i` (cleared first) receives actor `i`'s steps and `episodes[i]` its finished episodes.
+/// The results do not depend on `threads`: every random draw and every model call happens in the
+/// same order either way. On an error, the steps stop and the error of the lowest env index that
+/// failed is returned.
+#[allow(clippy::too_many_arguments)]
+pub fn collect<E: GoalEnv + Send, P: Policy + ?Sized>(
+    envs: &mut [E],
+    actors: &mut [ActorState],
+    policy: &mut P,
+    norm: &InputNorm,
+    n_steps: usize,
+    iteration: usize,
+    outs: &mut [Rollout],
+    episodes: &mut [Vec<EpisodeRecord>],
+    threads: usize,
+) -> Result<(), TrainError> {
+    let Some(first) = envs.first() else { return Ok(()) };
+    let spec = first.spec().clone();
+    let ad = spec.action_dim();
+    let lanes: Vec<Mutex<Lane<'_, E>>> = envs
+        .iter_mut()
+        .zip(actors.iter_mut())
+        .zip(outs.iter_mut())
+        .zip(episodes.iter_mut())
+        .map(|(((env, actor), out), episodes)| {
+            out.clear();
+            Mutex::new(Lane { env, actor, out, episodes, action: vec![0.0; ad], clipped: vec![0.0; ad], logp: 0.0 })
+        })
+        .collect();
+    let mut sampler = Sampler::new(&spec);
+    let threads = threads.clamp(1, lanes.len());
+    if threads == 1 {
+        for step in 0..n_steps {
+            for (i, lane) in lanes.iter().enumerate() {
+                let lane = &mut *lock(lane);
+                sampler.sample(lane, policy, norm, &spec, iteration)?;
+                lane.advance(&spec, Location { iteration, env_index: i, step })?;
+            }
+        }
+        return Ok(());
+    }
+    // Helpers each own a contiguous block of lanes; the calling thread owns the first block and
+    // samples every action. `sampled` is the number of steps whose actions are ready; each
+    // helper's counter the number of steps its lanes have taken.
+    let block = lanes.len().div_ceil(threads);
+    let blocks: Vec<Range<usize>> = (0..lanes.len()).step_by(block).map(|s| s..(s + block).min(lanes.len())).collect();
+    let sampled = AtomicUsize::new(0);
+    let abort = AtomicBool::new(false);
+    let stepped: Vec<AtomicUsize> = blocks.iter().map(|_| AtomicUsize::new(0)).collect();
+    let failures: Mutex<Vec<(usize, TrainError)>> = Mutex::new(Vec::new());
+    let advance_block = |b: usize, step: usize| {
+        for i in blocks[b].clone() {
+            if let Err(e) = lock(&lanes[i]).advance(&spec, Location { iteration, env_index: i, step }) {
+                lock(&failures).push((i, e));
+                abort.store(true, Ordering::Release);
+            }
+        }
+        stepped[b].store(step + 1, Ordering::Release);
+    };
+    let sample_result = std::thread::scope(|scope| {
+        for b in 1..blocks.len() {
+            let (sampled, abort, advance_block) = (&sampled, &abort, &advance_block);
+            scope.spawn(move || {
+                for step in 0..n_steps {
+                    if !wait_until(|| sampled.load(Ordering::Acquire) > step, abort) {
+                        return;
+                    }
+                    advance_block(b, step);
+                }
+            });
+        }
+        let result: Result<(), TrainError> = (|| {
+            for step in 0..n_steps {
+                // every helper has finished the previous step: its lanes' observations are current
+                if !wait_until(|| stepped[1..].iter().all(|c| c.load(Ordering::Acquire) >= step), &abort) {
+                    return Ok(());
+                }
+                for lane in &lanes {
+                    sampler.sample(&mut lock(lane), policy, norm, &spec, iteration)?;
+                }
+                sampled.store(step + 1, Ordering::Release);
+                advance_block(0, step);
+                if abort.load(Ordering::Acquire) {
+                    return Ok(());
+                }
+            }
+            Ok(())
+        })();
+        if result.is_err() {
+            abort.store(true, Ordering::Release);
+        }
+        result
+    });
+    sample_result?;
+    let mut failures = failures.into_inner().unwrap_or_else(|p| p.into_inner());
+    failures.sort_by_key(|(i, _)| *i);
+    match failures.into_iter().next() {
+        Some((_, e)) => Err(e),
+        None => Ok(()),
+    }
+}
+
+/// The policy's side of a step: normalise an actor's observation, sample, check, clip.
+struct Sampler {
+    nobs: Vec<f64>,
+    ngoal: Vec<f64>,
+}
+
+impl Sampler {
+    fn new(spec: &EnvSpec) -> Self {
+        Sampler { nobs: vec![0.0; spec.obs_dim], ngoal: vec![0.0; spec.goal_dim] }
+    }
+
+    fn sample<E, P: Policy + ?Sized>(
+        &mut self,
+        lane: &mut Lane<'_, E>,
+        policy: &mut P,
+        norm: &InputNorm,
+        spec: &EnvSpec,
+        iteration: usize,
+    ) -> Result<(), TrainError> {
+        norm.normalize_obs(&lane.actor.obs.observation, &mut self.nobs);
+        norm.normalize_goal(&lane.actor.obs.desired_goal, &mut self.ngoal);
+        let mut logp = [0.0];
+        let inputs = Inputs::new(&self.nobs, &self.ngoal, spec.obs_dim, spec.goal_dim);
+        policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp);
+        if lane.action.iter().any(|a| !a.is_finite()) || !logp[0].is_finite() {
+            return Err(TrainError::ModelNonFinite { what: "sampled action or its log-probability", iteration });
+        }
+        lane.logp = logp[0];
+        spec.action_space.clip_into(&lane.action, &mut lane.clipped);
+        Ok(())
+    }
+}
+
+/// Locks a mutex, ignoring poisoning: a panicking thread aborts the whole collection anyway.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Spins until `ready()` (yielding the core after a while, so that more threads than cores
+/// still make progress); false if `abort` was raised first.
+fn wait_until(ready: impl Fn() -> bool, abort: &AtomicBool) -> bool {
+    let mut spins = 0u32;
+    while !ready() {
+        if abort.load(Ordering::Acquire) {
+            return false;
+        }
+        spins += 1;
+        if spins < 20_000 {
+            std::hint::spin_loop();
+        } else {
+            std::thread::yield_now();
+        }
+    }
+    true
 }

@@ -70,16 +70,31 @@ struct Evaluated {
     returns: Vec<f64>,
 }
 
-/// The learning side: models, normaliser and the update batch.
+/// The learning side: models, normaliser, the update batch, and the threads it may use.
 struct Learner<P, V> {
     policy: P,
     value: V,
     norm: InputNorm,
     batch: Batch,
     spec: EnvSpec,
+    /// `None`: everything on the calling thread.
+    pool: Option<std::sync::Arc<rayon::ThreadPool>>,
 }
 
-impl<P: Policy, V: ValueFn> Learner<P, V> {
+/// Runs `a` and `b`, on two of `pool`'s threads when there is a pool. The two never share
+/// mutable state, so the results are the same either way.
+fn join<A: Send, B: Send>(
+    pool: Option<&rayon::ThreadPool>,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    match pool {
+        Some(p) => p.join(a, b),
+        None => (a(), b()),
+    }
+}
+
+impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     /// Recomputes `log pi_old(a|s,g')` and `V(s,g')` for every step of `r` under `goals` (raw),
     /// then runs GAE with the given rewards and statuses.
     #[allow(clippy::too_many_arguments)]
@@ -97,11 +112,20 @@ impl<P: Policy, V: ValueFn> Learner<P, V> {
         let mut goals = vec![0.0; goals_raw.len()];
         self.norm.normalize_goal(goals_raw, &mut goals);
         let inputs = Inputs::new(norm_obs, &goals, od, gd);
-        let mut logp = vec![0.0; n];
-        let mut ent = vec![0.0; n];
-        self.policy.log_prob(inputs, &r.actions, &mut logp, &mut ent);
-        let mut values = vec![0.0; n];
-        self.value.value(inputs, &mut values);
+        let (policy, value) = (&mut self.policy, &mut self.value);
+        let (logp, values) = join(
+            self.pool.as_deref(),
+            || {
+                let (mut logp, mut ent) = (vec![0.0; n], vec![0.0; n]);
+                policy.log_prob(inputs, &r.actions, &mut logp, &mut ent);
+                logp
+            },
+            || {
+                let mut values = vec![0.0; n];
+                value.value(inputs, &mut values);
+                values
+            },
+        );
         // V(s_{t+1}, g'_t) only where GAE reads it
         let points = bootstrap_points(status);
         let mut next_values = vec![0.0; n];
@@ -290,16 +314,27 @@ impl<P: Policy, V: ValueFn> Learner<P, V> {
                 let inputs = Inputs::new(&m_obs, &m_goals, od, gd);
                 let (lp, en, vv) = (&mut logp[..k], &mut ent[..k], &mut v[..k]);
                 let (dlp, den, dvv) = (&mut dlogp[..k], &mut dent[..k], &mut dv[..k]);
-                self.policy.forward_train(inputs, &m_act, lp, en);
-                self.value.forward_train(inputs, vv);
-                let s = clipped_surrogate(lp, &m_lpo, &m_adv, &m_w, &params, dlp);
-                let el = entropy_loss(en, cfg.ent_coef, den);
-                let vl = value_loss(vv, &m_vo, &m_ret, cfg.clip_range_vf, cfg.vf_coef, dvv);
+                // the policy's and the critic's halves are independent up to the gradient norm
+                let (policy, value) = (&mut self.policy, &mut self.value);
+                let (m_act, m_lpo, m_adv, m_w, m_vo, m_ret) = (&m_act, &m_lpo, &m_adv, &m_w, &m_vo, &m_ret);
+                let ((s, gp), (vl, gv)) = join(
+                    self.pool.as_deref(),
+                    || {
+                        policy.forward_train(inputs, m_act, lp, en);
+                        let s = clipped_surrogate(lp, m_lpo, m_adv, m_w, &params, dlp);
+                        let el = entropy_loss(en, cfg.ent_coef, den);
+                        let finite = s.loss.is_finite() && el.is_finite() && s.approx_kl.is_finite();
+                        (s, if finite { policy.backward(dlp, den) } else { f64::NAN })
+                    },
+                    || {
+                        value.forward_train(inputs, vv);
+                        let vl = value_loss(vv, m_vo, m_ret, cfg.clip_range_vf, cfg.vf_coef, dvv);
+                        (vl, if vl.is_finite() { value.backward(dvv) } else { f64::NAN })
+                    },
+                );
                 st.guards.log_ratio_clamped += s.log_ratio_clamped;
                 st.guards.dual_clipped += s.dual_clipped;
-                let losses_finite = s.loss.is_finite() && el.is_finite() && vl.is_finite() && s.approx_kl.is_finite();
-                let g2 =
-                    if losses_finite { self.policy.backward(dlp, den) + self.value.backward(dvv) } else { f64::NAN };
+                let g2 = gp + gv;
                 if !g2.is_finite() {
                     // nothing non-finite reaches the weights
                     self.policy.discard_gradients();
@@ -309,9 +344,16 @@ impl<P: Policy, V: ValueFn> Learner<P, V> {
                 }
                 let norm = g2.sqrt();
                 let scale = if norm > cfg.max_grad_norm { cfg.max_grad_norm / norm } else { 1.0 };
-                self.policy.apply_gradients(scale, lr);
-                self.value.apply_gradients(scale, lr);
-                st.guards.log_std_clamped += self.policy.bound_log_std(cfg.guards.log_std_min, cfg.guards.log_std_max);
+                let (policy, value) = (&mut self.policy, &mut self.value);
+                let (clamped, ()) = join(
+                    self.pool.as_deref(),
+                    || {
+                        policy.apply_gradients(scale, lr);
+                        policy.bound_log_std(cfg.guards.log_std_min, cfg.guards.log_std_max)
+                    },
+                    || value.apply_gradients(scale, lr),
+                );
+                st.guards.log_std_clamped += clamped;
                 sum_pl += s.loss * k as f64;
                 sum_vl += vl * k as f64;
                 sum_ent += en.iter().sum::<f64>();
@@ -417,7 +459,7 @@ fn stream_seed(seed: u64, k: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
+impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     /// A trainer over `envs` (one actor each, all with the same spec), evaluating on `eval_env`.
     /// Resets every env.
     pub fn new(
@@ -460,7 +502,7 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
         let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
         let n = envs.len();
         Ok(Trainer {
-            learner: Learner { policy, value, norm, batch: Batch::default(), spec: spec.clone() },
+            learner: Learner { policy, value, norm, batch: Batch::default(), spec: spec.clone(), pool: None },
             rollouts: (0..n).map(|_| Rollout::new(spec.obs_dim, spec.goal_dim, spec.action_dim())).collect(),
             cfg,
             envs,
@@ -475,6 +517,32 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
             started: None,
             wall_before: 0.0,
         })
+    }
+
+    /// Runs the envs' steps, and the policy's and the critic's halves of learning, on `threads`
+    /// threads. The default, 1, runs everything on the calling thread.
+    ///
+    /// Results are bit-identical whatever the number of threads: each actor draws from its own
+    /// generator, the policy samples every action on the calling thread in actor order, and the
+    /// two networks' passes share no state. (The number of envs, by contrast, changes the run.)
+    pub fn with_threads(mut self, threads: usize) -> Result<Self, TrainError> {
+        self.learner.pool = match threads {
+            0 => return Err(TrainError::Setup("threads must be at least 1".into())),
+            1 => None,
+            n => Some(std::sync::Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .thread_name(|i| format!("hippo-rl-{i}"))
+                    .build()
+                    .map_err(|e| TrainError::Setup(format!("cannot start {n} threads: {e}")))?,
+            )),
+        };
+        Ok(self)
+    }
+
+    /// Threads the trainer runs on (see [`Trainer::with_threads`]).
+    pub fn threads(&self) -> usize {
+        self.learner.pool.as_ref().map_or(1, |p| p.current_num_threads())
     }
 
     /// The config.
@@ -529,6 +597,15 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
 
     /// One iteration: collect, relabel, recompute, GAE, update, evaluate.
     pub fn train_iteration(&mut self) -> Result<IterationStats, TrainError> {
+        // with threads, the whole iteration runs inside the pool: its serial parts on one worker,
+        // so that no idle worker competes with them for a core
+        match self.learner.pool.clone() {
+            Some(pool) => pool.install(|| self.iteration_body()),
+            None => self.iteration_body(),
+        }
+    }
+
+    fn iteration_body(&mut self) -> Result<IterationStats, TrainError> {
         let t0 = Instant::now();
         let started = *self.started.get_or_insert(t0);
         self.iteration += 1;
@@ -537,10 +614,20 @@ impl<E: GoalEnv, P: Policy, V: ValueFn> Trainer<E, P, V> {
         let mut st = IterationStats { iteration: it, ..Default::default() };
 
         // 1. collect T steps per actor
-        let mut finished: Vec<EpisodeRecord> = Vec::new();
-        for (i, ((env, actor), out)) in self.envs.iter_mut().zip(&mut self.actors).zip(&mut self.rollouts).enumerate() {
-            collect(env, actor, &mut self.learner.policy, &self.learner.norm, cfg.n_steps, it, i, out, &mut finished)?;
-        }
+        let mut per_actor: Vec<Vec<EpisodeRecord>> = vec![Vec::new(); self.envs.len()];
+        let threads = self.threads();
+        collect(
+            &mut self.envs,
+            &mut self.actors,
+            &mut self.learner.policy,
+            &self.learner.norm,
+            cfg.n_steps,
+            it,
+            &mut self.rollouts,
+            &mut per_actor,
+            threads,
+        )?;
+        let finished: Vec<EpisodeRecord> = per_actor.into_iter().flatten().collect();
         let t_learn = Instant::now();
         st.collect_s = (t_learn - t0).as_secs_f64();
         self.timesteps += (cfg.n_steps * self.envs.len()) as u64;

@@ -16,12 +16,19 @@ use rand::SeedableRng;
 use serde_json::Value;
 use std::path::PathBuf;
 
-fn run<E: GoalEnv + Clone>(cfg: HippoConfig, env: E, n_envs: usize, iterations: usize) -> Vec<IterationStats> {
+fn run<E: GoalEnv + Clone + Send>(
+    cfg: HippoConfig,
+    env: E,
+    n_envs: usize,
+    threads: usize,
+    iterations: usize,
+) -> Vec<IterationStats> {
     let spec = env.spec().clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[64, 64], &mut rng);
     let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut rng);
-    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone(); n_envs], Some(env), policy, value).unwrap();
+    let t = Trainer::new(cfg.check().unwrap(), vec![env.clone(); n_envs], Some(env), policy, value).unwrap();
+    let mut t = t.with_threads(threads).unwrap();
     t.run(iterations, &mut ()).unwrap()
 }
 
@@ -73,26 +80,32 @@ fn check(name: &str, stats: &[IterationStats]) {
 fn hippo_on_point_reach_with_replay_is_unchanged() {
     let mut cfg = HippoConfig { algo: Algo::Hippo, seed: 7, eval_episodes: 5, ..HippoConfig::default() };
     cfg.hindsight.replay_iterations = 2;
-    check("point_reach_hippo", &run(cfg, PointReach::new(RewardType::Sparse), 1, 4));
+    check("point_reach_hippo", &run(cfg, PointReach::new(RewardType::Sparse), 1, 1, 4));
 }
 
 #[test]
 fn ppo_on_dense_point_reach_is_unchanged() {
     let cfg = HippoConfig { algo: Algo::Ppo, seed: 3, eval_episodes: 5, ..HippoConfig::default() };
-    check("point_reach_ppo_dense", &run(cfg, PointReach::new(RewardType::Dense), 1, 2));
+    check("point_reach_ppo_dense", &run(cfg, PointReach::new(RewardType::Dense), 1, 1, 2));
 }
 
+/// Two actors, on one thread and on two and three: the same numbers each time.
 #[test]
-fn hippo_with_two_actors_is_unchanged() {
+fn hippo_with_two_actors_is_unchanged_on_any_number_of_threads() {
     let cfg = HippoConfig { algo: Algo::Hippo, seed: 5, n_steps: 1024, eval_episodes: 5, ..HippoConfig::default() };
-    check("point_reach_hippo_2_actors", &run(cfg, PointReach::new(RewardType::Sparse), 2, 3));
+    for threads in [1, 2, 3] {
+        check("point_reach_hippo_2_actors", &run(cfg.clone(), PointReach::new(RewardType::Sparse), 2, threads, 3));
+    }
 }
 
+/// One actor, learning on one thread and on two.
 #[cfg(feature = "mujoco")]
 #[test]
-fn hippo_on_fetch_reach_is_unchanged() {
+fn hippo_on_fetch_reach_is_unchanged_on_one_thread_and_two() {
     use hippo_rl::envs::FetchReach;
     let cfg = HippoConfig { algo: Algo::Hippo, seed: 1, eval_episodes: 5, ..HippoConfig::default() };
     let env = FetchReach::with_default_model(RewardType::Sparse).unwrap();
-    check("fetch_reach_hippo", &run(cfg, env, 1, 2));
+    for threads in [1, 2] {
+        check("fetch_reach_hippo", &run(cfg.clone(), env.clone(), 1, threads, 2));
+    }
 }

@@ -203,6 +203,41 @@ fn env_faults_are_typed_errors_that_say_where() {
     assert!(e.to_string().starts_with("env error at iteration 2, env 0, step 43: the simulator exploded"), "{e}");
 }
 
+/// Three actors on 1, 2 and 3 threads; actors 1 and 2 fail at the same step: the error is
+/// actor 1's, wherever the envs ran.
+#[test]
+fn an_env_error_on_threads_names_the_lowest_failing_env() {
+    let spec = EnvSpec {
+        obs_dim: 2,
+        goal_dim: 1,
+        action_space: ActionSpace::uniform_box(1, -1.0, 1.0),
+        max_episode_steps: 10,
+    };
+    for threads in [1, 2, 3] {
+        let envs: Vec<Faulty> = [usize::MAX, 40, 40]
+            .into_iter()
+            .map(|at| Faulty { spec: spec.clone(), t: 0, fault_at: at, fault: Fault::Error })
+            .collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let p = GaussianPolicy::new(2, 1, 1, &[8], &mut rng);
+        let v = ValueNet::new(2, 1, &[8], &mut rng);
+        let t = Trainer::new(small(Algo::Hippo).check().unwrap(), envs, None, p, v).unwrap();
+        let mut t = t.with_threads(threads).unwrap();
+        assert_eq!(t.threads(), threads);
+        let e = t.train_iteration().unwrap_err();
+        assert!(e.to_string().starts_with("env error at iteration 1, env 1, step 39:"), "{threads} threads: {e}");
+    }
+}
+
+#[test]
+fn zero_threads_is_a_setup_error() {
+    let (p, v) = models(0);
+    let env = PointReach::new(RewardType::Sparse);
+    let t = Trainer::new(small(Algo::Ppo).check().unwrap(), vec![env], None, p, v).unwrap();
+    let e = t.with_threads(0).err().unwrap();
+    assert_eq!(e.to_string(), "setup: threads must be at least 1");
+}
+
 #[test]
 fn mismatched_models_are_rejected_at_setup() {
     let env = PointReach::new(RewardType::Sparse);

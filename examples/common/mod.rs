@@ -46,9 +46,12 @@ pub struct Args {
     /// A JSON config (any fields of `HippoConfig`; --algo, --steps and --seed override it).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Number of actors (envs).
+    /// Number of actors (envs). Changes the run: each actor has its own generator.
     #[arg(long, default_value_t = 1)]
     pub n_envs: usize,
+    /// Threads for the env steps and the learning (default: all cores). Never changes the results.
+    #[arg(long)]
+    pub threads: Option<usize>,
 }
 
 impl Args {
@@ -77,7 +80,7 @@ pub fn exit(result: Result<(), Box<dyn Error>>) -> ExitCode {
 }
 
 /// Trains on envs made by `make_env` and shows the result.
-pub fn train<E: GoalEnv>(
+pub fn train<E: GoalEnv + Send>(
     args: &Args,
     env_name: &str,
     make_env: impl Fn() -> Result<E, Box<dyn Error>>,
@@ -107,7 +110,8 @@ pub fn train<E: GoalEnv>(
     let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[64, 64], &mut init_rng);
     let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut init_rng);
-    let mut trainer = Trainer::new(cfg.clone(), envs, Some(eval_env), policy, value)?;
+    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let mut trainer = Trainer::new(cfg.clone(), envs, Some(eval_env), policy, value)?.with_threads(threads)?;
     let iterations = trainer.planned_iterations();
 
     let reward = match args.reward {
@@ -138,8 +142,13 @@ pub fn train<E: GoalEnv>(
     let s: RunSummary = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
     let f2 = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     println!(
-        "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s)",
-        s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s
+        "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s; {} actors on {threads} threads)",
+        s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s, args.n_envs
+    );
+    let peak = s.peak_rss_mib.map_or("-".to_string(), |m| format!("{m:.0} MiB"));
+    println!(
+        "  time: collect {:.1} s, learn {:.1} s, eval {:.1} s; peak resident memory {peak}",
+        s.collect_s, s.learn_s, s.eval_s
     );
     let reached = match s.steps_to_eval_success_0_9 {
         Some(at) => format!("reached 0.9 at {at} steps, lowest after that {}", f2(s.min_eval_success_after_0_9)),

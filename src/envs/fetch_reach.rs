@@ -603,6 +603,11 @@ impl FetchReach {
         self.data.mocap_quat()[self.model.ids.mocap]
     }
 
+    /// Indices in `qpos` of the two finger joints (right, left), which every step holds at 0.
+    pub fn finger_qpos_indices(&self) -> [usize; 2] {
+        self.model.ids.finger_qpos
+    }
+
     /// The current grip (end-effector) position, the achieved goal.
     pub fn grip_pos(&self) -> [f64; 3] {
         self.data.site_xpos()[self.model.ids.grip_site]
@@ -658,7 +663,16 @@ impl FetchReach {
         let qpos = self.data.qpos_mut();
         qpos[ids.finger_qpos[1]] = 0.0;
         qpos[ids.finger_qpos[0]] = 0.0;
-        self.data.forward();
+        // gymnasium calls mj_forward here. Only its position stages are ever read before the
+        // next mj_step recomputes everything (the observation and the next mocap target read
+        // body and site poses and the grip site's Jacobian), so run just those: the kinematics
+        // and the centres of mass the Jacobian needs. Saves about one substep in 21; the
+        // fixture test checks the trajectory stays bit-exact.
+        // SAFETY: `data` was made from this model and both calls only write into `data`.
+        unsafe {
+            mujoco_c::mj_kinematics(self.model.mj.ffi(), self.data.ffi_mut());
+            mujoco_c::mj_comPos(self.model.mj.ffi(), self.data.ffi_mut());
+        }
     }
 
     /// `_get_obs` from the kinematics of the last forward.
