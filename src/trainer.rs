@@ -637,33 +637,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             self.learner.norm.update(&[], &r.next_achieved);
         }
 
-        // 2-4. original samples, then relabelled ones (this iteration's and the replayed ones)
-        self.learner.batch.clear();
-        let mut logp_orig = Vec::with_capacity(self.rollouts.len());
-        for r in &self.rollouts {
-            logp_orig.push(self.learner.add_original(r, &cfg, it, &mut st.guards)?);
-        }
-        st.samples_original = self.learner.batch.len();
-        if cfg.algo == Algo::Hippo {
-            let (mut kept, mut wsum) = (0usize, 0.0);
-            let env = &self.envs[0];
-            let fresh = self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice())));
-            let old = self.replay.iter().flatten().map(|r| (r, None));
-            for (r, lo) in fresh.chain(old) {
-                for _ in 0..cfg.hindsight.strategy.copies() {
-                    let (k, w) = self.learner.add_vicarious(r, lo, env, &cfg, it, &mut self.rng, &mut st.guards)?;
-                    kept += k;
-                    wsum += w;
-                }
-            }
-            st.samples_vicarious = kept;
-            st.mean_vicarious_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
-        }
-
-        // 5. optimise
-        let lr = self.learning_rate();
-        st.learning_rate = lr;
-        self.learner.update(&cfg, lr, &mut self.rng, &mut st);
+        self.learn(&cfg, it, &mut st)?;
 
         // extended replay keeps the last n iterations' trajectories
         if cfg.algo == Algo::Hippo && cfg.hindsight.replay_iterations > 0 {
@@ -705,6 +679,63 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         st.wall_s = self.wall_before + (now - started).as_secs_f64();
         st.env_steps_per_s = self.timesteps as f64 / st.wall_s.max(1e-9);
         st.rss_mib = crate::memory::resident_mib();
+        Ok(st)
+    }
+
+    /// Steps 2-5 of an iteration on the current rollouts: original samples, relabelled ones (this
+    /// iteration's and the replayed ones), ratio recomputation and GAE, then the update epochs.
+    fn learn(&mut self, cfg: &CheckedConfig, it: usize, st: &mut IterationStats) -> Result<(), TrainError> {
+        self.learner.batch.clear();
+        let mut logp_orig = Vec::with_capacity(self.rollouts.len());
+        for r in &self.rollouts {
+            logp_orig.push(self.learner.add_original(r, cfg, it, &mut st.guards)?);
+        }
+        st.samples_original = self.learner.batch.len();
+        if cfg.algo == Algo::Hippo {
+            let (mut kept, mut wsum) = (0usize, 0.0);
+            let env = &self.envs[0];
+            let fresh = self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice())));
+            let old = self.replay.iter().flatten().map(|r| (r, None));
+            for (r, lo) in fresh.chain(old) {
+                for _ in 0..cfg.hindsight.strategy.copies() {
+                    let (k, w) = self.learner.add_vicarious(r, lo, env, cfg, it, &mut self.rng, &mut st.guards)?;
+                    kept += k;
+                    wsum += w;
+                }
+            }
+            st.samples_vicarious = kept;
+            st.mean_vicarious_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
+        }
+
+        // 5. optimise
+        let lr = self.learning_rate();
+        st.learning_rate = lr;
+        self.learner.update(cfg, lr, &mut self.rng, st);
+
+        Ok(())
+    }
+
+    /// Runs the learning half of an iteration again (relabelling, recomputation, GAE and the
+    /// update epochs) on the rollouts the last iteration collected, without collecting, and
+    /// returns its stats (no rollout or evaluation fields). For benchmarks: the models are updated
+    /// as by one more iteration, the replay and the counters are left as they are.
+    ///
+    /// Errors with [`TrainError::Setup`] before the first iteration (there is nothing to learn on).
+    pub fn relearn_last_rollouts(&mut self) -> Result<IterationStats, TrainError> {
+        if self.iteration == 0 {
+            return Err(TrainError::Setup("relearn_last_rollouts needs a finished iteration".into()));
+        }
+        let cfg = self.cfg.clone();
+        let it = self.iteration;
+        let mut st =
+            IterationStats { iteration: it, timesteps: self.timesteps, episodes: self.episodes, ..Default::default() };
+        let t0 = Instant::now();
+        match self.learner.pool.clone() {
+            Some(pool) => pool.install(|| self.learn(&cfg, it, &mut st))?,
+            None => self.learn(&cfg, it, &mut st)?,
+        }
+        st.learn_s = t0.elapsed().as_secs_f64();
+        st.iteration_s = st.learn_s;
         Ok(st)
     }
 
