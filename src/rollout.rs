@@ -8,7 +8,7 @@ use crate::policy::{Inputs, Policy};
 use rand_chacha::ChaCha8Rng;
 use std::ops::Range;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// One actor's steps of one iteration, raw (not normalised), row-major.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -193,17 +193,17 @@ impl<E: GoalEnv> Lane<'_, E> {
     }
 }
 
-/// Runs `n_steps` steps of every actor in lockstep with the policy's sampled actions: at each
-/// step the policy samples each actor's action in actor order (on the calling thread, from that
-/// actor's generator), then the envs step, split over `threads` threads (the calling one and
-/// `threads - 1` helpers started for this call).
+/// Runs `n_steps` steps of every actor with the policy's sampled actions, the actors split in
+/// contiguous blocks over `threads` threads (the calling one and `threads - 1` helpers started for
+/// this call). Each thread steps its actors one after the other; a thread holds the policy only
+/// while it samples one action, from that actor's own generator.
 ///
 /// Rollout `i` (cleared first) receives actor `i`'s steps and `episodes[i]` its finished episodes.
-/// The results do not depend on `threads`: every random draw and every model call happens in the
-/// same order either way. On an error, the steps stop and the error of the lowest env index that
-/// failed is returned.
+/// The results do not depend on `threads`: an action depends only on the weights, the normaliser,
+/// the actor's observation and its generator, never on which thread asked or when. On errors, the
+/// first in (step, env index) order is returned, as a single thread would meet it.
 #[allow(clippy::too_many_arguments)]
-pub fn collect<E: GoalEnv + Send, P: Policy + ?Sized>(
+pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     envs: &mut [E],
     actors: &mut [ActorState],
     policy: &mut P,
@@ -217,85 +217,60 @@ pub fn collect<E: GoalEnv + Send, P: Policy + ?Sized>(
     let Some(first) = envs.first() else { return Ok(()) };
     let spec = first.spec().clone();
     let ad = spec.action_dim();
-    let lanes: Vec<Mutex<Lane<'_, E>>> = envs
+    let mut lanes: Vec<Lane<'_, E>> = envs
         .iter_mut()
         .zip(actors.iter_mut())
         .zip(outs.iter_mut())
         .zip(episodes.iter_mut())
         .map(|(((env, actor), out), episodes)| {
             out.clear();
-            Mutex::new(Lane { env, actor, out, episodes, action: vec![0.0; ad], clipped: vec![0.0; ad], logp: 0.0 })
+            Lane { env, actor, out, episodes, action: vec![0.0; ad], clipped: vec![0.0; ad], logp: 0.0 }
         })
         .collect();
-    let mut sampler = Sampler::new(&spec);
-    let threads = threads.clamp(1, lanes.len());
-    if threads == 1 {
+    let block = lanes.len().div_ceil(threads.clamp(1, lanes.len()));
+    let policy = Mutex::new(policy);
+    // the earliest step at which some actor failed: every thread goes on up to that step, so that
+    // all failures a single thread could meet first are found
+    let fail_step = AtomicUsize::new(usize::MAX);
+    let failures: Mutex<Vec<(usize, usize, TrainError)>> = Mutex::new(Vec::new());
+    let run_block = |start: usize, lanes: &mut [Lane<'_, E>]| {
+        let mut sampler = Sampler::new(&spec);
         for step in 0..n_steps {
-            for (i, lane) in lanes.iter().enumerate() {
-                let lane = &mut *lock(lane);
-                sampler.sample(lane, policy, norm, &spec, iteration)?;
-                lane.advance(&spec, Location { iteration, env_index: i, step })?;
+            if step > fail_step.load(Ordering::Acquire) {
+                return;
+            }
+            let mut failed = false;
+            for (k, lane) in lanes.iter_mut().enumerate() {
+                let env_index = start + k;
+                // the policy is held for the sampling only (the guard dies with the statement)
+                let sampled = sampler.sample(lane, &mut **lock(&policy), norm, &spec, iteration);
+                let result = sampled.and_then(|()| lane.advance(&spec, Location { iteration, env_index, step }));
+                if let Err(e) = result {
+                    lock(&failures).push((step, env_index, e));
+                    fail_step.fetch_min(step, Ordering::AcqRel);
+                    failed = true;
+                }
+            }
+            if failed {
+                return;
             }
         }
-        return Ok(());
-    }
-    // Helpers each own a contiguous block of lanes; the calling thread owns the first block and
-    // samples every action. `sampled` is the number of steps whose actions are ready; each
-    // helper's counter the number of steps its lanes have taken.
-    let block = lanes.len().div_ceil(threads);
-    let blocks: Vec<Range<usize>> = (0..lanes.len()).step_by(block).map(|s| s..(s + block).min(lanes.len())).collect();
-    let sampled = AtomicUsize::new(0);
-    let abort = AtomicBool::new(false);
-    let stepped: Vec<AtomicUsize> = blocks.iter().map(|_| AtomicUsize::new(0)).collect();
-    let failures: Mutex<Vec<(usize, TrainError)>> = Mutex::new(Vec::new());
-    let advance_block = |b: usize, step: usize| {
-        for i in blocks[b].clone() {
-            if let Err(e) = lock(&lanes[i]).advance(&spec, Location { iteration, env_index: i, step }) {
-                lock(&failures).push((i, e));
-                abort.store(true, Ordering::Release);
-            }
-        }
-        stepped[b].store(step + 1, Ordering::Release);
     };
-    let sample_result = std::thread::scope(|scope| {
-        for b in 1..blocks.len() {
-            let (sampled, abort, advance_block) = (&sampled, &abort, &advance_block);
-            scope.spawn(move || {
-                for step in 0..n_steps {
-                    if !wait_until(|| sampled.load(Ordering::Acquire) > step, abort) {
-                        return;
-                    }
-                    advance_block(b, step);
-                }
-            });
+    std::thread::scope(|scope| {
+        let mut blocks = lanes.chunks_mut(block).enumerate();
+        let own = blocks.next();
+        for (b, chunk) in blocks {
+            let run_block = &run_block;
+            scope.spawn(move || run_block(b * block, chunk));
         }
-        let result: Result<(), TrainError> = (|| {
-            for step in 0..n_steps {
-                // every helper has finished the previous step: its lanes' observations are current
-                if !wait_until(|| stepped[1..].iter().all(|c| c.load(Ordering::Acquire) >= step), &abort) {
-                    return Ok(());
-                }
-                for lane in &lanes {
-                    sampler.sample(&mut lock(lane), policy, norm, &spec, iteration)?;
-                }
-                sampled.store(step + 1, Ordering::Release);
-                advance_block(0, step);
-                if abort.load(Ordering::Acquire) {
-                    return Ok(());
-                }
-            }
-            Ok(())
-        })();
-        if result.is_err() {
-            abort.store(true, Ordering::Release);
+        if let Some((_, chunk)) = own {
+            run_block(0, chunk);
         }
-        result
     });
-    sample_result?;
     let mut failures = failures.into_inner().unwrap_or_else(|p| p.into_inner());
-    failures.sort_by_key(|(i, _)| *i);
+    failures.sort_by_key(|&(step, env_index, _)| (step, env_index));
     match failures.into_iter().next() {
-        Some((_, e)) => Err(e),
+        Some((_, _, e)) => Err(e),
         None => Ok(()),
     }
 }
@@ -336,22 +311,4 @@ impl Sampler {
 /// Locks a mutex, ignoring poisoning: a panicking thread aborts the whole collection anyway.
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-/// Spins until `ready()` (yielding the core after a while, so that more threads than cores
-/// still make progress); false if `abort` was raised first.
-fn wait_until(ready: impl Fn() -> bool, abort: &AtomicBool) -> bool {
-    let mut spins = 0u32;
-    while !ready() {
-        if abort.load(Ordering::Acquire) {
-            return false;
-        }
-        spins += 1;
-        if spins < 20_000 {
-            std::hint::spin_loop();
-        } else {
-            std::thread::yield_now();
-        }
-    }
-    true
 }
