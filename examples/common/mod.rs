@@ -142,7 +142,7 @@ pub fn train<E: GoalEnv + Send>(
     let s: RunSummary = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
     let f2 = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     println!(
-        "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s; {} actors on {threads} threads)",
+        "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s; actors {}, threads {threads})",
         s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s, args.n_envs
     );
     let peak = s.peak_rss_mib.map_or("-".to_string(), |m| format!("{m:.0} MiB"));
