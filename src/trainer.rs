@@ -523,8 +523,9 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     /// threads. The default, 1, runs everything on the calling thread.
     ///
     /// Results are bit-identical whatever the number of threads: each actor draws from its own
-    /// generator, the policy samples every action on the calling thread in actor order, and the
-    /// two networks' passes share no state. (The number of envs, by contrast, changes the run.)
+    /// generator, an action depends only on the weights, the normaliser and that actor's state
+    /// (threads take turns on the policy to sample), and the two networks' passes share no state.
+    /// (The number of envs, by contrast, changes the run.)
     pub fn with_threads(mut self, threads: usize) -> Result<Self, TrainError> {
         self.learner.pool = match threads {
             0 => return Err(TrainError::Setup("threads must be at least 1".into())),
