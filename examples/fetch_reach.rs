@@ -14,9 +14,8 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let args = common::Args::parse();
-    let reward = args.reward_type();
     common::exit((|| {
         let model = FetchReach::load_default_model()?; // loaded once, shared by every env
-        common::train(&args, "FetchReach", || Ok(FetchReach::new(model.clone(), reward)?))
+        common::train(&args, "FetchReach", |reward| Ok(FetchReach::new(model.clone(), reward)?))
     })())
 }

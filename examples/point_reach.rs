@@ -12,6 +12,5 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let args = common::Args::parse();
-    let reward = args.reward_type();
-    common::exit(common::train(&args, "PointReach", || Ok(PointReach::new(reward))))
+    common::exit(common::train(&args, "PointReach", |reward| Ok(PointReach::new(reward))))
 }

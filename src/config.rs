@@ -58,6 +58,22 @@ pub enum ImportanceCorrection {
     PerDecisionWeighted,
 }
 
+/// What training does when an env's step fails or gives a non-finite value (a simulation that
+/// went unstable, say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum EnvFaults {
+    /// Stop with [`TrainError::Env`](crate::error::TrainError::Env) or
+    /// [`TrainError::EnvNonFinite`](crate::error::TrainError::EnvNonFinite), naming the iteration,
+    /// env and step.
+    #[default]
+    Stop,
+    /// Reset that env and go on: its last recorded step is marked truncated (it bootstraps from
+    /// the last good observation), the failed step is not recorded, and the actor steps again
+    /// from the fresh episode. Counted in `env_resets` and described in the iteration's
+    /// `env_faults`. A fault on the first step after such a reset stops training all the same.
+    Reset,
+}
+
 /// Hindsight settings (ignored by PPO).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -169,6 +185,8 @@ pub struct HippoConfig {
     pub hindsight: HindsightConfig,
     /// Stability guards.
     pub guards: GuardConfig,
+    /// What to do when an env step fails or gives a non-finite value.
+    pub env_faults: EnvFaults,
 }
 
 impl Default for HippoConfig {
@@ -196,6 +214,7 @@ impl Default for HippoConfig {
             eval_every: 1,
             hindsight: HindsightConfig::default(),
             guards: GuardConfig::default(),
+            env_faults: EnvFaults::Stop,
         }
     }
 }

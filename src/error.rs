@@ -36,7 +36,9 @@ pub enum TrainError {
     #[error(transparent)]
     Config(#[from] ConfigError),
     /// The env returned an error.
-    #[error("env error at {at}: {source}")]
+    #[error(
+        "env error at {at}: {source} (fix the env, or set `env_faults` to `Reset` to reset a failing env and go on)"
+    )]
     Env {
         /// Where.
         at: Location,
@@ -57,7 +59,9 @@ pub enum TrainError {
         at: Location,
     },
     /// The env gave a NaN or infinity.
-    #[error("env gave a non-finite `{what}` at {at}: the env must return finite values")]
+    #[error(
+        "env gave a non-finite `{what}` at {at}: the env must return finite values (or set `env_faults` to `Reset` to reset it and go on)"
+    )]
     EnvNonFinite {
         /// Which value.
         what: &'static str,
@@ -74,6 +78,17 @@ pub enum TrainError {
         /// Iteration.
         iteration: usize,
     },
+    /// The policy sampled a non-finite action or log-probability.
+    #[error(
+        "the policy sampled a non-finite action or log-probability at {at}: check the policy implementation, or lower the learning rate if its weights diverged"
+    )]
+    PolicyNonFinite {
+        /// Where.
+        at: Location,
+    },
+    /// A checkpoint could not be saved or loaded.
+    #[error(transparent)]
+    Checkpoint(#[from] crate::checkpoint::CheckpointError),
     /// Envs disagree on their spec or do not fit the models.
     #[error("setup: {0}")]
     Setup(String),

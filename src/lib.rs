@@ -14,6 +14,7 @@
 //!   [`observe`]: what a run reports; [`memory`]: the process's resident set for them.
 #![warn(missing_docs)]
 
+pub mod checkpoint;
 pub mod config;
 pub mod env;
 pub mod envs;

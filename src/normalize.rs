@@ -4,6 +4,7 @@
 //! hindsight goals (they live in the same space). The statistics are frozen during an iteration's
 //! recomputation and update, so that `log pi_old` and the trained policy see the same inputs.
 
+use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::nn::RunningNorm;
 
 /// Running normalisers for observations and goals (or the identity when disabled).
@@ -45,5 +46,24 @@ impl InputNorm {
     /// Normalises goal rows.
     pub fn normalize_goal(&self, x: &[f64], out: &mut [f64]) {
         if self.enabled { self.goal.normalize(x, out) } else { out.copy_from_slice(x) }
+    }
+}
+
+/// Tensors `{prefix}enabled` (`U8 [1]`), `{prefix}obs.*` and `{prefix}goal.*` (see
+/// [`RunningNorm`]).
+impl Persist for InputNorm {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        out.insert_u8(format!("{prefix}enabled"), &[1], &[self.enabled as u8]);
+        self.obs.save_state(&format!("{prefix}obs."), out);
+        self.goal.save_state(&format!("{prefix}goal."), out);
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        let mut next = self.clone();
+        next.enabled = from.u8(&format!("{prefix}enabled"), &[1])?[0] != 0;
+        next.obs.load_state(&format!("{prefix}obs."), from)?;
+        next.goal.load_state(&format!("{prefix}goal."), from)?;
+        *self = next;
+        Ok(())
     }
 }

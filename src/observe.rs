@@ -73,6 +73,7 @@ pub const CSV_COLUMNS: &[&str] = &[
     "log_std_clamped",
     "skipped_updates",
     "kl_early_stop",
+    "env_resets",
     "wall_s",
     "iteration_s",
     "collect_s",
@@ -115,6 +116,7 @@ pub fn csv_row(s: &IterationStats) -> String {
         g.log_std_clamped.to_string(),
         g.skipped_updates.to_string(),
         g.kl_early_stop.to_string(),
+        g.env_resets.to_string(),
         format!("{:.3}", s.wall_s),
         format!("{:.3}", s.iteration_s),
         format!("{:.3}", s.collect_s),
@@ -126,6 +128,66 @@ pub fn csv_row(s: &IterationStats) -> String {
     .join(",")
 }
 
+/// The CSV columns that depend on the machine and the moment rather than on the run's
+/// arithmetic: everything else in `metrics.csv` is bit-identical between two runs of the same seed
+/// and config, interrupted and resumed or not.
+pub const CSV_WALL_CLOCK_COLUMNS: &[&str] =
+    &["wall_s", "iteration_s", "collect_s", "learn_s", "eval_s", "env_steps_per_s", "rss_mib"];
+
+/// Parses a row written by [`csv_row`] back into stats. Every field reads back exactly except the
+/// wall-clock ones (rounded as written) and `env_faults` (not in the CSV).
+pub fn parse_csv_row(line: &str) -> Result<IterationStats, String> {
+    let cells: Vec<&str> = line.trim_end_matches(['\r', '\n']).split(',').collect();
+    if cells.len() != CSV_COLUMNS.len() {
+        return Err(format!("{} cells where the header has {}", cells.len(), CSV_COLUMNS.len()));
+    }
+    let mut s = IterationStats::default();
+    for (&name, &cell) in CSV_COLUMNS.iter().zip(&cells) {
+        let bad = |e: &dyn std::fmt::Display| format!("column `{name}`: `{cell}`: {e}");
+        let f = || cell.parse::<f64>().map_err(|e| bad(&e));
+        let u = || cell.parse::<usize>().map_err(|e| bad(&e));
+        let of = || if cell.is_empty() { Ok(None) } else { f().map(Some) };
+        let g = &mut s.guards;
+        match name {
+            "iteration" => s.iteration = u()?,
+            "timesteps" => s.timesteps = cell.parse().map_err(|e| bad(&e))?,
+            "episodes" => s.episodes = cell.parse().map_err(|e| bad(&e))?,
+            "mean_return" => s.mean_return = f()?,
+            "success_rate" => s.success_rate = f()?,
+            "eval_success_rate" => s.eval_success_rate = of()?,
+            "eval_mean_return" => s.eval_mean_return = of()?,
+            "policy_loss" => s.policy_loss = f()?,
+            "value_loss" => s.value_loss = f()?,
+            "entropy" => s.entropy = f()?,
+            "approx_kl" => s.approx_kl = f()?,
+            "clip_fraction" => s.clip_fraction = f()?,
+            "explained_variance" => s.explained_variance = f()?,
+            "samples_original" => s.samples_original = u()?,
+            "samples_vicarious" => s.samples_vicarious = u()?,
+            "mean_vicarious_weight" => s.mean_vicarious_weight = f()?,
+            "epochs" => s.epochs = u()?,
+            "learning_rate" => s.learning_rate = f()?,
+            "dropped_non_finite" => g.dropped_non_finite = u()?,
+            "dropped_log_ratio" => g.dropped_log_ratio = u()?,
+            "log_ratio_clamped" => g.log_ratio_clamped = u()?,
+            "dual_clipped" => g.dual_clipped = u()?,
+            "log_std_clamped" => g.log_std_clamped = u()?,
+            "skipped_updates" => g.skipped_updates = u()?,
+            "kl_early_stop" => g.kl_early_stop = u()?,
+            "env_resets" => g.env_resets = u()?,
+            "wall_s" => s.wall_s = f()?,
+            "iteration_s" => s.iteration_s = f()?,
+            "collect_s" => s.collect_s = f()?,
+            "learn_s" => s.learn_s = f()?,
+            "eval_s" => s.eval_s = f()?,
+            "env_steps_per_s" => s.env_steps_per_s = f()?,
+            "rss_mib" => s.rss_mib = of()?,
+            other => return Err(format!("unknown column `{other}`")),
+        }
+    }
+    Ok(s)
+}
+
 /// Writes one row per iteration to a CSV file (flushed every row, so a crash loses nothing).
 pub struct CsvObserver {
     path: PathBuf,
@@ -133,6 +195,48 @@ pub struct CsvObserver {
 }
 
 impl CsvObserver {
+    /// Continues the metrics of a run resumed from a checkpoint taken after `iteration`: keeps the
+    /// header and the rows of iterations `1..=iteration`, drops the rows written after the
+    /// checkpoint (they will be computed again), and appends from there. Returns the kept rows,
+    /// parsed (see [`parse_csv_row`]), for the other observers to catch up on.
+    ///
+    /// Errors if the file is missing rows, has another header, or a row does not parse.
+    pub fn resume(path: impl AsRef<Path>, iteration: usize) -> Result<(Self, Vec<IterationStats>), TrainError> {
+        let path = path.as_ref().to_path_buf();
+        let bad = |msg: String| {
+            io_err(
+                &path,
+                std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("{msg}; it must be the metrics of the run the checkpoint came from"),
+                ),
+            )
+        };
+        let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
+        let mut lines = text.lines();
+        let header = CSV_COLUMNS.join(",");
+        if lines.next() != Some(header.as_str()) {
+            return Err(bad("its header is not hippo-rl's metrics header".into()));
+        }
+        let mut kept = Vec::with_capacity(iteration);
+        let mut out = header.clone() + "\n";
+        for (k, line) in lines.take(iteration).enumerate() {
+            let s = parse_csv_row(line).map_err(|e| bad(format!("row {}: {e}", k + 1)))?;
+            if s.iteration != k + 1 {
+                return Err(bad(format!("row {} is iteration {}", k + 1, s.iteration)));
+            }
+            out.push_str(line);
+            out.push('\n');
+            kept.push(s);
+        }
+        if kept.len() < iteration {
+            return Err(bad(format!("it has {} rows but the checkpoint is at iteration {iteration}", kept.len())));
+        }
+        crate::checkpoint::write_atomic(&path, out.as_bytes())?;
+        let f = std::fs::OpenOptions::new().append(true).open(&path).map_err(|e| io_err(&path, e))?;
+        Ok((CsvObserver { path, file: std::io::BufWriter::new(f) }, kept))
+    }
+
     /// Creates (truncates) `path` and writes the header.
     pub fn create(path: impl AsRef<Path>) -> Result<Self, TrainError> {
         let path = path.as_ref().to_path_buf();
@@ -244,6 +348,7 @@ impl Observer for SummaryObserver {
         a.log_std_clamped += g.log_std_clamped;
         a.skipped_updates += g.skipped_updates;
         a.kl_early_stop += g.kl_early_stop;
+        a.env_resets += g.env_resets;
         Ok(())
     }
 

@@ -1,6 +1,7 @@
 //! Collecting experience: one actor's steps of one iteration ([`Rollout`]) and the loop that fills
 //! it ([`collect`]). Collection is kept apart from learning so that actors can later run on threads.
 
+use crate::config::EnvFaults;
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv, GoalObs};
 use crate::error::{Location, TrainError};
 use crate::normalize::InputNorm;
@@ -116,6 +117,41 @@ pub struct ActorState {
     pub episode_return: f64,
     /// The actor's own generator (actions and resets), so results do not depend on scheduling.
     pub rng: ChaCha8Rng,
+    /// `rng` as it was just before the current episode's reset: with `episode_actions`, what a
+    /// checkpoint needs to bring the env back to its current state.
+    pub reset_rng: ChaCha8Rng,
+    /// The (clipped) actions the env received in the current episode, row-major.
+    pub episode_actions: Vec<f64>,
+    /// Whether the current episode began with a reset after an env fault and has not yet
+    /// completed a step (a second fault then stops training).
+    pub after_fault: bool,
+}
+
+impl ActorState {
+    /// Resets `env` for a new episode from this actor's generator and makes the result its state.
+    pub fn start_episode<E: GoalEnv>(&mut self, env: &mut E, at: Location) -> Result<(), TrainError> {
+        self.reset_rng.clone_from(&self.rng);
+        self.obs = reset_actor(env, &mut self.rng, at)?;
+        self.episode_actions.clear();
+        self.episode_step = 0;
+        self.episode_return = 0.0;
+        Ok(())
+    }
+
+    /// A fresh actor on `env`: reset with `rng`, nothing stepped yet.
+    pub fn start<E: GoalEnv>(env: &mut E, rng: ChaCha8Rng, at: Location) -> Result<Self, TrainError> {
+        let mut actor = ActorState {
+            obs: GoalObs::default(),
+            episode_step: 0,
+            episode_return: 0.0,
+            reset_rng: rng.clone(),
+            rng,
+            episode_actions: Vec::new(),
+            after_fault: false,
+        };
+        actor.start_episode(env, at)?;
+        Ok(actor)
+    }
 }
 
 /// Checks one goal observation against the spec.
@@ -151,6 +187,16 @@ struct Lane<'a, E> {
     action: Vec<f64>,
     clipped: Vec<f64>,
     logp: f64,
+    /// Descriptions of the faults this lane recovered from.
+    faults: Vec<String>,
+}
+
+impl TrainError {
+    /// Whether this is a fault of an env's step that `env_faults = Reset` may recover from: the
+    /// env's own error or a non-finite value (never a shape error, which is a bug).
+    pub fn is_env_fault(&self) -> bool {
+        matches!(self, TrainError::Env { .. } | TrainError::EnvNonFinite { .. })
+    }
 }
 
 impl<E: GoalEnv> Lane<'_, E> {
@@ -177,19 +223,59 @@ impl<E: GoalEnv> Lane<'_, E> {
         out.episode_step.push(actor.episode_step);
         actor.episode_return += result.reward;
         actor.episode_step += 1;
+        actor.episode_actions.extend_from_slice(&self.clipped);
+        actor.after_fault = false;
         if status.is_done() {
             self.episodes.push(EpisodeRecord {
                 ret: actor.episode_return,
                 length: actor.episode_step,
                 success: self.env.is_success(&result.obs.achieved_goal, &result.obs.desired_goal),
             });
-            actor.obs = reset_actor(self.env, &mut actor.rng, at)?;
-            actor.episode_step = 0;
-            actor.episode_return = 0.0;
+            actor.start_episode(self.env, at)?;
         } else {
             actor.obs = result.obs;
         }
         Ok(())
+    }
+
+    /// One step of this lane: sample, step, and with `EnvFaults::Reset` recover from a fault by
+    /// resetting the env and stepping again from the new episode.
+    fn step_once<P: Policy + ?Sized>(
+        &mut self,
+        sampler: &mut Sampler,
+        policy: &Mutex<&mut P>,
+        norm: &InputNorm,
+        spec: &EnvSpec,
+        faults: EnvFaults,
+        at: Location,
+    ) -> Result<(), TrainError> {
+        loop {
+            // the policy is held for the sampling only (the guard dies with the statement)
+            sampler.sample(self, &mut **lock(policy), norm, spec, at)?;
+            let recorded = self.out.len();
+            let err = match self.advance(spec, at) {
+                Ok(()) => return Ok(()),
+                Err(e) => e,
+            };
+            if faults != EnvFaults::Reset || !err.is_env_fault() || self.actor.after_fault {
+                return Err(err);
+            }
+            let step_was_recorded = self.out.len() > recorded; // the reset after a done failed
+            // the episode so far ends at its last good step, which bootstraps from its observation
+            if !step_was_recorded
+                && self.actor.episode_step > 0
+                && let Some(last) = self.out.status.last_mut()
+                && *last == EpisodeStatus::Running
+            {
+                *last = EpisodeStatus::Truncated;
+            }
+            self.faults.push(format!("{at}: {err}"));
+            self.actor.start_episode(self.env, at)?;
+            self.actor.after_fault = true;
+            if step_was_recorded {
+                return Ok(());
+            }
+        }
     }
 }
 
@@ -202,6 +288,9 @@ impl<E: GoalEnv> Lane<'_, E> {
 /// The results do not depend on `threads`: an action depends only on the weights, the normaliser,
 /// the actor's observation and its generator, never on which thread asked or when. On errors, the
 /// first in (step, env index) order is returned, as a single thread would meet it.
+///
+/// With `faults = EnvFaults::Reset`, a failed env step resets that env instead (see
+/// [`EnvFaults`]); the returned list describes each such fault, in (env, step) order.
 #[allow(clippy::too_many_arguments)]
 pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     envs: &mut [E],
@@ -213,8 +302,9 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     outs: &mut [Rollout],
     episodes: &mut [Vec<EpisodeRecord>],
     threads: usize,
-) -> Result<(), TrainError> {
-    let Some(first) = envs.first() else { return Ok(()) };
+    faults: EnvFaults,
+) -> Result<Vec<String>, TrainError> {
+    let Some(first) = envs.first() else { return Ok(Vec::new()) };
     let spec = first.spec().clone();
     let ad = spec.action_dim();
     let mut lanes: Vec<Lane<'_, E>> = envs
@@ -224,7 +314,16 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
         .zip(episodes.iter_mut())
         .map(|(((env, actor), out), episodes)| {
             out.clear();
-            Lane { env, actor, out, episodes, action: vec![0.0; ad], clipped: vec![0.0; ad], logp: 0.0 }
+            Lane {
+                env,
+                actor,
+                out,
+                episodes,
+                action: vec![0.0; ad],
+                clipped: vec![0.0; ad],
+                logp: 0.0,
+                faults: Vec::new(),
+            }
         })
         .collect();
     let block = lanes.len().div_ceil(threads.clamp(1, lanes.len()));
@@ -241,11 +340,9 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
             }
             let mut failed = false;
             for (k, lane) in lanes.iter_mut().enumerate() {
-                let env_index = start + k;
-                // the policy is held for the sampling only (the guard dies with the statement)
-                let sampled = sampler.sample(lane, &mut **lock(&policy), norm, &spec, iteration);
-                let result = sampled.and_then(|()| lane.advance(&spec, Location { iteration, env_index, step }));
-                if let Err(e) = result {
+                let at = Location { iteration, env_index: start + k, step };
+                if let Err(e) = lane.step_once(&mut sampler, &policy, norm, &spec, faults, at) {
+                    let env_index = at.env_index;
                     lock(&failures).push((step, env_index, e));
                     fail_step.fetch_min(step, Ordering::AcqRel);
                     failed = true;
@@ -271,7 +368,7 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     failures.sort_by_key(|&(step, env_index, _)| (step, env_index));
     match failures.into_iter().next() {
         Some((_, _, e)) => Err(e),
-        None => Ok(()),
+        None => Ok(lanes.into_iter().flat_map(|l| l.faults).collect()),
     }
 }
 
@@ -292,7 +389,7 @@ impl Sampler {
         policy: &mut P,
         norm: &InputNorm,
         spec: &EnvSpec,
-        iteration: usize,
+        at: Location,
     ) -> Result<(), TrainError> {
         norm.normalize_obs(&lane.actor.obs.observation, &mut self.nobs);
         norm.normalize_goal(&lane.actor.obs.desired_goal, &mut self.ngoal);
@@ -300,7 +397,7 @@ impl Sampler {
         let inputs = Inputs::new(&self.nobs, &self.ngoal, spec.obs_dim, spec.goal_dim);
         policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp);
         if lane.action.iter().any(|a| !a.is_finite()) || !logp[0].is_finite() {
-            return Err(TrainError::ModelNonFinite { what: "sampled action or its log-probability", iteration });
+            return Err(TrainError::PolicyNonFinite { at });
         }
         lane.logp = logp[0];
         spec.action_space.clip_into(&lane.action, &mut lane.clipped);

@@ -19,6 +19,9 @@ pub struct GuardCounts {
     pub skipped_updates: usize,
     /// 1 if KL early stopping ended this iteration's epochs early.
     pub kl_early_stop: usize,
+    /// Envs reset after a failed or non-finite step (`env_faults = Reset`).
+    #[serde(default)]
+    pub env_resets: usize,
 }
 
 /// Per-iteration statistics (Stable-Baselines3's names in comments).
@@ -64,6 +67,9 @@ pub struct IterationStats {
     pub learning_rate: f64,
     /// Guard counters.
     pub guards: GuardCounts,
+    /// What each env fault reset this iteration (`env_faults = Reset`) was, with where.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub env_faults: Vec<String>,
     /// Seconds since training started.
     pub wall_s: f64,
     /// Seconds this iteration took.

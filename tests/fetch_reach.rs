@@ -8,11 +8,12 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Once, OnceLock};
 
 use hippo_rl::env::{EpisodeStatus, GoalEnv, GoalObs};
 use hippo_rl::envs::{FetchModel, FetchReach, FetchReachError, RewardType};
-use rand::SeedableRng;
+use mujoco_rs::prelude::{MjtObjBase, log_config, set_log_config};
+use rand::{RngExt, SeedableRng};
 use serde_json::Value;
 
 /// Largest absolute difference allowed between the port and the fixture.
@@ -27,7 +28,23 @@ fn fixture() -> &'static Value {
     })
 }
 
+/// Silences MuJoCo's default log handler for this test binary: the fault tests make MuJoCo
+/// warn, and by default it prints the warning and appends it to `MUJOCO_LOG.TXT` in the
+/// current folder (the repository root under `cargo test`). Every test that calls into MuJoCo
+/// calls this first (through [`model`] or directly).
+fn quiet_mujoco_log() {
+    static QUIET: Once = Once::new();
+    QUIET.call_once(|| {
+        let config = log_config().with_logto_file(false).with_logto_console(false);
+        // SAFETY: every test of this binary that calls into MuJoCo calls this function first,
+        // and `Once` makes them wait until it has returned, so no other thread uses MuJoCo (or
+        // reads the log configuration) while it is written.
+        unsafe { set_log_config(config) };
+    });
+}
+
 fn model() -> Arc<FetchModel> {
+    quiet_mujoco_log();
     static MODEL: OnceLock<Arc<FetchModel>> = OnceLock::new();
     MODEL.get_or_init(|| FetchReach::load_default_model().unwrap_or_else(|e| panic!("{e}"))).clone()
 }
@@ -259,6 +276,7 @@ fn bad_actions_and_goals_are_errors() {
 
 #[test]
 fn a_missing_assets_folder_is_a_clear_error() {
+    quiet_mujoco_log();
     let missing = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/no-such-fetch-assets");
     let err = FetchReach::load_model(&missing).unwrap_err();
     assert_eq!(err, FetchReachError::AssetsDirMissing { path: missing.clone() });
@@ -277,6 +295,7 @@ fn a_missing_assets_folder_is_a_clear_error() {
 
 #[test]
 fn a_broken_model_reports_mujocos_message() {
+    quiet_mujoco_log();
     // A copy of the assets whose reach.xml is not XML: the error carries MuJoCo's text.
     let assets = FetchReach::default_assets_dir().expect("assets configured");
     let dir = std::env::temp_dir().join(format!("hippo-rl-broken-assets-{}", std::process::id()));
@@ -295,5 +314,134 @@ fn a_broken_model_reports_mujocos_message() {
             assert!(!message.is_empty());
         }
         other => panic!("expected ModelLoad, got {other:?}"),
+    }
+}
+
+/// The dof (qvel) and qpos addresses of a joint.
+fn joint(name: &str) -> (usize, usize) {
+    let model = model();
+    let mj = model.mj_model();
+    let j = mj.name_to_id(MjtObjBase::mjOBJ_JOINT, name).unwrap_or_else(|| panic!("no joint {name}"));
+    (mj.jnt_qposadr()[j] as usize, mj.jnt_dofadr()[j] as usize)
+}
+
+fn warning_counts(env: &FetchReach) -> Vec<i32> {
+    env.mj_data().warning().iter().map(|w| w.number).collect()
+}
+
+/// Where a fault is injected before a step.
+#[derive(Debug, Clone, Copy)]
+enum Inject {
+    Qvel(&'static str, f64),
+    Qpos(&'static str, f64),
+    /// A NaN in the gripper body's pose, from which the step sets the mocap target.
+    GripperXpos,
+}
+
+#[test]
+fn a_simulation_fault_is_an_error_and_reset_recovers() {
+    let log = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("MUJOCO_LOG.TXT");
+    let log_existed = log.exists();
+    let goal = floats(&fixture()["episodes"][0]["reset"]["desired_goal"]);
+    let actions = actions();
+    let gripper = model().mj_model().name_to_id(MjtObjBase::mjOBJ_BODY, "robot0:gripper_link").unwrap();
+    // The fresh env every recovered env must match bit for bit.
+    let mut fresh = FetchReach::new(model(), RewardType::Dense).unwrap();
+    let reference = rollout(&mut fresh, &goal, &actions[..10]);
+    let reference_qpos = fresh.qpos().to_vec();
+    let cases = [
+        (Inject::Qvel("robot0:shoulder_lift_joint", 1e30), 4, "BADQVEL"),
+        (Inject::Qvel("robot0:elbow_flex_joint", f64::NAN), 1, "BADQVEL"),
+        (Inject::Qpos("robot0:wrist_flex_joint", f64::INFINITY), 7, "BADQPOS"),
+        // Finite and below MuJoCo's 1e10 bound, but the acceleration it causes is not.
+        (Inject::Qvel("robot0:shoulder_lift_joint", 1e6), 2, "BADQACC"),
+        (Inject::GripperXpos, 3, "BADQACC"),
+    ];
+    for (inject, at, expected) in cases {
+        let mut env = FetchReach::new(model(), RewardType::Dense).unwrap();
+        env.reset_with_goal(&goal).unwrap();
+        for a in &actions[..at - 1] {
+            env.step(a).unwrap();
+        }
+        assert!(warning_counts(&env).iter().all(|&n| n == 0), "{inject:?}: warnings before the fault");
+        let data = env.mj_data_mut();
+        match inject {
+            Inject::Qvel(name, v) => data.qvel_mut()[joint(name).1] = v,
+            Inject::Qpos(name, v) => data.qpos_mut()[joint(name).0] = v,
+            Inject::GripperXpos => data.xpos_mut()[gripper][0] = f64::NAN,
+        }
+        let time_before = env.time();
+        let err = env.step(&actions[at - 1]).unwrap_err();
+        match &err {
+            FetchReachError::Simulation { warning, step, time } => {
+                assert!(warning.starts_with(expected), "{inject:?}: {warning}");
+                assert_eq!(*step, at, "{inject:?}: step number");
+                // Every injected fault is caught in the step's first substep.
+                assert_eq!(*time, time_before, "{inject:?}: time");
+            }
+            other => panic!("{inject:?}: expected Simulation, got {other:?}"),
+        }
+        let msg = err.to_string();
+        for part in [expected, "reset", "env_faults", &format!("step {at}")] {
+            assert!(msg.contains(part), "{inject:?}: message lacks {part:?}: {msg}");
+        }
+        assert_eq!(env.elapsed_steps(), at);
+        // MuJoCo saw it and reset its data (time 0); the env does not go on from there.
+        assert!(warning_counts(&env).iter().any(|&n| n > 0), "{inject:?}: MuJoCo's counter");
+        assert_eq!(env.step(&actions[0]), Err(FetchReachError::EpisodeOver { steps: at }), "{inject:?}");
+        // A reset clears the counters and restores the start state exactly.
+        let obs = env.reset_with_goal(&goal).unwrap();
+        assert!(warning_counts(&env).iter().all(|&n| n == 0), "{inject:?}: warnings after reset");
+        assert_eq!(obs.observation, reference[0].0, "{inject:?}: reset observation");
+        let mut replay = vec![(obs.observation, 0.0, EpisodeStatus::Running)];
+        for a in &actions[..10] {
+            let s = env.step(a).unwrap();
+            replay.push((s.obs.observation, s.reward, s.status));
+        }
+        assert_eq!(replay, reference, "{inject:?}: trajectory after reset");
+        assert_eq!(env.qpos(), reference_qpos.as_slice(), "{inject:?}: qpos after reset");
+    }
+    // GoalEnv::reset recovers too, and draws the same goal as a fresh env from the same rng.
+    let mut env = FetchReach::new(model(), RewardType::Sparse).unwrap();
+    env.reset_with_goal(&goal).unwrap();
+    env.mj_data_mut().qvel_mut()[joint("robot0:shoulder_pan_joint").1] = f64::NEG_INFINITY;
+    assert!(matches!(env.step(&actions[0]), Err(FetchReachError::Simulation { step: 1, .. })));
+    let mut fresh = FetchReach::new(model(), RewardType::Sparse).unwrap();
+    let (mut r1, mut r2) = (rand_chacha::ChaCha8Rng::seed_from_u64(3), rand_chacha::ChaCha8Rng::seed_from_u64(3));
+    assert_eq!(env.reset(&mut r1).unwrap(), fresh.reset(&mut r2).unwrap());
+    assert_eq!(env.step(&actions[0]).unwrap(), fresh.step(&actions[0]).unwrap());
+    assert_eq!(env.qpos(), fresh.qpos());
+    assert_eq!(env.qvel(), fresh.qvel());
+    // MuJoCo's default handler would have written its warnings to MUJOCO_LOG.TXT in the
+    // repository; `quiet_mujoco_log` turns that off.
+    if !log_existed {
+        let written = log.exists();
+        if written {
+            std::fs::remove_file(&log).unwrap();
+        }
+        assert!(!written, "the fault tests wrote {}", log.display());
+    }
+}
+
+#[test]
+fn random_episodes_raise_no_fault() {
+    let mut env = FetchReach::new(model(), RewardType::Sparse).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for episode in 0..4 {
+        env.reset(&mut rng).unwrap();
+        for t in 0..FetchReach::MAX_EPISODE_STEPS {
+            // Uniform in [-1, 1], and in the last two episodes bang-bang at the box corners.
+            let action: Vec<f64> = (0..4)
+                .map(|_| {
+                    let u: f64 = rng.random_range(-1.0..=1.0);
+                    if episode < 2 { u } else { u.signum() }
+                })
+                .collect();
+            let step = env.step(&action).unwrap_or_else(|e| panic!("episode {episode}, step {t}: {e}"));
+            assert_eq!(warning_counts(&env), vec![0; 7], "episode {episode}, step {t}");
+            assert!(env.qpos().iter().chain(env.qvel()).chain(&step.obs.observation).all(|x| x.is_finite()));
+            assert_eq!(step.status == EpisodeStatus::Truncated, t == FetchReach::MAX_EPISODE_STEPS - 1);
+        }
+        assert_eq!(env.elapsed_steps(), FetchReach::MAX_EPISODE_STEPS);
     }
 }

@@ -50,3 +50,68 @@ fn fetch_reach_trains_for_a_few_iterations_and_writes_its_files() {
     let svg = std::fs::read_to_string(out.join("curve.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("deterministic eval success"));
 }
+
+/// FetchReach whose `k`-th step (over its life) first gets an absurd joint velocity, as a
+/// diverging simulation would: MuJoCo warns, the env reports a fault.
+struct Unstable {
+    inner: FetchReach,
+    at: usize,
+    steps: usize,
+}
+
+impl hippo_rl::env::GoalEnv for Unstable {
+    type Error = hippo_rl::envs::FetchReachError;
+    fn spec(&self) -> &hippo_rl::env::EnvSpec {
+        self.inner.spec()
+    }
+    fn reset(&mut self, rng: &mut dyn rand::Rng) -> Result<hippo_rl::env::GoalObs, Self::Error> {
+        self.inner.reset(rng)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<hippo_rl::env::Step, Self::Error> {
+        if self.steps == self.at {
+            self.inner.mj_data_mut().qvel_mut()[6] = 1e30;
+        }
+        self.steps += 1;
+        self.inner.step(action)
+    }
+    fn reward(&self, a: &[f64], d: &[f64]) -> f64 {
+        self.inner.reward(a, d)
+    }
+    fn is_success(&self, a: &[f64], d: &[f64]) -> bool {
+        self.inner.is_success(a, d)
+    }
+}
+
+#[test]
+fn a_simulation_fault_stops_training_or_resets_the_env() {
+    use hippo_rl::config::EnvFaults;
+    use hippo_rl::error::{Location, TrainError};
+    // quiet MuJoCo's warning printer and its MUJOCO_LOG.TXT file for this test binary
+    // SAFETY: set before any MuJoCo call of this test; the other test of this binary does not warn.
+    unsafe {
+        mujoco_rs::prelude::set_log_config(
+            mujoco_rs::prelude::log_config().with_logto_file(false).with_logto_console(false),
+        )
+    };
+    let model = FetchReach::load_default_model().unwrap();
+    let run = |faults: EnvFaults| {
+        let mut cfg =
+            HippoConfig { n_steps: 100, total_timesteps: 300, eval_episodes: 0, n_epochs: 1, ..Default::default() };
+        cfg.env_faults = faults;
+        let env = |at| Unstable { inner: FetchReach::new(model.clone(), RewardType::Sparse).unwrap(), at, steps: 0 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+        let policy = GaussianPolicy::new(10, 3, 4, &[16], &mut rng);
+        let value = ValueNet::new(10, 3, &[16], &mut rng);
+        // env 0 at its step 130: iteration 2, step 30
+        let mut t = Trainer::new(cfg.check().unwrap(), vec![env(130)], None, policy, value).unwrap();
+        t.run(3, &mut ())
+    };
+    let e = run(EnvFaults::Stop).unwrap_err();
+    assert!(matches!(&e, TrainError::Env { at: Location { iteration: 2, env_index: 0, step: 30 }, .. }), "{e}");
+    assert!(e.to_string().contains("BADQVEL"), "{e}");
+    let st = run(EnvFaults::Reset).unwrap();
+    assert_eq!(st.iter().map(|s| s.guards.env_resets).collect::<Vec<_>>(), vec![0, 1, 0]);
+    assert!(st[1].env_faults[0].contains("BADQVEL"), "{:?}", st[1].env_faults);
+    assert!(st.iter().all(|s| s.samples_original == 100 && s.policy_loss.is_finite()));
+    println!("fault at iteration 2, step 30: Stop -> {e}; Reset -> {:?}", st[1].env_faults);
+}

@@ -195,7 +195,8 @@ fn env_faults_are_typed_errors_that_say_where() {
     assert!(matches!(e, TrainError::EnvNonFinite { what: "reward", .. }), "{e}");
     assert_eq!(
         e.to_string(),
-        "env gave a non-finite `reward` at iteration 2, env 0, step 43: the env must return finite values"
+        "env gave a non-finite `reward` at iteration 2, env 0, step 43: the env must return finite values \
+         (or set `env_faults` to `Reset` to reset it and go on)"
     );
     let e = faulty(Fault::ShortObservation);
     assert!(matches!(e, TrainError::EnvShape { what: "observation", expected: 2, got: 1, .. }), "{e}");

@@ -1,7 +1,9 @@
 //! What the `point_reach` and `fetch_reach` examples share: the command line, the run with its
 //! observers, the printed result and the plot.
+#![allow(dead_code)] // each example uses part of it
 
 use clap::{Parser, ValueEnum};
+use hippo_rl::checkpoint::Checkpoint;
 use hippo_rl::config::{Algo, HippoConfig};
 use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::RewardType;
@@ -9,8 +11,9 @@ use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::observe::{CsvObserver, CurveObserver, Observer, ProgressObserver, RunSummary, SummaryObserver};
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
+use std::collections::BTreeMap;
 use std::error::Error;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -25,33 +28,48 @@ pub enum RewardArg {
     Dense,
 }
 
-/// Train PPO or HIPPO on a goal env; writes DIR/metrics.csv, DIR/summary.json and DIR/curve.svg.
+/// Train PPO or HIPPO on a goal env; writes DIR/metrics.csv, DIR/summary.json and DIR/curve.svg
+/// (and DIR/checkpoint.safetensors with --checkpoint-every).
 #[derive(Parser)]
 pub struct Args {
     /// Algorithm.
-    #[arg(long, value_enum, default_value = "hippo")]
+    #[arg(long, value_enum, default_value = "hippo", conflicts_with = "resume")]
     pub algo: AlgoArg,
     /// Reward type.
-    #[arg(long, value_enum, default_value = "sparse")]
+    #[arg(long, value_enum, default_value = "sparse", conflicts_with = "resume")]
     pub reward: RewardArg,
     /// Env steps to train for.
-    #[arg(long, default_value_t = 200_000)]
+    #[arg(long, default_value_t = 200_000, conflicts_with = "resume")]
     pub steps: u64,
     /// Seed of every random draw.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, conflicts_with = "resume")]
     pub seed: u64,
-    /// Output folder (created).
-    #[arg(long)]
-    pub out: PathBuf,
+    /// Output folder (created). With --resume, defaults to the resumed folder.
+    #[arg(long, required_unless_present = "resume")]
+    pub out: Option<PathBuf>,
     /// A JSON config (any fields of `HippoConfig`; --algo, --steps and --seed override it).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     pub config: Option<PathBuf>,
     /// Number of actors (envs). Changes the run: each actor has its own generator.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, conflicts_with = "resume")]
     pub n_envs: usize,
     /// Threads for the env steps and the learning (default: all cores). Never changes the results.
     #[arg(long)]
     pub threads: Option<usize>,
+    /// Save the whole training state to OUT/checkpoint.safetensors every K iterations (and at the end).
+    #[arg(long, value_name = "K")]
+    pub checkpoint_every: Option<usize>,
+    /// Go on with the run saved in DIR/checkpoint.safetensors, with its settings; the metrics
+    /// written after that checkpoint are dropped and computed again, identically.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+}
+
+fn reward_name(r: RewardType) -> &'static str {
+    match r {
+        RewardType::Sparse => "sparse",
+        RewardType::Dense => "dense",
+    }
 }
 
 impl Args {
@@ -61,17 +79,69 @@ impl Args {
             RewardArg::Dense => RewardType::Dense,
         }
     }
+
+    fn config(&self) -> Result<HippoConfig, Box<dyn Error>> {
+        let mut cfg = match &self.config {
+            Some(p) => {
+                let text =
+                    std::fs::read_to_string(p).map_err(|e| format!("cannot read config {}: {e}", p.display()))?;
+                serde_json::from_str::<HippoConfig>(&text).map_err(|e| format!("config {}: {e}", p.display()))?
+            }
+            None => HippoConfig::default(),
+        };
+        cfg.algo = match self.algo {
+            AlgoArg::Ppo => Algo::Ppo,
+            AlgoArg::Hippo => Algo::Hippo,
+        };
+        cfg.total_timesteps = self.steps;
+        cfg.seed = self.seed;
+        Ok(cfg)
+    }
 }
+
+/// The hidden layers of the examples' networks.
+pub const HIDDEN: [usize; 2] = [64, 64];
+
+/// Parses the `user.hidden` entry of a checkpoint (`"64,64"`).
+pub fn parse_hidden(text: &str) -> Result<Vec<usize>, Box<dyn Error>> {
+    let hidden: Vec<usize> = text.split(',').map(|w| w.trim().parse::<usize>()).collect::<Result<_, _>>()?;
+    if hidden.is_empty() || hidden.contains(&0) {
+        return Err(format!("hidden layers `{text}` must be positive widths").into());
+    }
+    Ok(hidden)
+}
+
+/// Reads the reward type a checkpoint's run used.
+pub fn checkpoint_reward(ck: &Checkpoint) -> Result<RewardType, Box<dyn Error>> {
+    match ck.user_metadata().get("reward").map(String::as_str) {
+        Some("sparse") => Ok(RewardType::Sparse),
+        Some("dense") => Ok(RewardType::Dense),
+        other => Err(format!("the checkpoint's `user.reward` is {other:?}, not sparse or dense").into()),
+    }
+}
+
+/// The checkpoint file in a run folder (or the file itself).
+pub fn checkpoint_path(dir: &Path) -> PathBuf {
+    if dir.is_file() { dir.to_path_buf() } else { dir.join(CHECKPOINT_FILE) }
+}
+
+/// The checkpoint's name in a run folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
 /// Prints an error with its chain of causes and turns it into an exit code.
 pub fn exit(result: Result<(), Box<dyn Error>>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e}");
+            let mut shown = e.to_string();
+            eprintln!("error: {shown}");
             let mut src = e.source();
             while let Some(s) = src {
-                eprintln!("  caused by: {s}");
+                let text = s.to_string();
+                if !shown.contains(&text) {
+                    eprintln!("  caused by: {text}");
+                    shown = text;
+                }
                 src = s.source();
             }
             ExitCode::FAILURE
@@ -79,45 +149,81 @@ pub fn exit(result: Result<(), Box<dyn Error>>) -> ExitCode {
     }
 }
 
-/// Trains on envs made by `make_env` and shows the result.
+/// Trains on envs made by `make_env` (given the reward type) and shows the result.
 pub fn train<E: GoalEnv + Send>(
     args: &Args,
     env_name: &str,
-    make_env: impl Fn() -> Result<E, Box<dyn Error>>,
+    make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
-    let mut cfg = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).map_err(|e| format!("cannot read config {}: {e}", p.display()))?;
-            serde_json::from_str::<HippoConfig>(&text).map_err(|e| format!("config {}: {e}", p.display()))?
-        }
-        None => HippoConfig::default(),
-    };
-    cfg.algo = match args.algo {
-        AlgoArg::Ppo => Algo::Ppo,
-        AlgoArg::Hippo => Algo::Hippo,
-    };
-    cfg.total_timesteps = args.steps;
-    cfg.seed = args.seed;
-    let cfg = cfg.check()?;
-    if args.n_envs == 0 {
-        return Err("--n-envs must be at least 1".into());
+    if args.checkpoint_every == Some(0) {
+        return Err("--checkpoint-every must be at least 1".into());
     }
-    std::fs::create_dir_all(&args.out).map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;
-
-    let envs = (0..args.n_envs).map(|_| make_env()).collect::<Result<Vec<E>, _>>()?;
-    let eval_env = make_env()?;
-    let spec = eval_env.spec().clone();
-    let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-    let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[64, 64], &mut init_rng);
-    let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut init_rng);
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let mut trainer = Trainer::new(cfg.clone(), envs, Some(eval_env), policy, value)?.with_threads(threads)?;
-    let iterations = trainer.planned_iterations();
-
-    let reward = match args.reward {
-        RewardArg::Sparse => "sparse",
-        RewardArg::Dense => "dense",
+    let (mut trainer, reward, out, history) = match &args.resume {
+        Some(dir) => {
+            let path = checkpoint_path(dir);
+            let ck = Checkpoint::read(&path)?;
+            let user = ck.user_metadata();
+            if user.get("env").map(String::as_str) != Some(env_name) {
+                return Err(
+                    format!("{} was saved by a run on {:?}, not {env_name}", path.display(), user.get("env")).into()
+                );
+            }
+            let reward = checkpoint_reward(&ck)?;
+            let hidden = parse_hidden(user.get("hidden").map_or("", String::as_str))?;
+            let n_envs: usize = user.get("n_envs").map_or(Ok(0), |n| n.parse())?;
+            let envs = (0..n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
+            let eval_env = make_env(reward)?;
+            let spec = eval_env.spec().clone();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0); // overwritten by the checkpoint
+            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut rng);
+            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut rng);
+            let trainer = Trainer::from_checkpoint(&ck, envs, Some(eval_env), policy, value)
+                .map_err(|e| e.in_file(&path))?
+                .with_threads(threads)?;
+            let out = args.out.clone().unwrap_or_else(|| path.parent().map_or_else(|| ".".into(), Path::to_path_buf));
+            std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+            let (csv, history) = CsvObserver::resume(out.join("metrics.csv"), trainer.iteration())?;
+            eprintln!(
+                "resuming {} at iteration {} of {} ({} env steps done), settings from the checkpoint",
+                path.display(),
+                trainer.iteration(),
+                trainer.planned_iterations(),
+                trainer.timesteps()
+            );
+            (trainer, reward, out, Some((csv, history)))
+        }
+        None => {
+            let cfg = args.config()?.check()?;
+            if args.n_envs == 0 {
+                return Err("--n-envs must be at least 1".into());
+            }
+            let out = args.out.clone().ok_or("--out is needed")?;
+            std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+            let reward = args.reward_type();
+            let envs = (0..args.n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
+            let eval_env = make_env(reward)?;
+            let spec = eval_env.spec().clone();
+            let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
+            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &HIDDEN, &mut init_rng);
+            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &HIDDEN, &mut init_rng);
+            let trainer = Trainer::new(cfg, envs, Some(eval_env), policy, value)?.with_threads(threads)?;
+            (trainer, reward, out, None)
+        }
     };
+    let cfg = trainer.config().clone();
+    let iterations = trainer.planned_iterations();
+    let n_envs = trainer.n_envs();
+    let user = BTreeMap::from([
+        ("env".to_string(), env_name.to_string()),
+        ("reward".to_string(), reward_name(reward).to_string()),
+        ("hidden".to_string(), HIDDEN.map(|w| w.to_string()).join(",")),
+        ("n_envs".to_string(), n_envs.to_string()),
+        ("algo".to_string(), cfg.algo.to_string()),
+        ("seed".to_string(), cfg.seed.to_string()),
+    ]);
+
+    let reward = reward_name(reward);
     let summary = RunSummary {
         algo: cfg.algo.to_string(),
         env: env_name.into(),
@@ -126,24 +232,49 @@ pub fn train<E: GoalEnv + Send>(
         config: serde_json::to_value(cfg.get())?,
         ..Default::default()
     };
-    let summary_path = args.out.join("summary.json");
-    let curve = args.out.join("curve.svg");
+    let summary_path = out.join("summary.json");
+    let curve = out.join("curve.svg");
     let title = format!("{} on {reward} {env_name}, seed {}", cfg.algo, cfg.seed);
-    let mut observers: Vec<Box<dyn Observer>> = vec![
-        Box::new(CurveObserver::new(&curve, title)),
-        Box::new(CsvObserver::create(args.out.join("metrics.csv"))?),
-        Box::new(SummaryObserver::new(&summary_path, summary)),
-        Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * args.n_envs) as u64)),
-    ];
-    trainer.run(iterations, &mut observers)?;
+    let mut observers: Vec<Box<dyn Observer>> =
+        vec![Box::new(CurveObserver::new(&curve, title)), Box::new(SummaryObserver::new(&summary_path, summary))];
+    let csv = match history {
+        Some((csv, history)) => {
+            for s in &history {
+                observers.observe(s)?; // the curve and summary catch up on the kept rows
+            }
+            csv
+        }
+        None => CsvObserver::create(out.join("metrics.csv"))?,
+    };
+    observers.push(Box::new(csv));
+    observers.push(Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * n_envs) as u64)));
+    let ck_path = out.join(CHECKPOINT_FILE);
+    let mut last = None;
+    while trainer.iteration() < iterations {
+        let st = trainer.train_iteration()?;
+        observers.observe(&st)?;
+        for f in &st.env_faults {
+            eprintln!("env fault, env reset: {f}");
+        }
+        if let Some(k) = args.checkpoint_every
+            && (st.iteration.is_multiple_of(k) || st.iteration == iterations)
+        {
+            let mut user = user.clone();
+            user.insert("timesteps".to_string(), trainer.timesteps().to_string());
+            trainer.save_checkpoint(&ck_path, &user)?;
+        }
+        last = Some(st);
+    }
+    observers.finish(last.as_ref())?;
     drop(observers); // flushes the CSV
+    let args_out = out;
 
     // show the result
     let s: RunSummary = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
     let f2 = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     println!(
         "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s; actors {}, threads {threads})",
-        s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s, args.n_envs
+        s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s, n_envs
     );
     let peak = s.peak_rss_mib.map_or("-".to_string(), |m| format!("{m:.0} MiB"));
     println!(
@@ -164,8 +295,11 @@ pub fn train<E: GoalEnv + Send>(
         "  guards: {} relabelled samples dropped by the log-ratio bound, {} non-finite, {} dual-clipped, {} skipped updates",
         g.dropped_log_ratio, g.dropped_non_finite, g.dual_clipped, g.skipped_updates
     );
-    println!("  metrics: {}", args.out.join("metrics.csv").display());
+    println!("  metrics: {}", args_out.join("metrics.csv").display());
     println!("  summary: {}", summary_path.display());
     println!("  curve:   {}", curve.display());
+    if args.checkpoint_every.is_some() {
+        println!("  checkpoint: {}", ck_path.display());
+    }
     Ok(())
 }

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mujoco_rs::mujoco_c;
-use mujoco_rs::prelude::{MjData, MjModel, MjModelError, MjtEq, MjtObjBase};
+use mujoco_rs::prelude::{MjData, MjModel, MjModelError, MjtEq, MjtObjBase, MjtWarning};
 use rand::{Rng, RngExt};
 
 use super::RewardType;
@@ -45,6 +45,33 @@ const GRIPPER_BODY: &str = "robot0:gripper_link";
 const MOCAP_BODY: &str = "robot0:mocap";
 const R_FINGER_JOINT: &str = "robot0:r_gripper_finger_joint";
 const L_FINGER_JOINT: &str = "robot0:l_gripper_finger_joint";
+/// Number of MuJoCo warning kinds (`mjNWARNING`, 7 in MuJoCo 3.17).
+const N_WARNINGS: usize = MjtWarning::mjNWARNING as usize;
+/// Readable names of MuJoCo's warnings, indexed by `mjtWarning` (after `mju_warningText`).
+const WARNING_NAMES: [&str; N_WARNINGS] = [
+    "INERTIA: inertia matrix too close to singular",
+    "CONTACTFULL: too many contacts for the arena memory",
+    "CNSTRFULL: not enough arena memory for the constraint solver",
+    "BADQPOS: NaN, Inf or huge value in qpos",
+    "BADQVEL: NaN, Inf or huge value in qvel",
+    "BADQACC: NaN, Inf or huge value in qacc",
+    "BADCTRL: NaN, Inf or huge value in ctrl",
+];
+/// The order in which warnings are reported when several are raised in one substep: the state
+/// faults (after which MuJoCo resets the data) first.
+const WARNING_PRIORITY: [MjtWarning; N_WARNINGS] = [
+    MjtWarning::mjWARN_BADQACC,
+    MjtWarning::mjWARN_BADQPOS,
+    MjtWarning::mjWARN_BADQVEL,
+    MjtWarning::mjWARN_BADCTRL,
+    MjtWarning::mjWARN_CNSTRFULL,
+    MjtWarning::mjWARN_CONTACTFULL,
+    MjtWarning::mjWARN_INERTIA,
+];
+/// The faults found by the scan after a step, when MuJoCo raised no warning.
+const NONFINITE_QPOS: &str = "non-finite value in qpos after the step";
+const NONFINITE_QVEL: &str = "non-finite value in qvel after the step";
+const NONFINITE_OBS: &str = "non-finite value in the observation after the step";
 /// How to fix a missing asset, repeated in every asset error.
 const ASSETS_HINT: &str = "run `cargo xtask setup` or set HIPPO_RL_FETCH_ASSETS to the folder holding \
                            fetch/reach.xml, stls/ and textures/";
@@ -146,6 +173,33 @@ pub enum FetchReachError {
     EpisodeOver {
         /// Length of the finished episode.
         steps: usize,
+    },
+    /// The simulation faulted during a `step`: MuJoCo raised a warning in one of its substeps
+    /// (its `mjData.warning[i].number` changed), or the state or observation holds a NaN or
+    /// an infinity afterwards. The episode is over: the next call must be `reset`.
+    ///
+    /// On `BADQPOS`, `BADQVEL` and `BADQACC` (a NaN, infinite or larger than 1e10 value in
+    /// the state) MuJoCo has already reset `mjData` to the model's defaults (time 0, `qpos0`),
+    /// so [`FetchReach::mj_data`] shows that reset state, not the faulty one.
+    #[error(
+        "FetchReach: the simulation faulted at step {step} of the episode (simulation time {time} s): \
+         {warning}. The episode is over; call reset. The simulation became unstable (or ran out of \
+         memory): lower the action scale or check the model (timestep, solver, joint limits), or set \
+         the trainer's `env_faults` to `Reset` to reset this env and continue"
+    )]
+    Simulation {
+        /// What went wrong: MuJoCo's warning name and meaning, e.g. `"BADQACC: NaN, Inf or huge
+        /// value in qacc"`, or the non-finite value the scan after the step found, e.g.
+        /// `"non-finite value in qvel after the step"`.
+        warning: &'static str,
+        /// The failing env step, counted from 1 since the last reset (it is
+        /// [`elapsed_steps`](FetchReach::elapsed_steps) after the error, and the `steps` of the
+        /// [`EpisodeOver`](Self::EpisodeOver) that a further `step` returns).
+        step: usize,
+        /// Simulation time in seconds at the start of the MuJoCo substep that raised the warning,
+        /// or at the end of the step for a fault found by the scan. (After a `BAD*` warning
+        /// MuJoCo resets the data's own time to 0; this is the time before that.)
+        time: f64,
     },
 }
 
@@ -345,6 +399,22 @@ fn reset_mocap_welds(mj: &mut MjModel) {
 /// draws `uniform(-0.15, 0.15)` three times from the rng passed in, so the goals are not
 /// numpy's; use [`reset_with_goal`](Self::reset_with_goal) to replay a given goal.
 ///
+/// # Faults
+///
+/// When the state becomes NaN, infinite or larger than 1e10, MuJoCo raises a warning
+/// (`BADQPOS`, `BADQVEL`, `BADQACC`), silently resets `mjData` to the model's defaults and
+/// goes on. A step that went on from there would return a plausible observation of a
+/// different state. [`GoalEnv::step`] instead compares MuJoCo's warning counters
+/// (`mjData.warning[i].number`) after each substep with those before the step, and then scans
+/// qpos, qvel and the observation for a NaN or an infinity. Either fault is returned as
+/// [`FetchReachError::Simulation`] (naming the warning, the episode step and the simulation
+/// time) and ends the episode: the next step is [`FetchReachError::EpisodeOver`] until a reset,
+/// which also zeroes the counters (`mj_resetData`) and restores the start state exactly. The
+/// trainer's `env_faults = Reset` recovers from such an error by resetting the env. MuJoCo's
+/// own warning message still goes to its log handler, which by default prints it and appends
+/// it to `MUJOCO_LOG.TXT` in the current folder. This crate does not change that global
+/// handler: configure it with `mujoco_rs::prelude::set_log_config` (or `set_log_handler`).
+///
 /// # Sharing and threads
 ///
 /// The model is loaded once ([`load_model`](Self::load_model)) and shared; each env owns its
@@ -355,6 +425,7 @@ fn reset_mocap_welds(mj: &mut MjModel) {
 ///
 /// Ids are resolved once; a step does 20 `mj_step`s, one `mj_forward`, one `mj_jacSite` into
 /// a buffer owned by the env, and allocates only the three vectors of the returned [`Step`].
+/// The fault checks add seven integer compares per substep and a scan of 40 numbers per step.
 ///
 /// # Example
 ///
@@ -643,8 +714,38 @@ impl FetchReach {
         &self.data
     }
 
+    /// The simulation data, writable: an escape hatch for inspection and fault injection in
+    /// tests (e.g. a NaN velocity, to check fault handling).
+    ///
+    /// Anything written here breaks fidelity to gymnasium-robotics: the next step starts from
+    /// the modified state, and a write that the step does not overwrite (the model-side
+    /// settings live in the shared, read-only [`FetchModel`]) stays until the next reset, which
+    /// restores the recorded start state. Changing the warning counters (`warning`) hides or
+    /// fakes a fault from the next [`GoalEnv::step`], which reports any change of them during
+    /// its substeps.
+    pub fn mj_data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
+    /// MuJoCo's warning counters (`mjData.warning[i].number`).
+    fn warning_counts(&self) -> [i32; N_WARNINGS] {
+        let w = self.data.warning();
+        std::array::from_fn(|i| w[i].number)
+    }
+
+    /// The warning to report when the counters differ from `before`, in [`WARNING_PRIORITY`]
+    /// order. A changed counter, not only a larger one: on `BAD*` MuJoCo resets the data
+    /// (zeroing every counter) and then sets that warning's counter to 1.
+    fn changed_warning(before: &[i32; N_WARNINGS], after: &[i32; N_WARNINGS]) -> Option<&'static str> {
+        WARNING_PRIORITY.iter().map(|&w| w as usize).find(|&i| before[i] != after[i]).map(|i| WARNING_NAMES[i])
+    }
+
     /// `mocap_set_action` then `mj_step` x 20 then the block-gripper callback.
-    fn simulate(&mut self, action: &[f64]) {
+    ///
+    /// # Errors
+    /// `(warning, time)` if a substep changed MuJoCo's warning counters; the remaining
+    /// substeps and the callback are skipped.
+    fn simulate(&mut self, action: &[f64]) -> Result<(), (&'static str, f64)> {
         let ids = self.model.ids;
         // `_set_action`: gymnasium's action space is a float32 box, so numpy clips and scales
         // (`pos_ctrl *= 0.05`) in float32; doing the same here keeps the trajectory bit-exact
@@ -656,8 +757,17 @@ impl FetchReach {
         let xquat = self.data.xquat()[ids.gripper_body];
         self.data.mocap_pos_mut()[ids.mocap] = std::array::from_fn(|i| xpos[i] + pos_ctrl[i]);
         self.data.mocap_quat_mut()[ids.mocap] = std::array::from_fn(|i| xquat[i] + ROT_CTRL[i]);
+        // Faults are checked after each substep (seven integer compares, against ~20 us of
+        // mj_step), so the reported time is the substep's and a faulted step stops early.
+        let before = self.warning_counts();
         for _ in 0..Self::N_SUBSTEPS {
+            let time = self.data.time();
             self.data.step();
+            let after = self.warning_counts();
+            if after != before {
+                let warning = Self::changed_warning(&before, &after).unwrap_or(WARNING_NAMES[0]);
+                return Err((warning, time));
+            }
         }
         // _step_callback (block_gripper): fingers closed, kinematics recomputed.
         let qpos = self.data.qpos_mut();
@@ -672,6 +782,22 @@ impl FetchReach {
         unsafe {
             mujoco_c::mj_kinematics(self.model.mj.ffi(), self.data.ffi_mut());
             mujoco_c::mj_comPos(self.model.mj.ffi(), self.data.ffi_mut());
+        }
+        Ok(())
+    }
+
+    /// The scan after a step: the first of qpos, qvel and the observation holding a NaN or an
+    /// infinity (MuJoCo's own checks cover values above 1e10 inside the substeps).
+    fn non_finite(&self, observation: &[f64]) -> Option<&'static str> {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !finite(self.data.qpos()) {
+            Some(NONFINITE_QPOS)
+        } else if !finite(self.data.qvel()) {
+            Some(NONFINITE_QVEL)
+        } else if !finite(observation) {
+            Some(NONFINITE_OBS)
+        } else {
+            None
         }
     }
 
@@ -738,8 +864,14 @@ impl GoalEnv for FetchReach {
             Some(true) => return Err(FetchReachError::EpisodeOver { steps: self.elapsed }),
             Some(false) => {}
         }
-        self.simulate(action);
+        let simulated = self.simulate(action);
         self.elapsed += 1;
+        let step = self.elapsed;
+        let fault = |warning, time| FetchReachError::Simulation { warning, step, time };
+        if let Err((warning, time)) = simulated {
+            self.done = Some(true);
+            return Err(fault(warning, time));
+        }
         let status = if self.elapsed >= self.spec.max_episode_steps {
             self.done = Some(true);
             EpisodeStatus::Truncated
@@ -747,6 +879,10 @@ impl GoalEnv for FetchReach {
             EpisodeStatus::Running
         };
         let obs = self.goal_obs();
+        if let Some(warning) = self.non_finite(&obs.observation) {
+            self.done = Some(true);
+            return Err(fault(warning, self.data.time()));
+        }
         let reward = self.reward(&obs.achieved_goal, &obs.desired_goal);
         Ok(Step { obs, reward, status })
     }

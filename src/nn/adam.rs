@@ -1,5 +1,6 @@
 //! The Adam optimiser over flat parameter storage.
 
+use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use serde::{Deserialize, Serialize};
 
 /// Adam (Kingma & Ba, Algorithm 1, as `torch.optim.Adam`) over a flat parameter vector.
@@ -99,6 +100,30 @@ impl Adam {
             }
             off += p.len();
         }
+    }
+}
+
+/// Tensors `{prefix}m` and `{prefix}v` (the moments, `[len]`, in the parameter order of the
+/// model), `{prefix}step` (`U64 [1]`) and `{prefix}hyper` (`[beta1, beta2, eps]`).
+impl Persist for Adam {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        out.insert_f64(format!("{prefix}m"), &[self.m.len()], &self.m);
+        out.insert_f64(format!("{prefix}v"), &[self.v.len()], &self.v);
+        out.insert_u64(format!("{prefix}step"), &[1], &[self.t]);
+        out.insert_f64(format!("{prefix}hyper"), &[3], &[self.beta1, self.beta2, self.eps]);
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        let n = self.m.len();
+        let m = from.f64(&format!("{prefix}m"), &[n])?;
+        let v = from.f64(&format!("{prefix}v"), &[n])?;
+        let t = from.scalar_u64(&format!("{prefix}step"))?;
+        let h = from.f64(&format!("{prefix}hyper"), &[3])?;
+        self.m.copy_from_slice(m);
+        self.v.copy_from_slice(v);
+        self.t = t;
+        (self.beta1, self.beta2, self.eps) = (h[0], h[1], h[2]);
+        Ok(())
     }
 }
 

@@ -1,6 +1,7 @@
 //! The categorical (softmax) policy over `n` discrete actions.
 
 use super::{Adam, Mlp, fill_inputs};
+use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, Policy};
 use rand::{Rng, RngExt};
 
@@ -335,6 +336,24 @@ impl Policy for CategoricalPolicy {
     fn discard_gradients(&mut self) {
         self.logits.zero_grads();
         self.has_grad = false;
+    }
+}
+
+/// Tensors `{prefix}logits.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.
+impl Persist for CategoricalPolicy {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        self.logits.save_state(&format!("{prefix}logits."), out);
+        self.adam.save_state(&format!("{prefix}adam."), out);
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        let mut next = self.clone();
+        next.logits.load_state(&format!("{prefix}logits."), from)?;
+        next.adam.load_state(&format!("{prefix}adam."), from)?;
+        next.train_rows = None;
+        next.has_grad = false;
+        *self = next;
+        Ok(())
     }
 }
 

@@ -1,6 +1,7 @@
 //! The diagonal Gaussian policy with a state-independent log-std.
 
 use super::{Adam, Mlp, fill_inputs};
+use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, Policy};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -314,6 +315,29 @@ impl Policy for GaussianPolicy {
             }
         }
         clamped
+    }
+}
+
+/// Tensors `{prefix}mean.layers.{l}.weight` / `.bias` (the mean network, see [`Mlp`]),
+/// `{prefix}log_std` (`[action_dim]`) and `{prefix}adam.*` (see [`Adam`]; moments in the order of
+/// [`GaussianPolicy::params`]).
+impl Persist for GaussianPolicy {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        self.mean.save_state(&format!("{prefix}mean."), out);
+        out.insert_f64(format!("{prefix}log_std"), &[self.action_dim], &self.log_std);
+        self.adam.save_state(&format!("{prefix}adam."), out);
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        let mut next = self.clone();
+        next.mean.load_state(&format!("{prefix}mean."), from)?;
+        next.log_std.copy_from_slice(from.f64(&format!("{prefix}log_std"), &[self.action_dim])?);
+        next.adam.load_state(&format!("{prefix}adam."), from)?;
+        next.log_std_grad.fill(0.0);
+        next.train_rows = None;
+        next.has_grad = false;
+        *self = next;
+        Ok(())
     }
 }
 

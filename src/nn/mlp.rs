@@ -1,5 +1,6 @@
 //! A fully connected network with tanh hidden layers and a linear output, batch-major on faer.
 
+use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -436,6 +437,44 @@ impl Mlp {
             input.ncols(),
             self.input_dim()
         );
+    }
+}
+
+/// Tensors `{prefix}layers.{l}.weight` (`[fan_out, fan_in]`, as a torch `Linear`) and
+/// `{prefix}layers.{l}.bias` (`[fan_out]`) for every layer `l`.
+impl Persist for Mlp {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        for (l, layer) in self.layers.iter().enumerate() {
+            out.insert_f64(
+                format!("{prefix}layers.{l}.weight"),
+                &[layer.fan_out, layer.fan_in],
+                &self.params[layer.w..layer.b],
+            );
+            out.insert_f64(format!("{prefix}layers.{l}.bias"), &[layer.fan_out], self.bias(l));
+        }
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        let mut parts = Vec::with_capacity(2 * self.layers.len());
+        for (l, layer) in self.layers.iter().enumerate() {
+            let w = from.f64(&format!("{prefix}layers.{l}.weight"), &[layer.fan_out, layer.fan_in])?;
+            let b = from.f64(&format!("{prefix}layers.{l}.bias"), &[layer.fan_out])?;
+            parts.push((layer.w, w));
+            parts.push((layer.b, b));
+        }
+        let extra = format!("{prefix}layers.{}.weight", self.layers.len());
+        if from.get(&extra).is_some() {
+            return Err(CheckpointError::Mismatch(format!(
+                "the checkpoint has a tensor `{extra}`: its network has more layers than this one ({})",
+                self.layers.len()
+            )));
+        }
+        for (off, v) in parts {
+            self.params[off..off + v.len()].copy_from_slice(v);
+        }
+        self.grads.fill(0.0);
+        self.train_rows = None;
+        Ok(())
     }
 }
 

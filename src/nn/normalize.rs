@@ -1,5 +1,6 @@
 //! Running mean / variance normalisation (baselines' `RunningMeanStd`).
 
+use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use serde::{Deserialize, Serialize};
 
 /// Running per-component mean and variance of `dim`-wide vectors, and the normalisation
@@ -129,6 +130,39 @@ impl RunningNorm {
                 *v = ((*v - self.mean[j]) / (self.var[j] + Self::VAR_EPS).sqrt()).clamp(-self.clip, self.clip);
             }
         }
+    }
+}
+
+/// Tensors `{prefix}mean`, `{prefix}var` (`[dim]`), `{prefix}count` and `{prefix}clip` (`[1]`).
+/// Normalise as `clamp((x - mean) / sqrt(var + 1e-8), -clip, clip)`.
+impl Persist for RunningNorm {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        out.insert_f64(format!("{prefix}mean"), &[self.mean.len()], &self.mean);
+        out.insert_f64(format!("{prefix}var"), &[self.var.len()], &self.var);
+        out.insert_f64(format!("{prefix}count"), &[1], &[self.count]);
+        out.insert_f64(format!("{prefix}clip"), &[1], &[self.clip]);
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        let d = self.mean.len();
+        let mean = from.f64(&format!("{prefix}mean"), &[d])?;
+        let var = from.f64(&format!("{prefix}var"), &[d])?;
+        let count = from.f64(&format!("{prefix}count"), &[1])?[0];
+        let clip = from.f64(&format!("{prefix}clip"), &[1])?[0];
+        if var.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+            || mean.iter().any(|m| !m.is_finite())
+            || !count.is_finite()
+            || count <= 0.0
+        {
+            return Err(CheckpointError::Corrupt(format!(
+                "normaliser `{prefix}` has a non-finite mean, a negative variance or a count that is not positive"
+            )));
+        }
+        self.mean.copy_from_slice(mean);
+        self.var.copy_from_slice(var);
+        self.count = count;
+        self.clip = clip;
+        Ok(())
     }
 }
 

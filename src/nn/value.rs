@@ -1,6 +1,7 @@
 //! The MLP critic.
 
 use super::{Adam, Mlp, fill_inputs};
+use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, ValueFn};
 use rand::Rng;
 
@@ -161,6 +162,24 @@ impl ValueFn for ValueNet {
     fn discard_gradients(&mut self) {
         self.net.zero_grads();
         self.has_grad = false;
+    }
+}
+
+/// Tensors `{prefix}net.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.
+impl Persist for ValueNet {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        self.net.save_state(&format!("{prefix}net."), out);
+        self.adam.save_state(&format!("{prefix}adam."), out);
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        let mut next = self.clone();
+        next.net.load_state(&format!("{prefix}net."), from)?;
+        next.adam.load_state(&format!("{prefix}adam."), from)?;
+        next.train_rows = None;
+        next.has_grad = false;
+        *self = next;
+        Ok(())
     }
 }
 

@@ -22,6 +22,8 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
+
+mod checkpoint;
 use std::time::Instant;
 
 /// The samples of one update, row-major, inputs already normalised.
@@ -450,6 +452,28 @@ pub struct Trainer<E: GoalEnv, P: Policy, V: ValueFn> {
     wall_before: f64,
 }
 
+/// Checks that the envs agree on one usable spec that fits the policy; returns the spec.
+fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: &P) -> Result<EnvSpec, TrainError> {
+    let spec = envs.first().ok_or_else(|| TrainError::Setup("at least one env is needed".into()))?.spec().clone();
+    let names = (0..envs.len()).map(|i| format!("env {i}")).chain(eval_env.iter().map(|_| "the evaluation env".into()));
+    for (name, e) in names.zip(envs.iter().chain(eval_env)) {
+        if *e.spec() != spec {
+            return Err(TrainError::Setup(format!("{name} has a different spec from env 0: all envs must be alike")));
+        }
+    }
+    if policy.action_dim() != spec.action_dim() {
+        return Err(TrainError::Setup(format!(
+            "the policy's action_dim is {} but the env's is {}",
+            policy.action_dim(),
+            spec.action_dim()
+        )));
+    }
+    if spec.max_episode_steps == 0 || spec.obs_dim == 0 || spec.goal_dim == 0 {
+        return Err(TrainError::Setup("env spec needs obs_dim, goal_dim and max_episode_steps of at least 1".into()));
+    }
+    Ok(spec)
+}
+
 /// Seed of stream `k` of a run: distinct generators for the trainer, each actor and evaluation.
 fn stream_seed(seed: u64, k: u64) -> u64 {
     // splitmix64 of (seed, k): well-spread seeds for nearby inputs
@@ -469,33 +493,11 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         policy: P,
         value: V,
     ) -> Result<Self, TrainError> {
-        let spec = envs.first().ok_or_else(|| TrainError::Setup("at least one env is needed".into()))?.spec().clone();
-        let names =
-            (0..envs.len()).map(|i| format!("env {i}")).chain(eval_env.iter().map(|_| "the evaluation env".into()));
-        for (name, e) in names.zip(envs.iter().chain(eval_env.iter())) {
-            if *e.spec() != spec {
-                return Err(TrainError::Setup(format!(
-                    "{name} has a different spec from env 0: all envs must be alike"
-                )));
-            }
-        }
-        if policy.action_dim() != spec.action_dim() {
-            return Err(TrainError::Setup(format!(
-                "the policy's action_dim is {} but the env's is {}",
-                policy.action_dim(),
-                spec.action_dim()
-            )));
-        }
-        if spec.max_episode_steps == 0 || spec.obs_dim == 0 || spec.goal_dim == 0 {
-            return Err(TrainError::Setup(
-                "env spec needs obs_dim, goal_dim and max_episode_steps of at least 1".into(),
-            ));
-        }
+        let spec = check_setup(&envs, eval_env.as_ref(), &policy)?;
         let mut actors = Vec::with_capacity(envs.len());
         for (i, env) in envs.iter_mut().enumerate() {
-            let mut rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 2 + i as u64));
-            let obs = reset_actor(env, &mut rng, Location { iteration: 0, env_index: i, step: 0 })?;
-            actors.push(ActorState { obs, episode_step: 0, episode_return: 0.0, rng });
+            let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 2 + i as u64));
+            actors.push(ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?);
         }
         let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs);
         let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
@@ -581,6 +583,11 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         self.iteration
     }
 
+    /// Number of envs (actors).
+    pub fn n_envs(&self) -> usize {
+        self.envs.len()
+    }
+
     /// Iterations the config's `total_timesteps` amounts to.
     pub fn planned_iterations(&self) -> usize {
         let per = (self.cfg.n_steps * self.envs.len()) as u64;
@@ -617,7 +624,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         // 1. collect T steps per actor
         let mut per_actor: Vec<Vec<EpisodeRecord>> = vec![Vec::new(); self.envs.len()];
         let threads = self.threads();
-        collect(
+        st.env_faults = collect(
             &mut self.envs,
             &mut self.actors,
             &mut self.learner.policy,
@@ -627,7 +634,9 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             &mut self.rollouts,
             &mut per_actor,
             threads,
+            cfg.env_faults,
         )?;
+        st.guards.env_resets = st.env_faults.len();
         let finished: Vec<EpisodeRecord> = per_actor.into_iter().flatten().collect();
         let t_learn = Instant::now();
         st.collect_s = (t_learn - t0).as_secs_f64();
@@ -723,8 +732,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     ///
     /// Errors with [`TrainError::Setup`] before the first iteration (there is nothing to learn on).
     pub fn relearn_last_rollouts(&mut self) -> Result<IterationStats, TrainError> {
-        if self.iteration == 0 {
-            return Err(TrainError::Setup("relearn_last_rollouts needs a finished iteration".into()));
+        if self.iteration == 0 || self.rollouts.iter().all(Rollout::is_empty) {
+            return Err(TrainError::Setup("relearn_last_rollouts needs an iteration run by this trainer".into()));
         }
         let cfg = self.cfg.clone();
         let it = self.iteration;

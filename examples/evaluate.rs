@@ -1,0 +1,97 @@
+//! Loads a trained policy from a checkpoint, on its own, and reports its deterministic success
+//! over K fresh episodes.
+//!
+//! ```text
+//! cargo run --release --example point_reach -- --steps 100000 --out runs/pr --checkpoint-every 10
+//! cargo run --release --example evaluate -- --checkpoint runs/pr --episodes 100
+//! cargo run --release --features mujoco --example evaluate -- --checkpoint runs/fetch_reach --episodes 100
+//! ```
+//!
+//! Only the policy's tensors (`policy.*`) and the input normaliser's (`norm.*`) are read; the
+//! env's name, reward type and the network's hidden sizes come from the checkpoint's `user.*`
+//! metadata, which the training examples write.
+
+mod common;
+
+use clap::Parser;
+use hippo_rl::checkpoint::{Checkpoint, Persist};
+use hippo_rl::env::GoalEnv;
+use hippo_rl::envs::PointReach;
+use hippo_rl::nn::GaussianPolicy;
+use hippo_rl::normalize::InputNorm;
+use hippo_rl::trainer::evaluate;
+use rand::SeedableRng;
+use std::error::Error;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Evaluate a checkpoint's policy with deterministic (mean) actions.
+#[derive(Parser)]
+struct Args {
+    /// A checkpoint file, or a run folder holding `checkpoint.safetensors`.
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 100)]
+    episodes: usize,
+    /// Seed of the episodes' goals.
+    #[arg(long, default_value_t = 12345)]
+    seed: u64,
+}
+
+fn run(args: &Args) -> Result<(), Box<dyn Error>> {
+    if args.episodes == 0 {
+        return Err("--episodes must be at least 1".into());
+    }
+    let path = common::checkpoint_path(&args.checkpoint);
+    let ck = Checkpoint::read(&path)?;
+    let user = ck.user_metadata();
+    let env_name = user.get("env").cloned().unwrap_or_default();
+    let reward = common::checkpoint_reward(&ck)?;
+    match env_name.as_str() {
+        "PointReach" => report(&args.episodes, args.seed, &ck, &path, PointReach::new(reward)),
+        #[cfg(feature = "mujoco")]
+        "FetchReach" => {
+            report(&args.episodes, args.seed, &ck, &path, hippo_rl::envs::FetchReach::with_default_model(reward)?)
+        }
+        #[cfg(not(feature = "mujoco"))]
+        "FetchReach" => Err("this checkpoint is of FetchReach: rebuild with `--features mujoco`".into()),
+        other => Err(format!("{}: unknown env `{other}` in its `user.env` metadata", path.display()).into()),
+    }
+}
+
+fn report<E: GoalEnv>(
+    episodes: &usize,
+    seed: u64,
+    ck: &Checkpoint,
+    path: &std::path::Path,
+    mut env: E,
+) -> Result<(), Box<dyn Error>> {
+    let user = ck.user_metadata();
+    let hidden = common::parse_hidden(user.get("hidden").map_or("", String::as_str))?;
+    let spec = env.spec().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut rng);
+    policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
+    let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, 10.0, true);
+    norm.load_state("norm.", &ck.tensors).map_err(|e| e.in_file(path))?;
+    let mut goals = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let t0 = std::time::Instant::now();
+    let (success, mean_return) = evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?;
+    println!(
+        "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {success:.3} over {episodes} episodes, mean return {mean_return:.2} ({:.1} s)",
+        path.display(),
+        user.get("algo").map_or("?", String::as_str),
+        user.get("reward").map_or("?", String::as_str),
+        user.get("env").map_or("?", String::as_str),
+        user.get("seed").map_or("?", String::as_str),
+        user.get("timesteps").map_or("?", String::as_str),
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    common::exit(run(&args))
+}

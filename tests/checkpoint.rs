@@ -1,0 +1,267 @@
+//! Checkpoints resume exactly: a run interrupted after a checkpoint and resumed gives the same
+//! `metrics.csv` (wall-clock columns aside) as one that never stopped, on PointReach and (with
+//! `--features mujoco`) FetchReach; the same seed gives the same metrics; checkpoints of other
+//! shapes are refused with clear errors.
+
+use hippo_rl::checkpoint::{Checkpoint, CheckpointError};
+use hippo_rl::config::{Algo, HippoConfig};
+use hippo_rl::env::GoalEnv;
+use hippo_rl::envs::{PointReach, RewardType};
+use hippo_rl::nn::{GaussianPolicy, ValueNet};
+use hippo_rl::observe::{CSV_COLUMNS, CSV_WALL_CLOCK_COLUMNS, CsvObserver};
+use hippo_rl::trainer::Trainer;
+use rand::SeedableRng;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hippo-rl-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn models(spec: &hippo_rl::env::EnvSpec, seed: u64) -> (GaussianPolicy, ValueNet) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[32, 32], &mut rng);
+    let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[32, 32], &mut rng);
+    (policy, value)
+}
+
+type T<E> = Trainer<E, GaussianPolicy, ValueNet>;
+
+fn fresh<E: GoalEnv + Clone + Send>(cfg: &HippoConfig, env: &E, n_envs: usize, threads: usize) -> T<E> {
+    let (p, v) = models(env.spec(), cfg.seed);
+    let t = Trainer::new(cfg.check().unwrap(), vec![env.clone(); n_envs], Some(env.clone()), p, v).unwrap();
+    t.with_threads(threads).unwrap()
+}
+
+fn resumed<E: GoalEnv + Clone + Send>(path: &Path, env: &E, n_envs: usize, threads: usize) -> T<E> {
+    // models built from another seed: every weight must come from the checkpoint
+    let (p, v) = models(env.spec(), 999);
+    let t = Trainer::load_checkpoint(path, vec![env.clone(); n_envs], Some(env.clone()), p, v).unwrap();
+    t.with_threads(threads).unwrap()
+}
+
+/// The CSV without its wall-clock columns.
+fn arithmetic_columns(path: &Path) -> Vec<Vec<String>> {
+    let keep: Vec<bool> = CSV_COLUMNS.iter().map(|c| !CSV_WALL_CLOCK_COLUMNS.contains(c)).collect();
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c.to_string()).collect())
+        .collect()
+}
+
+/// Runs `total` iterations straight, and again with a checkpoint after `at`, `lost` more
+/// iterations that a crash throws away, then a resume (on other threads) to the end; returns both
+/// CSVs' arithmetic columns.
+fn straight_and_resumed<E: GoalEnv + Clone + Send>(
+    name: &str,
+    cfg: &HippoConfig,
+    env: &E,
+    n_envs: usize,
+    (total, at, lost): (usize, usize, usize),
+) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
+    let dir = scratch(name);
+    let (a, b, ck) = (dir.join("a.csv"), dir.join("b.csv"), dir.join("checkpoint.safetensors"));
+    let mut csv = CsvObserver::create(&a).unwrap();
+    fresh(cfg, env, n_envs, 1).run(total, &mut csv).unwrap();
+    drop(csv);
+
+    let mut csv = CsvObserver::create(&b).unwrap();
+    let mut t = fresh(cfg, env, n_envs, 1);
+    t.run(at, &mut csv).unwrap();
+    t.save_checkpoint(&ck, &BTreeMap::new()).unwrap();
+    t.run(lost, &mut csv).unwrap(); // written, then lost with the crash
+    drop((t, csv));
+
+    let mut t = resumed(&ck, env, n_envs, 2);
+    assert_eq!(t.iteration(), at);
+    let (mut csv, history) = CsvObserver::resume(&b, at).unwrap();
+    assert_eq!(history.len(), at);
+    t.run(total - at, &mut csv).unwrap();
+    drop(csv);
+    let out = (arithmetic_columns(&a), arithmetic_columns(&b));
+    std::fs::remove_dir_all(&dir).unwrap();
+    out
+}
+
+fn point_cfg(algo: Algo) -> HippoConfig {
+    let mut cfg = HippoConfig {
+        algo,
+        seed: 7,
+        n_steps: 256,
+        total_timesteps: 256 * 2 * 6,
+        eval_episodes: 3,
+        eval_every: 2,
+        ..HippoConfig::default()
+    };
+    cfg.hindsight.replay_iterations = 2;
+    cfg
+}
+
+#[test]
+fn resume_equals_uninterrupted_on_point_reach() {
+    let env = PointReach::new(RewardType::Sparse);
+    for algo in [Algo::Hippo, Algo::Ppo] {
+        let (a, b) = straight_and_resumed(&format!("point-{algo}"), &point_cfg(algo), &env, 2, (6, 3, 2));
+        assert_eq!(a.len(), 7, "header and 6 rows");
+        assert_eq!(a, b, "{algo}: resumed metrics differ from the uninterrupted run");
+        println!("{algo}: {} rows x {} columns identical after resuming at iteration 3", a.len() - 1, a[0].len());
+    }
+}
+
+#[test]
+fn the_same_seed_gives_identical_metrics() {
+    let env = PointReach::new(RewardType::Dense);
+    let cfg = point_cfg(Algo::Hippo);
+    let dir = scratch("same-seed");
+    let run = |name: &str, threads| {
+        let p = dir.join(name);
+        let mut csv = CsvObserver::create(&p).unwrap();
+        fresh(&cfg, &env, 2, threads).run(4, &mut csv).unwrap();
+        drop(csv);
+        arithmetic_columns(&p)
+    };
+    let (a, b) = (run("a.csv", 1), run("b.csv", 2));
+    assert_eq!(a, b);
+    let other = HippoConfig { seed: 8, ..cfg.clone() };
+    let mut csv = CsvObserver::create(dir.join("c.csv")).unwrap();
+    fresh(&other, &env, 2, 1).run(4, &mut csv).unwrap();
+    drop(csv);
+    assert_ne!(arithmetic_columns(&dir.join("c.csv")), a, "another seed must give other metrics");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn mismatched_models_envs_and_versions_are_refused_with_clear_errors() {
+    let env = PointReach::new(RewardType::Sparse);
+    let cfg = point_cfg(Algo::Hippo);
+    let dir = scratch("mismatch");
+    let path = dir.join("c.safetensors");
+    let mut t = fresh(&cfg, &env, 2, 1);
+    t.run(2, &mut ()).unwrap();
+    t.save_checkpoint(&path, &BTreeMap::from([("env".to_string(), "PointReach".to_string())])).unwrap();
+    let spec = env.spec().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut tried = 0;
+
+    // a policy of other hidden sizes
+    let wide = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[64, 32], &mut rng);
+    let (_, v) = models(&spec, 0);
+    let e = T::load_checkpoint(&path, vec![env.clone(); 2], None, wide, v).err().unwrap();
+    let msg = e.to_string();
+    assert!(msg.contains("policy.mean.layers.0.weight") && msg.contains("[64, 9]") && msg.contains("[32, 9]"), "{msg}");
+    assert!(msg.contains(&path.display().to_string()), "names the file: {msg}");
+    tried += 1;
+
+    // a policy with one more layer
+    let deep = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[32, 32, 32], &mut rng);
+    let (_, v) = models(&spec, 0);
+    let e = T::load_checkpoint(&path, vec![env.clone(); 2], None, deep, v).err().unwrap();
+    assert!(
+        matches!(&e, CheckpointError::InFile { source, .. } if matches!(**source, CheckpointError::MissingTensor { .. } | CheckpointError::Shape { .. })),
+        "{e}"
+    );
+    tried += 1;
+
+    // fewer envs than the run had
+    let (p, v) = models(&spec, 0);
+    let e = T::load_checkpoint(&path, vec![env.clone()], None, p, v).err().unwrap();
+    assert!(e.to_string().contains("saved with 2 envs, 1 were given"), "{e}");
+    tried += 1;
+
+    // another format version
+    let mut ck = Checkpoint::read(&path).unwrap();
+    assert_eq!(ck.user_metadata()["env"], "PointReach");
+    ck.metadata.insert("format_version".into(), "2".into());
+    let other = dir.join("v2.safetensors");
+    ck.write(&other).unwrap();
+    let (p, v) = models(&spec, 0);
+    let e = T::load_checkpoint(&other, vec![env.clone(); 2], None, p, v).err().unwrap();
+    assert!(e.to_string().contains("format version 2") && e.to_string().contains("reads version 1"), "{e}");
+    tried += 1;
+
+    // a missing file
+    let (p, v) = models(&spec, 0);
+    let e = T::load_checkpoint(dir.join("nope"), vec![env.clone(); 2], None, p, v).err().unwrap();
+    assert!(matches!(e, CheckpointError::Io { action: "read", .. }), "{e}");
+    tried += 1;
+
+    // an env that resets differently (another reward type has the same spec but not the same
+    // rewards; another goal range gives other observations)
+    let (p, v) = models(&spec, 0);
+    let far = PointReach::new(RewardType::Sparse).with_goal_range(0.9);
+    let e = T::load_checkpoint(&path, vec![far.clone(); 2], None, p, v).err().unwrap();
+    assert!(
+        matches!(&e, CheckpointError::InFile { source, .. } if matches!(**source, CheckpointError::EnvRestore { env_index: 0, .. })),
+        "{e}"
+    );
+    tried += 1;
+    println!("{tried} mismatched loads refused");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn resume_equals_uninterrupted_on_fetch_reach() {
+    use hippo_rl::envs::FetchReach;
+    let env = FetchReach::with_default_model(RewardType::Sparse).expect("run `cargo xtask setup` first");
+    let mut cfg = HippoConfig {
+        algo: Algo::Hippo,
+        seed: 3,
+        n_steps: 120, // not a multiple of 50: checkpoints fall mid-episode
+        total_timesteps: 120 * 5,
+        eval_episodes: 2,
+        ..HippoConfig::default()
+    };
+    cfg.hindsight.replay_iterations = 1;
+    let (a, b) = straight_and_resumed("fetch", &cfg, &env, 1, (5, 2, 1));
+    assert_eq!(a.len(), 6);
+    assert_eq!(a, b, "resumed FetchReach metrics differ from the uninterrupted run");
+    println!("FetchReach: {} rows x {} columns identical after resuming at iteration 2", a.len() - 1, a[0].len());
+}
+
+/// The documented tensor layout is enough to run the policy elsewhere (e.g. numpy):
+/// `mean = W2 tanh(W1 tanh(W0 x + b0) + b1) + b2` on `x = clamp((in - mean) / sqrt(var + 1e-8))`.
+#[test]
+fn the_documented_tensor_layout_reproduces_the_policy() {
+    use hippo_rl::checkpoint::Persist;
+    use hippo_rl::policy::{Inputs, Policy};
+    let env = PointReach::new(RewardType::Sparse);
+    let mut t = fresh(&point_cfg(Algo::Hippo), &env, 1, 1);
+    t.run(2, &mut ()).unwrap();
+    let ck = t.checkpoint(&BTreeMap::new()).unwrap();
+    let ts = &ck.tensors;
+    let (od, gd) = (6, 3);
+    let raw: Vec<f64> = (0..od + gd).map(|i| 0.3 * i as f64 - 1.0).collect();
+    // normalise as documented
+    let norm = |name: &str, x: &[f64]| -> Vec<f64> {
+        let (m, v) = (
+            ts.f64(&format!("norm.{name}.mean"), &[x.len()]).unwrap(),
+            ts.f64(&format!("norm.{name}.var"), &[x.len()]).unwrap(),
+        );
+        let clip = ts.f64(&format!("norm.{name}.clip"), &[1]).unwrap()[0];
+        x.iter().zip(m).zip(v).map(|((x, m), v)| ((x - m) / (v + 1e-8).sqrt()).clamp(-clip, clip)).collect()
+    };
+    let mut x = norm("obs", &raw[..od]);
+    x.extend(norm("goal", &raw[od..]));
+    let (nobs, ngoal) = (x[..od].to_vec(), x[od..].to_vec());
+    for l in 0..3 {
+        let shape = ts.shape(&format!("policy.mean.layers.{l}.weight")).unwrap().to_vec();
+        let (out, inp) = (shape[0], shape[1]);
+        let w = ts.f64(&format!("policy.mean.layers.{l}.weight"), &[out, inp]).unwrap();
+        let b = ts.f64(&format!("policy.mean.layers.{l}.bias"), &[out]).unwrap();
+        let y: Vec<f64> = (0..out).map(|o| b[o] + (0..inp).map(|i| w[o * inp + i] * x[i]).sum::<f64>()).collect();
+        x = if l < 2 { y.iter().map(|v| v.tanh()).collect() } else { y };
+    }
+    let mut policy = models(env.spec(), 1).0;
+    policy.load_state("policy.", ts).unwrap();
+    let mut mode = [0.0; 3];
+    policy.mode(Inputs::new(&nobs, &ngoal, od, gd), &mut mode);
+    for (a, b) in mode.iter().zip(&x) {
+        assert!((a - b).abs() < 1e-12, "{mode:?} vs {x:?}");
+    }
+    assert_eq!(policy.log_std(), t.policy().log_std());
+}
