@@ -12,6 +12,9 @@
 //!   [`importance`]: weights and the log-ratio guard; [`ppo`]: the losses and their gradients.
 //! - [`config`]: the validated configuration; [`trainer`]: the iteration; [`stats`] and
 //!   [`observe`]: what a run reports; [`memory`]: the process's resident set for them.
+//! - [`checkpoint`]: the whole training state as a safetensors file, and resuming from it
+//!   ([`trainer::Trainer::save_checkpoint`], [`trainer::Trainer::load_checkpoint`]); [`error`]:
+//!   what can stop training.
 #![warn(missing_docs)]
 
 pub mod checkpoint;

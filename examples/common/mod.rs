@@ -56,7 +56,8 @@ pub struct Args {
     /// Threads for the env steps and the learning (default: all cores). Never changes the results.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Save the whole training state to OUT/checkpoint.safetensors every K iterations (and at the end).
+    /// Save the whole training state to OUT/checkpoint.safetensors every K iterations (and at the
+    /// end). A resumed run keeps the K it was saved with unless this is given.
     #[arg(long, value_name = "K")]
     pub checkpoint_every: Option<usize>,
     /// Go on with the run saved in DIR/checkpoint.safetensors, with its settings; the metrics
@@ -159,6 +160,7 @@ pub fn train<E: GoalEnv + Send>(
         return Err("--checkpoint-every must be at least 1".into());
     }
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let mut checkpoint_every = args.checkpoint_every;
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
             let path = checkpoint_path(dir);
@@ -170,6 +172,10 @@ pub fn train<E: GoalEnv + Send>(
                 );
             }
             let reward = checkpoint_reward(&ck)?;
+            // a resumed run goes on checkpointing as it did, unless told otherwise
+            if checkpoint_every.is_none() {
+                checkpoint_every = user.get("checkpoint_every").and_then(|k| k.parse().ok());
+            }
             let hidden = parse_hidden(user.get("hidden").map_or("", String::as_str))?;
             let n_envs: usize = user.get("n_envs").map_or(Ok(0), |n| n.parse())?;
             let envs = (0..n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
@@ -222,6 +228,10 @@ pub fn train<E: GoalEnv + Send>(
         ("algo".to_string(), cfg.algo.to_string()),
         ("seed".to_string(), cfg.seed.to_string()),
     ]);
+    let mut user = user;
+    if let Some(k) = checkpoint_every {
+        user.insert("checkpoint_every".to_string(), k.to_string());
+    }
 
     let reward = reward_name(reward);
     let summary = RunSummary {
@@ -256,7 +266,7 @@ pub fn train<E: GoalEnv + Send>(
         for f in &st.env_faults {
             eprintln!("env fault, env reset: {f}");
         }
-        if let Some(k) = args.checkpoint_every
+        if let Some(k) = checkpoint_every
             && (st.iteration.is_multiple_of(k) || st.iteration == iterations)
         {
             let mut user = user.clone();
@@ -298,7 +308,7 @@ pub fn train<E: GoalEnv + Send>(
     println!("  metrics: {}", args_out.join("metrics.csv").display());
     println!("  summary: {}", summary_path.display());
     println!("  curve:   {}", curve.display());
-    if args.checkpoint_every.is_some() {
+    if checkpoint_every.is_some() {
         println!("  checkpoint: {}", ck_path.display());
     }
     Ok(())

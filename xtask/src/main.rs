@@ -49,7 +49,8 @@ Tasks:
   fetch-reach [-- ARGS]      Setup when needed, then train on FetchReach:
                              `cargo run --release --features mujoco --example fetch_reach --
                              --algo hippo --reward sparse --steps 100000 --seed 1
-                             --out runs/fetch_reach [ARGS]` (ARGS override these defaults).
+                             --out runs/fetch_reach [ARGS]` (ARGS override these defaults;
+                             with `--resume DIR` none are added: the run keeps its settings).
   help                       Print this help.
 
 Environment:
@@ -510,8 +511,10 @@ fn fetch_reach(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
         })
     };
     let mut args: Vec<OsString> = Vec::new();
+    // a resumed run takes its settings from the checkpoint, and its folder is the output
+    let resuming = given("--resume");
     for (flag, value) in FETCH_REACH_DEFAULTS {
-        if !given(flag) {
+        if !given(flag) && !resuming {
             args.push(flag.into());
             args.push(value.into());
         }
@@ -553,11 +556,16 @@ fn out_dir(args: &[OsString]) -> PathBuf {
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let s = a.to_string_lossy();
-        if s == "--out" {
+        if s == "--out" || s == "--resume" {
             if let Some(v) = it.next() {
                 out = PathBuf::from(v);
+                if s == "--out" {
+                    return out;
+                }
             }
         } else if let Some(v) = s.strip_prefix("--out=") {
+            return PathBuf::from(v);
+        } else if let Some(v) = s.strip_prefix("--resume=") {
             out = PathBuf::from(v);
         }
     }
