@@ -305,7 +305,7 @@ impl HippoConfig {
         match h.strategy {
             GoalStrategy::Segment { horizon } => at_least("hindsight.strategy.Segment.horizon", horizon, 1)?,
             GoalStrategy::Future { k } => at_least("hindsight.strategy.Future.k", k, 1)?,
-            GoalStrategy::Final => {}
+            GoalStrategy::Final | GoalStrategy::Original => {}
         }
         if let ImportanceCorrection::Truncated { max } = h.importance {
             positive("hindsight.importance.Truncated.max", max)?;

@@ -26,6 +26,9 @@ pub enum GoalStrategy {
         /// Number of relabelled copies.
         k: usize,
     },
+    /// A control, not hindsight: the "relabelled" copy keeps the original goal `g' = g`, so the
+    /// batch is doubled with copies of the original samples. Shows what the doubling alone does.
+    Original,
 }
 
 impl GoalStrategy {

@@ -630,6 +630,9 @@ fn relabel_case<E: GoalEnv>(
                 ));
             }
         }
+        if strategy == GoalStrategy::Original {
+            continue; // the control keeps the original goals: the identity above is all there is
+        }
         // hindsight goals
         let mut goals = vec![0.0; n * gd];
         let mut closes = vec![false; n];
@@ -639,6 +642,7 @@ fn relabel_case<E: GoalEnv>(
             }
             GoalStrategy::Final => final_goals(&next_ag, gd, ends, &mut goals, &mut closes),
             GoalStrategy::Future { .. } => future_goals(&next_ag, gd, &mut rng, &mut goals, &mut closes),
+            GoalStrategy::Original => unreachable!("handled above"),
         }
         relabel_rewards(&next_ag, &goals, gd, |a, d| env.reward(a, d), &mut r);
         for t in 0..n {

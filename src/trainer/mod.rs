@@ -225,6 +225,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 }
                 GoalStrategy::Final => final_goals(next, gd, ends, g, c),
                 GoalStrategy::Future { .. } => future_goals(next, gd, rng, g, c),
+                GoalStrategy::Original => g.copy_from_slice(Rollout::rows(&r.desired, gd, p)),
             }
         }
         // relabelled rewards and statuses

@@ -51,6 +51,9 @@ Tasks:
                              --algo hippo --reward sparse --steps 100000 --seed 1
                              --out runs/fetch_reach [ARGS]` (ARGS override these defaults;
                              with `--resume DIR` none are added: the run keeps its settings).
+  reproduce [ARGS]           PPO vs HIPPO on dense and sparse FetchReach over several seeds, and
+                             the ablations: runs/reproduce/{results.md,figure.svg}
+                             (`cargo xtask reproduce --help` for the presets and flags).
   help                       Print this help.
 
 Environment:
@@ -63,6 +66,9 @@ See docs/fetch_reach.md for details.
 ";
 
 type Result<T> = std::result::Result<T, String>;
+
+mod report;
+mod reproduce;
 
 fn main() -> ExitCode {
     let mut args = std::env::args_os().skip(1);
@@ -81,6 +87,7 @@ fn main() -> ExitCode {
         },
         Some("test") => test(&root, strip_dashdash(rest)),
         Some("fetch-reach") => fetch_reach(&root, strip_dashdash(rest)),
+        Some("reproduce") => reproduce::run(&root, strip_dashdash(rest)),
         Some(other) => return usage_error(&format!("unknown task `{other}`")),
     };
     match result {
@@ -93,7 +100,7 @@ fn main() -> ExitCode {
 }
 
 fn usage_error(msg: &str) -> ExitCode {
-    eprintln!("xtask: error: {msg} (tasks: setup, test, fetch-reach; see `cargo xtask --help`)");
+    eprintln!("xtask: error: {msg} (tasks: setup, test, fetch-reach, reproduce; see `cargo xtask --help`)");
     ExitCode::from(2)
 }
 

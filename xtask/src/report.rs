@@ -1,0 +1,587 @@
+//! The report of `cargo xtask reproduce`: `results.md` and `figure.svg` from the runs'
+//! `metrics.csv`. Everything in them is computed here; nothing is written by hand.
+
+use crate::reproduce::{ABLATION_KINDS, RunSpec, ablation_variants};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+type Result<T> = std::result::Result<T, String>;
+
+/// What [`write`] produced.
+pub struct Report {
+    pub results: PathBuf,
+    pub figure: PathBuf,
+    /// Runs of the plan that have no finished metrics.
+    pub missing: usize,
+}
+
+/// One run's curves, from its metrics.csv.
+#[derive(Default, Clone)]
+pub struct Run {
+    pub timesteps: Vec<f64>,
+    pub mean_return: Vec<f64>,
+    pub success: Vec<f64>,
+    /// Evaluations: (timesteps, success).
+    pub eval: Vec<(f64, f64)>,
+    pub non_finite: bool,
+    pub skipped_updates: u64,
+    pub dropped_log_ratio: u64,
+    pub dual_clipped: u64,
+    pub log_ratio_clamped: u64,
+    pub max_kl: f64,
+    pub max_clip_fraction: f64,
+    pub wall_s: f64,
+}
+
+/// Evaluations averaged over a window of this many, for the collapse test.
+const WINDOW: usize = 5;
+
+impl Run {
+    fn read(path: &Path) -> Result<Run> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+        let mut lines = text.lines();
+        let header: Vec<&str> =
+            lines.next().ok_or_else(|| format!("{} is empty", path.display()))?.split(',').collect();
+        let col = |name: &str| {
+            header.iter().position(|&c| c == name).ok_or_else(|| format!("{}: no column {name}", path.display()))
+        };
+        let c = [
+            col("timesteps")?,
+            col("mean_return")?,
+            col("success_rate")?,
+            col("eval_success_rate")?,
+            col("policy_loss")?,
+            col("value_loss")?,
+            col("approx_kl")?,
+            col("clip_fraction")?,
+            col("skipped_updates")?,
+            col("dropped_log_ratio")?,
+            col("dual_clipped")?,
+            col("log_ratio_clamped")?,
+            col("wall_s")?,
+            col("entropy")?,
+        ];
+        let mut r = Run { max_kl: 0.0, max_clip_fraction: 0.0, ..Default::default() };
+        for line in lines {
+            let cells: Vec<&str> = line.split(',').collect();
+            let f = |k: usize| cells.get(c[k]).and_then(|v| v.parse::<f64>().ok()).unwrap_or(f64::NAN);
+            let u = |k: usize| cells.get(c[k]).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+            let t = f(0);
+            r.timesteps.push(t);
+            r.mean_return.push(f(1));
+            r.success.push(f(2));
+            if let Some(e) = cells.get(c[3]).and_then(|v| v.parse::<f64>().ok()) {
+                r.eval.push((t, e));
+            }
+            let (pl, vl, kl, ent) = (f(4), f(5), f(6), f(13));
+            r.non_finite |= ![pl, vl, kl, ent].iter().all(|x| x.is_finite());
+            r.max_kl = r.max_kl.max(kl);
+            r.max_clip_fraction = r.max_clip_fraction.max(f(7));
+            r.skipped_updates += u(8);
+            r.dropped_log_ratio += u(9);
+            r.dual_clipped += u(10);
+            r.log_ratio_clamped += u(11);
+            r.wall_s = f(12);
+        }
+        Ok(r)
+    }
+
+    /// First evaluation at or above 0.9.
+    fn first_eval_0_9(&self) -> Option<f64> {
+        self.eval.iter().find(|e| e.1 >= 0.9).map(|e| e.0)
+    }
+
+    /// Lowest single evaluation, and lowest mean of `WINDOW` consecutive evaluations, after the
+    /// first one at or above 0.9.
+    fn lows_after_0_9(&self) -> Option<(f64, f64)> {
+        let i = self.eval.iter().position(|e| e.1 >= 0.9)?;
+        let after: Vec<f64> = self.eval[i..].iter().map(|e| e.1).collect();
+        let single = after.iter().copied().fold(f64::INFINITY, f64::min);
+        let windowed = if after.len() >= WINDOW {
+            after.windows(WINDOW).map(|w| w.iter().sum::<f64>() / WINDOW as f64).fold(f64::INFINITY, f64::min)
+        } else {
+            after.iter().sum::<f64>() / after.len() as f64
+        };
+        Some((single, windowed))
+    }
+
+    /// Collapsed: after first reaching 0.9, the mean of `WINDOW` consecutive evaluations fell
+    /// below 0.8 (the spec's "stay >= 0.8", robust to single 10-episode evaluations).
+    fn collapsed(&self) -> bool {
+        self.lows_after_0_9().is_some_and(|(_, w)| w < 0.8)
+    }
+
+    /// Mean of the last `WINDOW` evaluations: the success at the budget.
+    fn final_eval(&self) -> f64 {
+        let k = self.eval.len().min(WINDOW).max(1);
+        self.eval.iter().rev().take(k).map(|e| e.1).sum::<f64>() / k as f64
+    }
+
+    /// Mean of the last `WINDOW` iterations' mean episode reward.
+    fn final_return(&self) -> f64 {
+        tail_mean(&self.mean_return)
+    }
+}
+
+fn tail_mean(v: &[f64]) -> f64 {
+    let tail: Vec<f64> = v.iter().rev().filter(|x| x.is_finite()).take(WINDOW).copied().collect();
+    tail.iter().sum::<f64>() / tail.len().max(1) as f64
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, var.sqrt())
+}
+
+fn pm(v: &[f64], digits: usize) -> String {
+    let (m, s) = mean_std(v);
+    format!("{m:.digits$} ± {s:.digits$}")
+}
+
+fn steps(x: Option<f64>) -> String {
+    x.map_or("never".into(), |v| format!("{}", v as u64))
+}
+
+/// The seed-mean curve and its min and max, over iterations present in every run.
+fn band(runs: &[&Run], values: impl Fn(&Run) -> Vec<(f64, f64)>) -> Vec<(f64, f64, f64, f64)> {
+    let series: Vec<Vec<(f64, f64)>> = runs.iter().map(|r| values(r)).collect();
+    let n = series.iter().map(Vec::len).min().unwrap_or(0);
+    (0..n)
+        .map(|i| {
+            let ys: Vec<f64> = series.iter().map(|s| s[i].1).collect();
+            let m = ys.iter().sum::<f64>() / ys.len() as f64;
+            let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (series[0][i].0, m, lo, hi)
+        })
+        .collect()
+}
+
+fn returns(r: &Run) -> Vec<(f64, f64)> {
+    r.timesteps.iter().copied().zip(r.mean_return.iter().copied()).filter(|p| p.1.is_finite()).collect()
+}
+
+fn evals(r: &Run) -> Vec<(f64, f64)> {
+    r.eval.clone()
+}
+
+/// First timestep where the moving average (3 iterations) of `curve` reaches `level`.
+fn first_reach(curve: &[(f64, f64)], level: f64) -> Option<f64> {
+    (0..curve.len()).find_map(|i| {
+        let lo = i.saturating_sub(2);
+        let w = &curve[lo..=i];
+        let m = w.iter().map(|p| p.1).sum::<f64>() / w.len() as f64;
+        (m >= level).then_some(curve[i].0)
+    })
+}
+
+pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str) -> Result<Report> {
+    let mut data: BTreeMap<String, Run> = BTreeMap::new();
+    let mut missing = 0;
+    for r in plan {
+        if data.contains_key(&r.name) {
+            continue;
+        }
+        let dir = out.join("runs").join(&r.name);
+        if dir.join("summary.json").is_file() {
+            data.insert(r.name.clone(), Run::read(&dir.join("metrics.csv"))?);
+        } else {
+            missing += 1;
+        }
+    }
+    let grid: Vec<&RunSpec> = plan.iter().filter(|r| r.ablation.is_none()).collect();
+    let seeds: Vec<u64> = {
+        let mut s: Vec<u64> = grid.iter().map(|r| r.seed).collect();
+        s.sort();
+        s.dedup();
+        s
+    };
+    let group = |algo: &str, reward: &str| -> Vec<&Run> {
+        grid.iter().filter(|r| r.algo == algo && r.reward == reward).filter_map(|r| data.get(&r.name)).collect()
+    };
+
+    let mut md = String::new();
+    let w = &mut md;
+    let _ = writeln!(w, "# Results: PPO and HIPPO on FetchReach-v4\n");
+    let _ = writeln!(
+        w,
+        "Generated by `{command}` at commit `{commit}`; do not edit by hand: rerun the command. \
+         Env: FetchReach (MuJoCo 3.17, faithful to gymnasium-robotics `FetchReach-v4`), the paper's PPO \
+         settings (the crate's defaults: 2048 steps per iteration, 10 epochs, 32 minibatches, lr 3e-4 \
+         annealed, clip 0.2), 1 actor, evaluation of the deterministic policy on 10 fresh episodes after \
+         every iteration. Seeds {:?}, {} env steps per run.\n",
+        seeds,
+        grid.first().map_or(0, |r| r.steps)
+    );
+    let _ = writeln!(w, "![PPO and HIPPO on FetchReach](figure.svg)\n");
+    let _ = writeln!(
+        w,
+        "Top: mean episode reward of the training episodes against env steps; bottom: deterministic \
+         evaluation success. Lines are the mean over seeds, bands the min and max.\n"
+    );
+    if missing > 0 {
+        let _ = writeln!(w, "**{missing} planned runs have not finished; the figures below leave them out.**\n");
+    }
+
+    // per run
+    let _ = writeln!(w, "## Every run\n");
+    let _ = writeln!(
+        w,
+        "\"final\" is the mean of the last {WINDOW} evaluations (success) or iterations (reward). \"collapsed\": \
+         after first reaching 0.9, the mean of {WINDOW} consecutive evaluations fell below 0.8.\n"
+    );
+    let _ = writeln!(
+        w,
+        "| run | final eval success | final mean reward | first eval >= 0.9 at | lowest eval after (single / {WINDOW}-mean) | collapsed | non-finite | skipped updates | wall s |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
+    for r in &grid {
+        let Some(d) = data.get(&r.name) else {
+            let _ = writeln!(w, "| {} | not finished | | | | | | | |", r.name);
+            continue;
+        };
+        let lows = d.lows_after_0_9().map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}"));
+        let _ = writeln!(
+            w,
+            "| {} | {:.2} | {:.2} | {} | {lows} | {} | {} | {} | {:.0} |",
+            r.name,
+            d.final_eval(),
+            d.final_return(),
+            steps(d.first_eval_0_9()),
+            if d.collapsed() { "**yes**" } else { "no" },
+            if d.non_finite { "**yes**" } else { "no" },
+            d.skipped_updates,
+            d.wall_s
+        );
+    }
+
+    // dense: speed-up to PPO's final reward
+    let (ppo_d, hippo_d) = (group("ppo", "dense"), group("hippo", "dense"));
+    let mut claims = Vec::new();
+    if !ppo_d.is_empty() && !hippo_d.is_empty() {
+        let _ = writeln!(w, "\n## Dense reward: how fast HIPPO reaches PPO's final reward\n");
+        let ppo_curve: Vec<(f64, f64)> = band(&ppo_d, returns).iter().map(|p| (p.0, p.1)).collect();
+        let hippo_curve: Vec<(f64, f64)> = band(&hippo_d, returns).iter().map(|p| (p.0, p.1)).collect();
+        let level = tail_mean(&ppo_curve.iter().map(|p| p.1).collect::<Vec<_>>());
+        let (tp, th) = (first_reach(&ppo_curve, level), first_reach(&hippo_curve, level));
+        let ratio = match (tp, th) {
+            (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+            _ => None,
+        };
+        let _ = writeln!(
+            w,
+            "On the seed-mean curves: PPO's final mean reward (last {WINDOW} iterations) is {level:.3}. PPO first \
+             reaches it (3-iteration moving average) at {} steps, HIPPO at {} steps: a ratio of {}.\n",
+            steps(tp),
+            steps(th),
+            ratio.map_or("-".into(), |x| format!("{x:.2}x"))
+        );
+        // per seed
+        let mut ratios = Vec::new();
+        let _ = writeln!(w, "| seed | PPO final reward | PPO reaches it at | HIPPO reaches it at | ratio |");
+        let _ = writeln!(w, "|---|---|---|---|---|");
+        for &s in &seeds {
+            let find = |algo: &str| {
+                grid.iter()
+                    .find(|r| r.algo == algo && r.reward == "dense" && r.seed == s)
+                    .and_then(|r| data.get(&r.name))
+            };
+            if let (Some(p), Some(h)) = (find("ppo"), find("hippo")) {
+                let lv = p.final_return();
+                let (a, b) = (first_reach(&returns(p), lv), first_reach(&returns(h), lv));
+                let ratio = match (a, b) {
+                    (Some(a), Some(b)) if b > 0.0 => {
+                        ratios.push(a / b);
+                        format!("{:.2}x", a / b)
+                    }
+                    _ => "-".into(),
+                };
+                let _ = writeln!(w, "| {s} | {lv:.3} | {} | {} | {ratio} |", steps(a), steps(b));
+            }
+        }
+        let (pf, hf): (Vec<f64>, Vec<f64>) =
+            (ppo_d.iter().map(|r| r.final_return()).collect(), hippo_d.iter().map(|r| r.final_return()).collect());
+        let _ = writeln!(
+            w,
+            "\nRatio over seeds: {}. Final mean reward: PPO {}, HIPPO {} (mean ± std over seeds).\n",
+            if ratios.is_empty() { "-".into() } else { pm(&ratios, 2) },
+            pm(&pf, 3),
+            pm(&hf, 3)
+        );
+        let (rm, _) = mean_std(&ratios);
+        let verdict = match ratio {
+            Some(x) if x >= 3.0 => format!("held: {x:.2}x on the seed-mean curves (per seed {})", pm(&ratios, 2)),
+            Some(x) if x > 1.0 => format!(
+                "partly: HIPPO was faster, {x:.2}x on the seed-mean curves (per seed {}), short of 3-4x",
+                pm(&ratios, 2)
+            ),
+            Some(x) => format!("did not hold: {x:.2}x"),
+            None => "not measurable (a curve never reached the level)".into(),
+        };
+        let _ = rm;
+        claims.push(("Dense: HIPPO reaches PPO's final performance 3-4x faster".to_string(), verdict));
+        let (pm_, ps) = mean_std(&pf);
+        let (hm, hs) = mean_std(&hf);
+        claims.push((
+            "Dense: HIPPO then exceeds PPO".to_string(),
+            if hm > pm_ {
+                format!("held: final mean reward {hm:.3} against {pm_:.3}")
+            } else {
+                format!("did not hold: final mean reward {hm:.3} against PPO's {pm_:.3}")
+            },
+        ));
+        claims.push((
+            "Dense: HIPPO has less variance across seeds".to_string(),
+            if pf.len() < 2 || hf.len() < 2 {
+                "not measurable with one seed".to_string()
+            } else if hs < ps {
+                format!("held: std of the final reward {hs:.3} against {ps:.3}")
+            } else {
+                format!("did not hold: std of the final reward {hs:.3} against PPO's {ps:.3}")
+            },
+        ));
+    }
+
+    // sparse: success at the budget
+    let (ppo_s, hippo_s) = (group("ppo", "sparse"), group("hippo", "sparse"));
+    if !ppo_s.is_empty() && !hippo_s.is_empty() {
+        let _ = writeln!(w, "\n## Sparse reward: success at the budget\n");
+        let _ = writeln!(w, "| algo | final eval success | final training success | first eval >= 0.9 at (per seed) |");
+        let _ = writeln!(w, "|---|---|---|---|");
+        for (name, g) in [("PPO", &ppo_s), ("HIPPO", &hippo_s)] {
+            let fe: Vec<f64> = g.iter().map(|r| r.final_eval()).collect();
+            let ft: Vec<f64> = g.iter().map(|r| tail_mean(&r.success)).collect();
+            let firsts: Vec<String> = g.iter().map(|r| steps(r.first_eval_0_9())).collect();
+            let _ = writeln!(w, "| {name} | {} | {} | {} |", pm(&fe, 2), pm(&ft, 2), firsts.join(", "));
+        }
+        let pe: Vec<f64> = ppo_s.iter().map(|r| r.final_eval()).collect();
+        let he: Vec<f64> = hippo_s.iter().map(|r| r.final_eval()).collect();
+        let (pm_, _) = mean_std(&pe);
+        let (hm, _) = mean_std(&he);
+        let learned = ppo_s.iter().filter(|r| r.first_eval_0_9().is_some()).count();
+        claims.push((
+            "Sparse: PPO stays flat".to_string(),
+            if pm_ <= 0.1 && learned == 0 {
+                format!("held: PPO's final eval success {}", pm(&pe, 2))
+            } else {
+                format!(
+                    "did not hold: PPO's final eval success {}, {learned} of {} seeds reached 0.9",
+                    pm(&pe, 2),
+                    ppo_s.len()
+                )
+            },
+        ));
+        claims.push((
+            "Sparse: HIPPO learns".to_string(),
+            if hm >= 0.9 {
+                format!("held: final eval success {}", pm(&he, 2))
+            } else {
+                format!("did not hold: {}", pm(&he, 2))
+            },
+        ));
+    }
+    let stable: Vec<String> = grid
+        .iter()
+        .filter_map(|r| data.get(&r.name).map(|d| (r, d)))
+        .filter(|(_, d)| d.collapsed() || d.non_finite)
+        .map(|(r, _)| r.name.clone())
+        .collect();
+    claims.push((
+        "Stability (the spec's target): no run goes non-finite or collapses after reaching 0.9".to_string(),
+        if stable.is_empty() {
+            "held for every run above".into()
+        } else {
+            format!("did not hold: {}", stable.join(", "))
+        },
+    ));
+    let _ = writeln!(w, "\n## The paper's claims, here\n");
+    let _ = writeln!(w, "| claim | here |");
+    let _ = writeln!(w, "|---|---|");
+    for (c, v) in &claims {
+        let _ = writeln!(w, "| {c} | {v} |");
+    }
+
+    // ablations
+    let abl: Vec<&RunSpec> = plan.iter().filter(|r| r.ablation.is_some()).collect();
+    if !abl.is_empty() {
+        let _ = writeln!(
+            w,
+            "\n## Ablations (sparse FetchReach, seed 1, {} env steps each)\n",
+            abl.first().map_or(0, |r| r.steps)
+        );
+        let _ = writeln!(
+            w,
+            "One seed per variant: differences of a few thousand steps are within seed-to-seed noise (compare the \
+             grid's seeds above). Each variant changes one setting of the crate's defaults.\n"
+        );
+        for kind in ABLATION_KINDS {
+            let rows: Vec<&&RunSpec> =
+                abl.iter().filter(|r| r.ablation.as_ref().is_some_and(|a| a.0 == kind)).collect();
+            if rows.is_empty() {
+                continue;
+            }
+            let _ = writeln!(w, "### {kind}\n");
+            let _ = writeln!(
+                w,
+                "| variant | first eval >= 0.9 at | final eval | lowest eval after (single / {WINDOW}-mean) | collapsed | non-finite | skipped updates | dropped by relabel guard | dual-clipped | log-ratio clamped | max approx KL | max clip fraction | wall s |"
+            );
+            let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+            for r in rows {
+                let label = &r.ablation.as_ref().map_or(String::new(), |a| a.1.clone());
+                let Some(d) = data.get(&r.name) else {
+                    let _ = writeln!(w, "| {label} | not finished | | | | | | | | | | | |");
+                    continue;
+                };
+                let lows = d.lows_after_0_9().map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}"));
+                let _ = writeln!(
+                    w,
+                    "| {label} | {} | {:.2} | {lows} | {} | {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.0} |",
+                    steps(d.first_eval_0_9()),
+                    d.final_eval(),
+                    if d.collapsed() { "**yes**" } else { "no" },
+                    if d.non_finite { "**yes**" } else { "no" },
+                    d.skipped_updates,
+                    d.dropped_log_ratio,
+                    d.dual_clipped,
+                    d.log_ratio_clamped,
+                    d.max_kl,
+                    d.max_clip_fraction,
+                    d.wall_s
+                );
+            }
+            let _ = writeln!(w);
+        }
+        defaults_section(w, &abl, &data);
+        let _ = writeln!(w, "The configs of every variant:\n");
+        for kind in ABLATION_KINDS {
+            for (label, algo, cfg) in ablation_variants(kind) {
+                if abl.iter().any(|r| r.ablation.as_ref().is_some_and(|a| a.0 == kind && a.1 == label)) {
+                    let _ = writeln!(w, "- {kind} / {label}: `--algo {algo} --config` `{cfg}`");
+                }
+            }
+        }
+    }
+    let _ = writeln!(
+        w,
+        "\nEvery run's `metrics.csv`, `summary.json`, `config.json` and `log.txt` are in `{}/runs/` after the command.",
+        out.file_name().map_or("runs/reproduce".into(), |n| format!("runs/{}", n.to_string_lossy()))
+    );
+
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let results = out.join("results.md");
+    std::fs::write(&results, md).map_err(|e| format!("cannot write {}: {e}", results.display()))?;
+    let figure = out.join("figure.svg");
+    let curves = [
+        ("PPO dense", group("ppo", "dense"), plotters::style::RGBColor(31, 119, 180)),
+        ("HIPPO dense", group("hippo", "dense"), plotters::style::RGBColor(214, 39, 40)),
+        ("PPO sparse", group("ppo", "sparse"), plotters::style::RGBColor(44, 160, 44)),
+        ("HIPPO sparse", group("hippo", "sparse"), plotters::style::RGBColor(255, 127, 14)),
+    ];
+    draw(&figure, &curves).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
+    Ok(Report { results, figure, missing })
+}
+
+/// Each knob's default against its alternatives, from the ablation rows.
+fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Run>) {
+    let _ = writeln!(w, "### The defaults, against the evidence\n");
+    let _ = writeln!(
+        w,
+        "For each knob: the crate's default, and the alternatives that did better on this evidence, i.e. \
+         reached 0.9 sooner without collapsing and without ending lower. A default is kept when no alternative \
+         did better; with one seed, a faster alternative by less than 2 iterations (4,096 steps) is not counted.\n"
+    );
+    let _ = writeln!(w, "| knob | default | default's result | alternatives that did better | decision |");
+    let _ = writeln!(w, "|---|---|---|---|---|");
+    let summary = |d: &Run| {
+        format!(
+            "0.9 at {}, final {:.2}{}",
+            steps(d.first_eval_0_9()),
+            d.final_eval(),
+            if d.collapsed() { ", collapsed" } else { "" }
+        )
+    };
+    for kind in ABLATION_KINDS {
+        if kind == "controls" {
+            continue;
+        }
+        let rows: Vec<(&str, &Run)> = abl
+            .iter()
+            .filter_map(|r| {
+                let a = r.ablation.as_ref()?;
+                (a.0 == kind).then(|| data.get(&r.name).map(|d| (a.1.as_str(), d)))?
+            })
+            .collect();
+        let Some(&(dlabel, d)) = rows.iter().find(|(l, _)| l.ends_with("(default)")) else { continue };
+        let better: Vec<String> = rows
+            .iter()
+            .filter(|(l, _)| !l.ends_with("(default)"))
+            .filter(|(_, a)| {
+                let faster = match (a.first_eval_0_9(), d.first_eval_0_9()) {
+                    (Some(x), Some(y)) => x + 4096.0 < y,
+                    (Some(_), None) => true,
+                    _ => false,
+                };
+                faster && !a.collapsed() && !a.non_finite && a.final_eval() >= d.final_eval() - 0.05
+                    || (d.collapsed() && !a.collapsed() && a.first_eval_0_9().is_some())
+            })
+            .map(|(l, a)| format!("{l} ({})", summary(a)))
+            .collect();
+        let decision = if better.is_empty() { "kept" } else { "candidate to change: confirm on more seeds" };
+        let _ = writeln!(
+            w,
+            "| {kind} | {} | {} | {} | {decision} |",
+            dlabel.trim_end_matches(" (default)"),
+            summary(d),
+            if better.is_empty() { "none".into() } else { better.join("; ") }
+        );
+    }
+    let _ = writeln!(w);
+}
+
+type Curve<'a> = (&'a str, Vec<&'a Run>, plotters::style::RGBColor);
+
+fn draw(path: &Path, curves: &[Curve<'_>]) -> std::result::Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (900, 900)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, bottom) = root.split_vertically(450);
+    let max_x = curves.iter().flat_map(|c| c.1.iter()).filter_map(|r| r.timesteps.last().copied()).fold(1.0, f64::max);
+    let bands_r: Vec<Vec<(f64, f64, f64, f64)>> = curves.iter().map(|c| band(&c.1, returns)).collect();
+    let bands_e: Vec<Vec<(f64, f64, f64, f64)>> = curves.iter().map(|c| band(&c.1, evals)).collect();
+    let min_y = bands_r.iter().flatten().map(|p| p.2).fold(0.0, f64::min).floor();
+    for (area, bands, y0, y1, ylabel) in [
+        (&top, &bands_r, min_y, 0.5, "mean episode reward (training)"),
+        (&bottom, &bands_e, 0.0, 1.02, "deterministic eval success"),
+    ] {
+        let mut chart = ChartBuilder::on(area)
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..max_x, y0..y1)?;
+        chart.configure_mesh().x_desc("env steps").y_desc(ylabel).x_label_formatter(&|x| format!("{x:.0}")).draw()?;
+        for (c, b) in curves.iter().zip(bands.iter()) {
+            if b.is_empty() {
+                continue;
+            }
+            let color = c.2;
+            let mut poly: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.3)).collect();
+            poly.extend(b.iter().rev().map(|p| (p.0, p.2)));
+            chart.draw_series(std::iter::once(Polygon::new(poly, color.mix(0.18).filled())))?;
+            chart
+                .draw_series(LineSeries::new(b.iter().map(|p| (p.0, p.1)), color.stroke_width(2)))?
+                .label(format!("{} ({} seeds)", c.0, c.1.len()))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}

@@ -1,0 +1,430 @@
+//! `cargo xtask reproduce`: the paper's comparison (PPO and HIPPO on dense and sparse FetchReach,
+//! several seeds) and the ablations, run as `fetch_reach` example processes, then summarised by
+//! [`crate::report`] into `results.md` and `figure.svg`.
+//!
+//! Every run lives in `OUT/runs/NAME/` with its `config.json`, `metrics.csv`, `summary.json`,
+//! `checkpoint.safetensors` and `log.txt`. A run whose `summary.json` exists is skipped; one with
+//! only a checkpoint is resumed from it (bit-identical to an uninterrupted run). So a grid that was
+//! stopped goes on where it was with the same command.
+
+use crate::report;
+use std::collections::BTreeMap;
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+type Result<T> = std::result::Result<T, String>;
+
+pub const HELP: &str = "\
+cargo xtask reproduce [--quick | --full] [--seeds N] [--steps N] [--ablate KINDS] [--ablation-steps N]
+                      [--jobs N] [--out DIR] [--docs] [--report-only]
+
+Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's settings (the crate's
+defaults), then writes OUT/results.md and OUT/figure.svg.
+
+  --quick            2 seeds x 40k steps: checks the machinery (a few minutes on 2 cores)
+  (default)          3 seeds x 300k steps
+  --full             6 seeds x 1M steps, as the paper
+  --seeds N          seeds 1..=N instead of the preset's
+  --steps N          env steps per run instead of the preset's
+  --ablate KINDS     also run ablations on sparse FetchReach, one seed each: a comma-separated list
+                     of h, n, correction, segment-end, minibatch, guards, controls, or all
+  --ablation-steps N env steps per ablation run (default 300k; 40k with --quick)
+  --jobs N           runs at once (default: the number of cores); each run uses one thread
+  --out DIR          where runs and the report go (default runs/reproduce, runs/reproduce-quick
+                     with --quick, runs/reproduce-full with --full)
+  --docs             also copy results.md and figure.svg into docs/ (the committed results)
+  --report-only      write the report from the runs already there; run nothing
+
+Runs whose summary.json exists are skipped; interrupted runs resume from their checkpoint.
+";
+
+/// One run of the grid or of an ablation.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    /// Folder name under `OUT/runs/`.
+    pub name: String,
+    pub algo: &'static str,
+    pub reward: &'static str,
+    pub seed: u64,
+    pub steps: u64,
+    /// `None` for the main grid, else `(kind, variant label)`.
+    pub ablation: Option<(&'static str, String)>,
+    /// JSON config overrides (a `HippoConfig` subset).
+    pub config: String,
+}
+
+/// The ablation variants of `kind`: (label, algo, config JSON). The crate's default is always
+/// labelled with "(default)" and shares the baseline run.
+pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
+    let hippo = |label: &str, cfg: &str| (label.to_string(), "hippo", cfg.to_string());
+    match kind {
+        "h" => [5, 10, 25, 50]
+            .iter()
+            .map(|&h| {
+                let label = if h == 10 { "h = 10 (default)".to_string() } else { format!("h = {h}") };
+                (label, "hippo", format!(r#"{{"hindsight": {{"strategy": {{"Segment": {{"horizon": {h}}}}}}}}}"#))
+            })
+            .collect(),
+        "n" => [0, 1, 2, 4]
+            .iter()
+            .map(|&n| {
+                let label = if n == 0 { "n = 0 (default)".to_string() } else { format!("n = {n}") };
+                (label, "hippo", format!(r#"{{"hindsight": {{"replay_iterations": {n}}}}}"#))
+            })
+            .collect(),
+        "correction" => vec![
+            hippo("None (default)", r#"{"hindsight": {"importance": "None"}}"#),
+            hippo("Truncated { max: 1 }", r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#),
+            hippo("PerDecisionWeighted", r#"{"hindsight": {"importance": "PerDecisionWeighted"}}"#),
+        ],
+        "segment-end" => vec![
+            hippo("Terminal (default)", r#"{"hindsight": {"segment_end": "Terminal"}}"#),
+            hippo("Bootstrap", r#"{"hindsight": {"segment_end": "Bootstrap"}}"#),
+        ],
+        "minibatch" => vec![
+            hippo("Count(32) (default)", r#"{"minibatch": {"Count": 32}}"#),
+            hippo("Size(32)", r#"{"minibatch": {"Size": 32}}"#),
+        ],
+        "guards" => vec![
+            hippo("all on (default)", "{}"),
+            hippo("relabel guard off", r#"{"hindsight": {"max_goal_log_ratio": null}}"#),
+            hippo("dual-clip off", r#"{"guards": {"dual_clip": null}}"#),
+            hippo("log-ratio clamp off", r#"{"guards": {"max_log_ratio": 700.0}}"#),
+            hippo("log-std bounds off", r#"{"guards": {"log_std_min": -1e9, "log_std_max": 1e9}}"#),
+            hippo("KL early stop on (0.05)", r#"{"guards": {"target_kl": 0.05}}"#),
+            hippo(
+                "paper-faithful (Bootstrap, no relabel guard, no dual-clip)",
+                r#"{"hindsight": {"segment_end": "Bootstrap", "max_goal_log_ratio": null}, "guards": {"dual_clip": null}}"#,
+            ),
+        ],
+        "controls" => vec![
+            hippo("HIPPO (default)", "{}"),
+            ("PPO (default)".to_string(), "ppo", "{}".to_string()),
+            ("PPO, 2x epochs".to_string(), "ppo", r#"{"n_epochs": 20}"#.to_string()),
+            hippo("HIPPO with g' = g", r#"{"hindsight": {"strategy": "Original"}}"#),
+        ],
+        _ => Vec::new(),
+    }
+}
+
+pub const ABLATION_KINDS: [&str; 7] = ["h", "n", "correction", "segment-end", "minibatch", "guards", "controls"];
+
+/// A short, file-safe name for a variant label.
+fn slug(label: &str) -> String {
+    let mut s: String =
+        label.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' }).collect();
+    while s.contains("--") {
+        s = s.replace("--", "-");
+    }
+    s.trim_matches('-').to_string()
+}
+
+struct Options {
+    seeds: u64,
+    steps: u64,
+    ablation_steps: u64,
+    ablate: Vec<&'static str>,
+    jobs: usize,
+    out: PathBuf,
+    docs: bool,
+    report_only: bool,
+    preset: &'static str,
+}
+
+fn parse(args: &[OsString]) -> Result<Options> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut preset = "default";
+    let (mut seeds, mut steps, mut ablation_steps, mut jobs, mut out) = (None, None, None, None, None);
+    let mut ablate = Vec::new();
+    let (mut docs, mut report_only) = (false, false);
+    let mut it = args.iter().map(|a| a.to_string_lossy().into_owned());
+    let num = |flag: &str, v: Option<String>| -> Result<u64> {
+        let v = v.ok_or_else(|| format!("{flag} needs a value"))?;
+        let n: u64 = v.replace('_', "").parse().map_err(|_| format!("{flag} {v}: not a whole number"))?;
+        if n == 0 { Err(format!("{flag} must be at least 1")) } else { Ok(n) }
+    };
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--quick" => preset = "quick",
+            "--full" => preset = "full",
+            "--seeds" => seeds = Some(num("--seeds", it.next())?),
+            "--steps" => steps = Some(num("--steps", it.next())?),
+            "--ablation-steps" => ablation_steps = Some(num("--ablation-steps", it.next())?),
+            "--jobs" => jobs = Some(num("--jobs", it.next())? as usize),
+            "--out" => out = Some(PathBuf::from(it.next().ok_or("--out needs a folder")?)),
+            "--docs" => docs = true,
+            "--report-only" => report_only = true,
+            "--ablate" => {
+                let v = it.next().ok_or("--ablate needs a list of kinds")?;
+                for k in v.split(',') {
+                    match k.trim() {
+                        "all" => ablate.extend(ABLATION_KINDS),
+                        k => ablate.push(*ABLATION_KINDS.iter().find(|&&x| x == k).ok_or_else(|| {
+                            format!("--ablate: unknown kind `{k}` (kinds: {}, all)", ABLATION_KINDS.join(", "))
+                        })?),
+                    }
+                }
+            }
+            "--help" | "-h" => return Err(String::new()),
+            other => return Err(format!("unknown argument `{other}` (see `cargo xtask reproduce --help`)")),
+        }
+    }
+    ablate.dedup();
+    let (p_seeds, p_steps, p_abl, p_out) = match preset {
+        "quick" => (2, 40_000, 40_000, "runs/reproduce-quick"),
+        "full" => (6, 1_000_000, 300_000, "runs/reproduce-full"),
+        _ => (3, 300_000, 300_000, "runs/reproduce"),
+    };
+    Ok(Options {
+        seeds: seeds.unwrap_or(p_seeds),
+        steps: steps.unwrap_or(p_steps),
+        ablation_steps: ablation_steps.unwrap_or(p_abl),
+        ablate,
+        jobs: jobs.unwrap_or(cores).max(1),
+        out: out.unwrap_or_else(|| PathBuf::from(p_out)),
+        docs,
+        report_only,
+        preset,
+    })
+}
+
+/// The runs of the grid and of the chosen ablations.
+fn plan(o: &Options) -> Vec<RunSpec> {
+    let mut runs = Vec::new();
+    for reward in ["dense", "sparse"] {
+        for algo in ["ppo", "hippo"] {
+            for seed in 1..=o.seeds {
+                runs.push(RunSpec {
+                    name: format!("{algo}-{reward}-s{seed}"),
+                    algo,
+                    reward,
+                    seed,
+                    steps: o.steps,
+                    ablation: None,
+                    config: "{}".into(),
+                });
+            }
+        }
+    }
+    let mut seen = BTreeMap::new();
+    for &kind in &o.ablate {
+        for (label, algo, config) in ablation_variants(kind) {
+            // the default variant of every kind is the same run: share it
+            let name = if label.ends_with("(default)") && config_is_default(&config) {
+                if o.ablation_steps == o.steps {
+                    format!("{algo}-sparse-s1") // the grid's own run
+                } else {
+                    format!("abl-{algo}-default-s1")
+                }
+            } else {
+                format!("abl-{kind}-{}-s1", slug(&label))
+            };
+            let spec = RunSpec {
+                name: name.clone(),
+                algo,
+                reward: "sparse",
+                seed: 1,
+                steps: o.ablation_steps,
+                ablation: Some((kind, label)),
+                config,
+            };
+            if seen.insert(name, ()).is_none() {
+                runs.push(spec);
+            }
+        }
+    }
+    runs
+}
+
+/// Whether a variant's JSON only restates the crate's defaults (so it can share the baseline run).
+fn config_is_default(config: &str) -> bool {
+    matches!(
+        config,
+        "{}" | r#"{"hindsight": {"strategy": {"Segment": {"horizon": 10}}}}"#
+            | r#"{"hindsight": {"replay_iterations": 0}}"#
+            | r#"{"hindsight": {"importance": "None"}}"#
+            | r#"{"hindsight": {"segment_end": "Terminal"}}"#
+            | r#"{"minibatch": {"Count": 32}}"#
+    )
+}
+
+fn done(dir: &Path) -> bool {
+    dir.join("summary.json").is_file()
+}
+
+/// Env steps a run has recorded so far (rows of its metrics.csv times the steps per row).
+fn progress(dir: &Path) -> u64 {
+    let Ok(text) = std::fs::read_to_string(dir.join("metrics.csv")) else { return 0 };
+    let mut lines = text.lines();
+    let Some(header) = lines.next() else { return 0 };
+    let Some(col) = header.split(',').position(|c| c == "timesteps") else { return 0 };
+    lines.last().and_then(|l| l.split(',').nth(col)).and_then(|v| v.parse().ok()).unwrap_or(0)
+}
+
+fn fmt_duration(d: Duration) -> String {
+    let s = d.as_secs();
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+fn start(bin: &Path, root: &Path, out: &Path, r: &RunSpec) -> Result<Child> {
+    let dir = out.join("runs").join(&r.name);
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let log = std::fs::File::create(dir.join("log.txt")).map_err(|e| format!("cannot create log: {e}"))?;
+    let log2 = log.try_clone().map_err(|e| e.to_string())?;
+    let mut cmd = Command::new(bin);
+    cmd.current_dir(root).stdout(Stdio::from(log)).stderr(Stdio::from(log2));
+    if dir.join("checkpoint.safetensors").is_file() {
+        cmd.args(["--resume".as_ref(), dir.as_os_str(), "--threads".as_ref(), "1".as_ref()]);
+    } else {
+        let cfg = dir.join("config.json");
+        std::fs::write(&cfg, format!("{}\n", r.config)).map_err(|e| format!("cannot write {}: {e}", cfg.display()))?;
+        cmd.args(["--algo", r.algo, "--reward", r.reward])
+            .args(["--steps", &r.steps.to_string(), "--seed", &r.seed.to_string()])
+            .arg("--out")
+            .arg(&dir)
+            .arg("--config")
+            .arg(&cfg)
+            .args(["--threads", "1", "--checkpoint-every", "10"]);
+    }
+    cmd.spawn().map_err(|e| format!("cannot start {}: {e}", bin.display()))
+}
+
+pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
+    let o = match parse(&args) {
+        Ok(o) => o,
+        Err(e) if e.is_empty() => {
+            print!("{HELP}");
+            return Ok(ExitCode::SUCCESS);
+        }
+        Err(e) => return Err(e),
+    };
+    let out = if o.out.is_absolute() { o.out.clone() } else { root.join(&o.out) };
+    let runs = plan(&o);
+    let command = std::iter::once("cargo xtask reproduce".to_string())
+        .chain(args.iter().map(|a| a.to_string_lossy().into_owned()))
+        .collect::<Vec<_>>()
+        .join(" ");
+    if !o.report_only {
+        crate::setup(root, false)?;
+        let status = crate::cargo()
+            .current_dir(root)
+            .args(["build", "--release", "--features", "mujoco", "--example", "fetch_reach"])
+            .status()
+            .map_err(|e| format!("cannot run cargo: {e}"))?;
+        if !status.success() {
+            return Err("building the fetch_reach example failed".into());
+        }
+        let bin = root.join("target/release/examples/fetch_reach");
+        // a run shared by the grid and an ablation runs once
+        let mut names = std::collections::BTreeSet::new();
+        let unique: Vec<&RunSpec> = runs.iter().filter(|r| names.insert(r.name.clone())).collect();
+        let pending: Vec<&RunSpec> =
+            unique.iter().copied().filter(|r| !done(&out.join("runs").join(&r.name))).collect();
+        let total_steps: u64 = unique.iter().map(|r| r.steps).sum();
+        println!(
+            "reproduce ({} preset): {} runs ({} to do, {} done), {} env steps in all, {} at once, in {}",
+            o.preset,
+            unique.len(),
+            pending.len(),
+            unique.len() - pending.len(),
+            total_steps,
+            o.jobs,
+            out.display()
+        );
+        let t0 = Instant::now();
+        let steps_before: u64 = unique.iter().map(|r| progress(&out.join("runs").join(&r.name)).min(r.steps)).sum();
+        let mut queue = pending.into_iter();
+        let mut running: Vec<(&RunSpec, Child, Instant)> = Vec::new();
+        let mut failed = Vec::new();
+        let mut last_report = Instant::now();
+        loop {
+            while running.len() < o.jobs
+                && let Some(r) = queue.next()
+            {
+                running.push((r, start(&bin, root, &out, r)?, Instant::now()));
+            }
+            if running.is_empty() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(500));
+            let mut k = 0;
+            while k < running.len() {
+                match running[k].1.try_wait() {
+                    Ok(Some(status)) => {
+                        let (r, _, started) = running.remove(k);
+                        let dir = out.join("runs").join(&r.name);
+                        if status.success() && done(&dir) {
+                            println!("  done: {} in {}", r.name, fmt_duration(started.elapsed()));
+                        } else {
+                            println!("  FAILED: {} ({status}); see {}", r.name, dir.join("log.txt").display());
+                            failed.push(r.name.clone());
+                        }
+                    }
+                    Ok(None) => k += 1,
+                    Err(e) => return Err(format!("waiting for {}: {e}", running[k].0.name)),
+                }
+            }
+            if last_report.elapsed() >= Duration::from_secs(30) {
+                last_report = Instant::now();
+                let now: u64 = unique.iter().map(|r| progress(&out.join("runs").join(&r.name)).min(r.steps)).sum();
+                let finished = unique.iter().filter(|r| done(&out.join("runs").join(&r.name))).count();
+                let rate = (now - steps_before.min(now)) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+                let eta = if rate > 0.0 {
+                    fmt_duration(Duration::from_secs_f64((total_steps - now.min(total_steps)) as f64 / rate))
+                } else {
+                    "?".into()
+                };
+                let active: Vec<String> = running
+                    .iter()
+                    .map(|(r, _, _)| {
+                        let p = progress(&out.join("runs").join(&r.name));
+                        format!("{} {:.0}%", r.name, 100.0 * p as f64 / r.steps as f64)
+                    })
+                    .collect();
+                println!(
+                    "[{}] {finished}/{} runs, {:.1}% of env steps, {:.0} env steps/s, eta {eta}; running: {}",
+                    fmt_duration(t0.elapsed()),
+                    unique.len(),
+                    100.0 * now as f64 / total_steps.max(1) as f64,
+                    rate,
+                    active.join(", ")
+                );
+            }
+        }
+        if !failed.is_empty() {
+            eprintln!("xtask: {} runs failed: {}", failed.len(), failed.join(", "));
+        }
+    }
+    let commit = git_commit(root);
+    let rep = report::write(&out, &runs, &command, &commit)?;
+    println!("report: {}", rep.results.display());
+    println!("figure: {}", rep.figure.display());
+    if o.docs {
+        let docs = root.join("docs");
+        std::fs::copy(&rep.results, docs.join("results.md")).map_err(|e| format!("cannot copy results.md: {e}"))?;
+        std::fs::copy(&rep.figure, docs.join("figure.svg")).map_err(|e| format!("cannot copy figure.svg: {e}"))?;
+        println!("copied into docs/results.md and docs/figure.svg");
+    }
+    Ok(if rep.missing > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
+fn git_commit(root: &Path) -> String {
+    let out = |args: &[&str]| {
+        Command::new("git")
+            .current_dir(root)
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match out(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(c) => {
+            let dirty = out(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+            if dirty { format!("{c} (with uncommitted changes)") } else { c }
+        }
+        None => "unknown".into(),
+    }
+}
