@@ -248,3 +248,16 @@ fn mismatched_models_are_rejected_at_setup() {
     let e = Trainer::new(small(Algo::Ppo).check().unwrap(), vec![env], None, p, v).err().unwrap();
     assert_eq!(e.to_string(), "setup: the policy's action_dim is 2 but the env's is 3");
 }
+
+#[test]
+fn the_original_goal_control_doubles_the_batch_with_exact_copies() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.strategy = GoalStrategy::Original;
+    let st = run(cfg, 1, 2);
+    for s in &st {
+        // g' = g: every copy has the ratio of its original, so the relabel guard drops none
+        assert_eq!((s.samples_original, s.samples_vicarious), (256, 256));
+        assert_eq!((s.guards.dropped_log_ratio, s.guards.dropped_non_finite), (0, 0));
+        assert_eq!(s.mean_vicarious_weight, 1.0);
+    }
+}

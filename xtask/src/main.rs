@@ -491,12 +491,12 @@ impl Drop for TempDir {
 fn test(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
     setup(root, false)?;
     println!(
-        "xtask: cargo test --all-features{}",
+        "xtask: cargo test --workspace --all-features{}",
         extra.iter().map(|a| format!(" {}", a.to_string_lossy())).collect::<String>()
     );
     let status = cargo()
         .current_dir(root)
-        .args(["test", "--all-features"])
+        .args(["test", "--workspace", "--all-features"])
         .args(&extra)
         .status()
         .map_err(|e| format!("cannot run cargo: {e}"))?;

@@ -585,3 +585,62 @@ fn draw(path: &Path, curves: &[Curve<'_>]) -> std::result::Result<(), Box<dyn st
     root.present()?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_with_evals(evals: &[f64]) -> Run {
+        Run {
+            eval: evals.iter().enumerate().map(|(i, &e)| ((i + 1) as f64 * 2048.0, e)).collect(),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_collapse_is_a_window_below_0_8_after_reaching_0_9() {
+        let dip = run_with_evals(&[0.2, 0.9, 1.0, 0.7, 1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(dip.first_eval_0_9(), Some(4096.0));
+        assert!(!dip.collapsed(), "one low evaluation is noise");
+        assert_eq!(dip.lows_after_0_9().unwrap().0, 0.7);
+        let fall = run_with_evals(&[0.9, 1.0, 0.6, 0.6, 0.7, 0.6, 0.7, 1.0]);
+        assert!(fall.collapsed());
+        let never = run_with_evals(&[0.1, 0.5, 0.8]);
+        assert!(!never.collapsed() && never.first_eval_0_9().is_none());
+        assert!((never.final_eval() - (0.1 + 0.5 + 0.8) / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn first_reach_uses_a_three_point_moving_average() {
+        let c = [(1.0, -10.0), (2.0, -2.0), (3.0, -9.0), (4.0, -3.0), (5.0, -2.0), (6.0, -2.0)];
+        // a single spike to -2 does not count: the average first reaches -3 at x = 6
+        assert_eq!(first_reach(&c, -3.0), Some(6.0));
+        assert_eq!(first_reach(&c, 0.0), None);
+    }
+
+    #[test]
+    fn bands_are_the_mean_min_and_max_over_runs() {
+        let a = Run { timesteps: vec![1.0, 2.0, 3.0], mean_return: vec![-3.0, -2.0, -1.0], ..Default::default() };
+        let b = Run { timesteps: vec![1.0, 2.0], mean_return: vec![-5.0, -4.0], ..Default::default() };
+        let band = band(&[&a, &b], returns);
+        assert_eq!(band, vec![(1.0, -4.0, -5.0, -3.0), (2.0, -3.0, -4.0, -2.0)]);
+    }
+
+    #[test]
+    fn metrics_are_read_by_column_name() {
+        let dir = std::env::temp_dir().join(format!("xtask-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("metrics.csv");
+        let header = "iteration,timesteps,mean_return,success_rate,eval_success_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,skipped_updates,dropped_log_ratio,dual_clipped,log_ratio_clamped,wall_s";
+        let rows =
+            ["1,2048,-40,0.1,0.5,0.1,0.2,1.0,0.01,0.1,0,3,1,0,1.5", "2,4096,-30,0.2,,NaN,0.2,1.0,0.02,0.3,2,4,0,0,3.0"];
+        std::fs::write(&p, format!("{header}\n{}\n{}\n", rows[0], rows[1])).unwrap();
+        let r = Run::read(&p).unwrap();
+        assert_eq!(r.timesteps, vec![2048.0, 4096.0]);
+        assert_eq!(r.eval, vec![(2048.0, 0.5)]);
+        assert!(r.non_finite, "a NaN policy loss is non-finite");
+        assert_eq!((r.skipped_updates, r.dropped_log_ratio, r.dual_clipped), (2, 7, 1));
+        assert_eq!((r.max_kl, r.max_clip_fraction, r.wall_s), (0.02, 0.3, 3.0));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -121,6 +121,7 @@ fn slug(label: &str) -> String {
     s.trim_matches('-').to_string()
 }
 
+#[derive(Debug)]
 struct Options {
     seeds: u64,
     steps: u64,
@@ -426,5 +427,45 @@ fn git_commit(root: &Path) -> String {
             if dirty { format!("{c} (with uncommitted changes)") } else { c }
         }
         None => "unknown".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn opts(args: &[&str]) -> Options {
+        parse(&args.iter().map(OsString::from).collect::<Vec<_>>()).unwrap()
+    }
+
+    #[test]
+    fn presets_and_overrides() {
+        let o = opts(&[]);
+        assert_eq!((o.seeds, o.steps, o.ablation_steps), (3, 300_000, 300_000));
+        let q = opts(&["--quick"]);
+        assert_eq!((q.seeds, q.steps), (2, 40_000));
+        let f = opts(&["--full", "--seeds", "2", "--steps", "5_000"]);
+        assert_eq!((f.seeds, f.steps, f.ablation_steps), (2, 5_000, 300_000));
+        assert!(parse(&[OsString::from("--ablate"), OsString::from("nope")]).unwrap_err().contains("unknown kind"));
+        assert!(parse(&[OsString::from("--seeds"), OsString::from("0")]).is_err());
+    }
+
+    #[test]
+    fn the_plan_has_the_grid_and_shares_default_ablation_runs_with_it() {
+        let o = opts(&["--ablate", "all"]);
+        let runs = plan(&o);
+        let grid: Vec<_> = runs.iter().filter(|r| r.ablation.is_none()).collect();
+        assert_eq!(grid.len(), 2 * 2 * 3);
+        let abl: Vec<_> = runs.iter().filter(|r| r.ablation.is_some()).collect();
+        let defaults: Vec<_> = abl.iter().filter(|r| r.ablation.as_ref().unwrap().1.ends_with("(default)")).collect();
+        assert!(defaults.iter().all(|r| r.name == "hippo-sparse-s1" || r.name == "ppo-sparse-s1"), "{defaults:?}");
+        let mut names: Vec<_> = runs.iter().map(|r| r.name.clone()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), 12 + 18, "12 grid runs and 18 ablation variants of their own");
+        // with another ablation budget the defaults get runs of their own
+        let o = opts(&["--ablate", "h", "--ablation-steps", "1000"]);
+        assert!(plan(&o).iter().any(|r| r.name == "abl-hippo-default-s1"));
+        assert_eq!(slug("Truncated { max: 1 }"), "truncated-max-1");
     }
 }
