@@ -552,11 +552,12 @@ fn draw(path: &Path, curves: &[Curve<'_>]) -> std::result::Result<(), Box<dyn st
     let bands_r: Vec<Vec<(f64, f64, f64, f64)>> = curves.iter().map(|c| band(&c.1, returns)).collect();
     let bands_e: Vec<Vec<(f64, f64, f64, f64)>> = curves.iter().map(|c| band(&c.1, evals)).collect();
     let min_y = bands_r.iter().flatten().map(|p| p.2).fold(0.0, f64::min).floor();
-    for (area, bands, y0, y1, ylabel) in [
-        (&top, &bands_r, min_y, 0.5, "mean episode reward (training)"),
-        (&bottom, &bands_e, 0.0, 1.02, "deterministic eval success"),
+    for (area, bands, y0, y1, ylabel, title) in [
+        (&top, &bands_r, min_y, 0.5, "mean episode reward", "FetchReach: mean episode reward of the training episodes"),
+        (&bottom, &bands_e, 0.0, 1.02, "success rate", "FetchReach: deterministic evaluation success (10 episodes)"),
     ] {
         let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 18))
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(60)
@@ -572,12 +573,12 @@ fn draw(path: &Path, curves: &[Curve<'_>]) -> std::result::Result<(), Box<dyn st
             chart.draw_series(std::iter::once(Polygon::new(poly, color.mix(0.18).filled())))?;
             chart
                 .draw_series(LineSeries::new(b.iter().map(|p| (p.0, p.1)), color.stroke_width(2)))?
-                .label(format!("{} ({} seeds)", c.0, c.1.len()))
+                .label(format!("{} (mean, min-max of {} seeds)", c.0, c.1.len()))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
+            .position(SeriesLabelPosition::MiddleRight)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))
             .draw()?;
