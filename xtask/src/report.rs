@@ -24,6 +24,10 @@ pub struct Run {
     pub success: Vec<f64>,
     /// Evaluations: (timesteps, success).
     pub eval: Vec<(f64, f64)>,
+    /// Evaluations: (timesteps, mean return of the deterministic episodes).
+    pub eval_return: Vec<(f64, f64)>,
+    /// Policy entropy per iteration.
+    pub entropy: Vec<f64>,
     pub non_finite: bool,
     pub skipped_updates: u64,
     pub dropped_log_ratio: u64,
@@ -61,6 +65,7 @@ impl Run {
             col("log_ratio_clamped")?,
             col("wall_s")?,
             col("entropy")?,
+            col("eval_mean_return")?,
         ];
         let mut r = Run { max_kl: 0.0, max_clip_fraction: 0.0, ..Default::default() };
         for line in lines {
@@ -74,7 +79,11 @@ impl Run {
             if let Some(e) = cells.get(c[3]).and_then(|v| v.parse::<f64>().ok()) {
                 r.eval.push((t, e));
             }
+            if let Some(e) = cells.get(c[14]).and_then(|v| v.parse::<f64>().ok()) {
+                r.eval_return.push((t, e));
+            }
             let (pl, vl, kl, ent) = (f(4), f(5), f(6), f(13));
+            r.entropy.push(ent);
             r.non_finite |= ![pl, vl, kl, ent].iter().all(|x| x.is_finite());
             r.max_kl = r.max_kl.max(kl);
             r.max_clip_fraction = r.max_clip_fraction.max(f(7));
@@ -235,21 +244,23 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str) -> Resul
     );
     let _ = writeln!(
         w,
-        "| run | final eval success | final mean reward | first eval >= 0.9 at | lowest eval after (single / {WINDOW}-mean) | collapsed | non-finite | skipped updates | wall s |"
+        "| run | final eval success | final mean reward (training) | final eval return | final policy entropy | first eval >= 0.9 at | lowest eval after (single / {WINDOW}-mean) | collapsed | non-finite | skipped updates | wall s |"
     );
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &grid {
         let Some(d) = data.get(&r.name) else {
-            let _ = writeln!(w, "| {} | not finished | | | | | | | |", r.name);
+            let _ = writeln!(w, "| {} | not finished | | | | | | | | | |", r.name);
             continue;
         };
         let lows = d.lows_after_0_9().map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}"));
         let _ = writeln!(
             w,
-            "| {} | {:.2} | {:.2} | {} | {lows} | {} | {} | {} | {:.0} |",
+            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {lows} | {} | {} | {} | {:.0} |",
             r.name,
             d.final_eval(),
             d.final_return(),
+            tail_mean(&d.eval_return.iter().map(|e| e.1).collect::<Vec<_>>()),
+            tail_mean(&d.entropy),
             steps(d.first_eval_0_9()),
             if d.collapsed() { "**yes**" } else { "no" },
             if d.non_finite { "**yes**" } else { "no" },
@@ -311,6 +322,37 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str) -> Resul
             pm(&pf, 3),
             pm(&hf, 3)
         );
+        // the same on the deterministic evaluation return (no exploration noise), and the steps to
+        // evaluation success 0.9
+        let ppo_e: Vec<(f64, f64)> = band(&ppo_d, |r| r.eval_return.clone()).iter().map(|p| (p.0, p.1)).collect();
+        let hippo_e: Vec<(f64, f64)> = band(&hippo_d, |r| r.eval_return.clone()).iter().map(|p| (p.0, p.1)).collect();
+        let level_e = tail_mean(&ppo_e.iter().map(|p| p.1).collect::<Vec<_>>());
+        let (ep, eh) = (first_reach(&ppo_e, level_e), first_reach(&hippo_e, level_e));
+        let ratio_e = match (ep, eh) {
+            (Some(a), Some(b)) if b > 0.0 => format!("{:.2}x", a / b),
+            _ => "-".into(),
+        };
+        let s90 = |g: &[&Run]| g.iter().map(|r| r.first_eval_0_9().unwrap_or(f64::NAN)).collect::<Vec<f64>>();
+        let (p90, h90) = (s90(&ppo_d), s90(&hippo_d));
+        let ratio90: Vec<f64> = p90.iter().zip(&h90).map(|(a, b)| a / b).filter(|x| x.is_finite()).collect();
+        let _ = writeln!(
+            w,
+            "The same measure on the deterministic evaluation return (the mean action, without exploration \
+             noise): PPO's final is {level_e:.3}; PPO first reaches it at {} steps, HIPPO at {}: {ratio_e}. \
+             Steps to evaluation success 0.9: PPO {}, HIPPO {}, a ratio of {} (per seed, mean ± std). \
+             Final policy entropy: PPO {}, HIPPO {}.\n",
+            steps(ep),
+            steps(eh),
+            pm(&p90, 0),
+            pm(&h90, 0),
+            if ratio90.is_empty() { "-".into() } else { pm(&ratio90, 2) },
+            pm(&ppo_d.iter().map(|r| tail_mean(&r.entropy)).collect::<Vec<_>>(), 2),
+            pm(&hippo_d.iter().map(|r| tail_mean(&r.entropy)).collect::<Vec<_>>(), 2),
+        );
+        let other_claim = (
+            "Dense, another measure: HIPPO is faster to deterministic evaluation success 0.9".to_string(),
+            if ratio90.is_empty() { "not measurable".into() } else { format!("{}x (per seed)", pm(&ratio90, 2)) },
+        );
         let (rm, _) = mean_std(&ratios);
         let verdict = match ratio {
             Some(x) if x >= 3.0 => format!("held: {x:.2}x on the seed-mean curves (per seed {})", pm(&ratios, 2)),
@@ -319,6 +361,11 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str) -> Resul
                 pm(&ratios, 2)
             ),
             Some(x) => format!("did not hold: {x:.2}x"),
+            None if tp.is_some() && th.is_none() => format!(
+                "did not hold: HIPPO's training reward never reached PPO's final {level:.3} (HIPPO ended at {:.3}); \
+                 see the next rows",
+                mean_std(&hippo_d.iter().map(|r| r.final_return()).collect::<Vec<_>>()).0
+            ),
             None => "not measurable (a curve never reached the level)".into(),
         };
         let _ = rm;
@@ -343,6 +390,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str) -> Resul
                 format!("did not hold: std of the final reward {hs:.3} against PPO's {ps:.3}")
             },
         ));
+        claims.push(other_claim);
     }
 
     // sparse: success at the budget
@@ -632,13 +680,16 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("xtask-report-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("metrics.csv");
-        let header = "iteration,timesteps,mean_return,success_rate,eval_success_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,skipped_updates,dropped_log_ratio,dual_clipped,log_ratio_clamped,wall_s";
-        let rows =
-            ["1,2048,-40,0.1,0.5,0.1,0.2,1.0,0.01,0.1,0,3,1,0,1.5", "2,4096,-30,0.2,,NaN,0.2,1.0,0.02,0.3,2,4,0,0,3.0"];
+        let header = "iteration,timesteps,mean_return,success_rate,eval_success_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,skipped_updates,dropped_log_ratio,dual_clipped,log_ratio_clamped,wall_s,eval_mean_return";
+        let rows = [
+            "1,2048,-40,0.1,0.5,0.1,0.2,1.0,0.01,0.1,0,3,1,0,1.5,-12",
+            "2,4096,-30,0.2,,NaN,0.2,1.0,0.02,0.3,2,4,0,0,3.0,",
+        ];
         std::fs::write(&p, format!("{header}\n{}\n{}\n", rows[0], rows[1])).unwrap();
         let r = Run::read(&p).unwrap();
         assert_eq!(r.timesteps, vec![2048.0, 4096.0]);
         assert_eq!(r.eval, vec![(2048.0, 0.5)]);
+        assert_eq!((r.eval_return.clone(), r.entropy.clone()), (vec![(2048.0, -12.0)], vec![1.0, 1.0]));
         assert!(r.non_finite, "a NaN policy loss is non-finite");
         assert_eq!((r.skipped_updates, r.dropped_log_ratio, r.dual_clipped), (2, 7, 1));
         assert_eq!((r.max_kl, r.max_clip_fraction, r.wall_s), (0.02, 0.3, 3.0));
