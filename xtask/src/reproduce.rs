@@ -303,8 +303,9 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
     };
     let out = if o.out.is_absolute() { o.out.clone() } else { root.join(&o.out) };
     let runs = plan(&o);
+    // the command that makes these runs (a --report-only rewrite shows the one that ran them)
     let command = std::iter::once("cargo xtask reproduce".to_string())
-        .chain(args.iter().map(|a| a.to_string_lossy().into_owned()))
+        .chain(args.iter().map(|a| a.to_string_lossy().into_owned()).filter(|a| a != "--report-only"))
         .collect::<Vec<_>>()
         .join(" ");
     if !o.report_only {
@@ -399,7 +400,7 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
         }
     }
     let commit = git_commit(root);
-    let rep = report::write(&out, &runs, &command, &commit)?;
+    let rep = report::write(&out, &runs, &command, &commit, o.report_only)?;
     println!("report: {}", rep.results.display());
     println!("figure: {}", rep.figure.display());
     if o.docs {
