@@ -285,8 +285,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         };
         let _ = writeln!(
             w,
-            "On the seed-mean curves: PPO's final mean reward (last {WINDOW} iterations) is {level:.3}. PPO first \
-             reaches it (3-iteration moving average) at {} steps, HIPPO at {} steps: a ratio of {}.\n",
+            "On the seed-mean curves: PPO's final mean reward (last {WINDOW} iterations) is {level:.3}. Env steps \
+             until the 3-iteration moving average first reaches it: PPO {}, HIPPO {}; ratio {}.\n",
             steps(tp),
             steps(th),
             ratio.map_or("-".into(), |x| format!("{x:.2}x"))
@@ -339,7 +339,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         let _ = writeln!(
             w,
             "The same measure on the deterministic evaluation return (the mean action, without exploration \
-             noise): PPO's final is {level_e:.3}; PPO first reaches it at {} steps, HIPPO at {}: {ratio_e}. \
+             noise): PPO's final is {level_e:.3}; env steps to reach it: PPO {}, HIPPO {}; ratio {ratio_e}. \
              Steps to evaluation success 0.9: PPO {}, HIPPO {}, a ratio of {} (per seed, mean ± std). \
              Final policy entropy: PPO {}, HIPPO {}.\n",
             steps(ep),
@@ -588,6 +588,41 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
         );
     }
     let _ = writeln!(w);
+    // what the table means for the defaults
+    let hippo_rows: Vec<(&str, &Run)> = abl
+        .iter()
+        .filter(|r| r.algo == "hippo" && r.ablation.as_ref().is_some_and(|a| a.0 != "controls"))
+        .filter_map(|r| data.get(&r.name).map(|d| (r.ablation.as_ref().map_or("", |a| a.1.as_str()), d)))
+        .collect();
+    let Some(default) = hippo_rows.iter().find(|(l, _)| l.ends_with("(default)")).map(|p| p.1) else { return };
+    let bad: Vec<&str> = hippo_rows.iter().filter(|(_, d)| d.collapsed() || d.non_finite).map(|p| p.0).collect();
+    let firsts: Vec<f64> = hippo_rows.iter().filter_map(|(_, d)| d.first_eval_0_9()).collect();
+    let (fmin, fmax) = firsts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+    let (kl_max, kl_label) =
+        hippo_rows.iter().map(|(l, d)| (d.max_kl, *l)).fold((0.0, ""), |acc, x| if x.0 > acc.0 { x } else { acc });
+    let steps_all = abl.first().map_or(0, |r| r.steps);
+    if bad.is_empty() {
+        let _ = writeln!(
+            w,
+            "No HIPPO variant collapsed or went non-finite within {steps_all} steps. They reached 0.9 between \
+             {fmin:.0} and {fmax:.0} steps; the default at {}, no variant sooner. On stability this evidence does \
+             not separate the knobs on sparse FetchReach, so the stability defaults stay as chosen on the longer \
+             runs of [experiments.md](experiments.md): there the paper-faithful setting collapsed on PointReach \
+             after about 356k steps, and `Terminal` segment ends or the relabel guard prevented it. The defaults' \
+             largest per-iteration approximate KL was {:.3}, against up to {kl_max:.3} ({kl_label}).\n",
+            steps(default.first_eval_0_9()),
+            default.max_kl
+        );
+    } else {
+        let _ = writeln!(
+            w,
+            "Variants that collapsed or went non-finite within {steps_all} steps: {}. The defaults did neither \
+             ({}, largest approximate KL {:.3}).\n",
+            bad.join(", "),
+            if default.collapsed() { "collapsed" } else { "no collapse" },
+            default.max_kl
+        );
+    }
 }
 
 type Curve<'a> = (&'a str, Vec<&'a Run>, plotters::style::RGBColor);

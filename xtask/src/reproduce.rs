@@ -231,7 +231,8 @@ fn plan(o: &Options) -> Vec<RunSpec> {
                 ablation: Some((kind, label)),
                 config,
             };
-            if seen.insert(name, ()).is_none() {
+            // every (kind, variant) is listed, for its table; runs shared by name run once
+            if seen.insert((kind, name), ()).is_none() {
                 runs.push(spec);
             }
         }
@@ -460,6 +461,12 @@ mod tests {
         let abl: Vec<_> = runs.iter().filter(|r| r.ablation.is_some()).collect();
         let defaults: Vec<_> = abl.iter().filter(|r| r.ablation.as_ref().unwrap().1.ends_with("(default)")).collect();
         assert!(defaults.iter().all(|r| r.name == "hippo-sparse-s1" || r.name == "ppo-sparse-s1"), "{defaults:?}");
+        for kind in ABLATION_KINDS {
+            assert!(
+                defaults.iter().any(|r| r.ablation.as_ref().unwrap().0 == kind),
+                "the {kind} table has its default row"
+            );
+        }
         let mut names: Vec<_> = runs.iter().map(|r| r.name.clone()).collect();
         names.sort();
         names.dedup();
