@@ -123,7 +123,7 @@ impl Run {
 
     /// Mean of the last `WINDOW` evaluations: the success at the budget.
     fn final_eval(&self) -> f64 {
-        let k = self.eval.len().min(WINDOW).max(1);
+        let k = self.eval.len().clamp(1, WINDOW);
         self.eval.iter().rev().take(k).map(|e| e.1).sum::<f64>() / k as f64
     }
 
