@@ -102,3 +102,11 @@ pub enum TrainError {
         source: std::io::Error,
     },
 }
+
+impl TrainError {
+    /// Whether this is a fault of an env's step that `env_faults = Reset` may recover from: the
+    /// env's own error or a non-finite value (never a shape error, which is a bug).
+    pub fn is_env_fault(&self) -> bool {
+        matches!(self, TrainError::Env { .. } | TrainError::EnvNonFinite { .. })
+    }
+}

@@ -191,14 +191,6 @@ struct Lane<'a, E> {
     faults: Vec<String>,
 }
 
-impl TrainError {
-    /// Whether this is a fault of an env's step that `env_faults = Reset` may recover from: the
-    /// env's own error or a non-finite value (never a shape error, which is a bug).
-    pub fn is_env_fault(&self) -> bool {
-        matches!(self, TrainError::Env { .. } | TrainError::EnvNonFinite { .. })
-    }
-}
-
 impl<E: GoalEnv> Lane<'_, E> {
     /// Steps the env with the chosen (clipped) action and records the step; resets after a done.
     fn advance(&mut self, spec: &EnvSpec, at: Location) -> Result<(), TrainError> {

@@ -220,7 +220,7 @@ pub fn train<E: GoalEnv + Send>(
     let cfg = trainer.config().clone();
     let iterations = trainer.planned_iterations();
     let n_envs = trainer.n_envs();
-    let user = BTreeMap::from([
+    let mut user = BTreeMap::from([
         ("env".to_string(), env_name.to_string()),
         ("reward".to_string(), reward_name(reward).to_string()),
         ("hidden".to_string(), HIDDEN.map(|w| w.to_string()).join(",")),
@@ -228,7 +228,6 @@ pub fn train<E: GoalEnv + Send>(
         ("algo".to_string(), cfg.algo.to_string()),
         ("seed".to_string(), cfg.seed.to_string()),
     ]);
-    let mut user = user;
     if let Some(k) = checkpoint_every {
         user.insert("checkpoint_every".to_string(), k.to_string());
     }

@@ -328,23 +328,14 @@ where
         for (i, ((env, saved), (obs, actions))) in envs.iter_mut().zip(state.actors).zip(saved_obs).enumerate() {
             actors.push(restore_actor(env, i, saved, obs, actions, &spec)?);
         }
-        let n = envs.len();
-        Ok(Trainer {
-            learner: Learner { policy, value, norm, batch: Batch::default(), spec: spec.clone(), pool: None },
-            rollouts: (0..n).map(|_| Rollout::new(spec.obs_dim, spec.goal_dim, spec.action_dim())).collect(),
-            cfg,
-            envs,
-            actors,
-            eval_env,
-            eval_rng: state.eval_rng,
-            rng: state.rng,
-            replay,
-            iteration: state.iteration,
-            timesteps: state.timesteps,
-            episodes: state.episodes,
-            started: None,
-            wall_before: state.wall_s,
-        })
+        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None };
+        let mut t = Trainer::assemble(cfg, envs, actors, eval_env, learner, state.rng, state.eval_rng);
+        t.replay = replay;
+        t.iteration = state.iteration;
+        t.timesteps = state.timesteps;
+        t.episodes = state.episodes;
+        t.wall_before = state.wall_s;
+        Ok(t)
     }
 
     /// [`Trainer::from_checkpoint`] on the file at `path`; errors name the file.

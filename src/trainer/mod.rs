@@ -503,10 +503,25 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs);
         let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
         let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
-        let n = envs.len();
-        Ok(Trainer {
-            learner: Learner { policy, value, norm, batch: Batch::default(), spec: spec.clone(), pool: None },
-            rollouts: (0..n).map(|_| Rollout::new(spec.obs_dim, spec.goal_dim, spec.action_dim())).collect(),
+        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None };
+        Ok(Self::assemble(cfg, envs, actors, eval_env, learner, rng, eval_rng))
+    }
+
+    /// A trainer from its parts, before its first iteration (no replay, counters at 0).
+    fn assemble(
+        cfg: CheckedConfig,
+        envs: Vec<E>,
+        actors: Vec<ActorState>,
+        eval_env: Option<E>,
+        learner: Learner<P, V>,
+        rng: ChaCha8Rng,
+        eval_rng: ChaCha8Rng,
+    ) -> Self {
+        let spec = &learner.spec;
+        let rollouts = envs.iter().map(|_| Rollout::new(spec.obs_dim, spec.goal_dim, spec.action_dim())).collect();
+        Trainer {
+            learner,
+            rollouts,
             cfg,
             envs,
             actors,
@@ -519,7 +534,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             episodes: 0,
             started: None,
             wall_before: 0.0,
-        })
+        }
     }
 
     /// Runs the envs' steps, and the policy's and the critic's halves of learning, on `threads`

@@ -354,7 +354,6 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             "Dense, another measure: HIPPO is faster to deterministic evaluation success 0.9".to_string(),
             if ratio90.is_empty() { "not measurable".into() } else { format!("{}x (per seed)", pm(&ratio90, 2)) },
         );
-        let (rm, _) = mean_std(&ratios);
         let verdict = match ratio {
             Some(x) if x >= 3.0 => format!("held: {x:.2}x on the seed-mean curves (per seed {})", pm(&ratios, 2)),
             Some(x) if x > 1.0 => format!(
@@ -369,7 +368,6 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             ),
             None => "not measurable (a curve never reached the level)".into(),
         };
-        let _ = rm;
         claims.push(("Dense: HIPPO reaches PPO's final performance 3-4x faster".to_string(), verdict));
         let (pm_, ps) = mean_std(&pf);
         let (hm, hs) = mean_std(&hf);

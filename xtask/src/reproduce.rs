@@ -8,7 +8,6 @@
 //! stopped goes on where it was with the same command.
 
 use crate::report;
-use std::collections::BTreeMap;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
@@ -209,7 +208,7 @@ fn plan(o: &Options) -> Vec<RunSpec> {
             }
         }
     }
-    let mut seen = BTreeMap::new();
+    let mut seen = std::collections::BTreeSet::new();
     for &kind in &o.ablate {
         for (label, algo, config) in ablation_variants(kind) {
             // the default variant of every kind is the same run: share it
@@ -232,7 +231,7 @@ fn plan(o: &Options) -> Vec<RunSpec> {
                 config,
             };
             // every (kind, variant) is listed, for its table; runs shared by name run once
-            if seen.insert((kind, name), ()).is_none() {
+            if seen.insert((kind, name)) {
                 runs.push(spec);
             }
         }
