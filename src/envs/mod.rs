@@ -3,16 +3,20 @@
 //! - [`PointReach`]: a dependency-free 3-d point-mass imitation of gymnasium-robotics'
 //!   `FetchReach-v4` (end-effector position as the achieved goal, 50-step episodes, sparse or
 //!   dense reward with a 0.05 distance threshold).
-//! - [`FetchReach`] (crate feature `mujoco`): a faithful port of gymnasium-robotics'
-//!   `FetchReach-v4` / `FetchReachDense-v4` on MuJoCo 3.17, its model loaded once
+//! - [`FetchReach`], [`FetchPush`], [`FetchSlide`], [`FetchPickAndPlace`] (crate feature
+//!   `mujoco`): faithful ports of gymnasium-robotics' `Fetch*-v4` / `Fetch*Dense-v4` on MuJoCo
+//!   3.17, one core ([`Fetch`]) configured by the task ([`FetchTask`]), each model loaded once
 //!   ([`FetchModel`]) and shared between envs.
 
 #[cfg(feature = "mujoco")]
-mod fetch_reach;
+mod fetch;
 mod point_reach;
 
 #[cfg(feature = "mujoco")]
-pub use fetch_reach::{FetchModel, FetchReach, FetchReachError};
+pub use fetch::{
+    Fetch, FetchError, FetchModel, FetchPickAndPlace, FetchPush, FetchReach, FetchReachError, FetchSlide, FetchTask,
+    PickAndPlace, Push, Reach, Slide, TaskParams,
+};
 pub use point_reach::{PointReach, PointReachError};
 
 /// Which reward a FetchReach-style env returns (`FetchReach-v4` vs `FetchReachDense-v4`).
@@ -30,7 +34,7 @@ pub enum RewardType {
     Dense,
 }
 
-/// Euclidean distance between two goals: the `d` of both envs' rewards and success tests.
+/// Euclidean distance between two goals: the `d` of every env's reward and success test.
 #[inline]
 pub(crate) fn goal_distance(a: &[f64], b: &[f64]) -> f64 {
     debug_assert_eq!(a.len(), b.len(), "goal lengths differ");

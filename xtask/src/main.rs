@@ -173,7 +173,14 @@ fn components() -> [Component; 2] {
                 (format!("{assets}/stls/fetch/"), format!("{ASSETS_DIR}/stls/fetch/")),
                 (format!("{assets}/textures/"), format!("{ASSETS_DIR}/textures/")),
             ],
-            required: &["fetch/reach.xml", "fetch/robot.xml", "fetch/shared.xml"],
+            required: &[
+                "fetch/reach.xml",
+                "fetch/push.xml",
+                "fetch/slide.xml",
+                "fetch/pick_and_place.xml",
+                "fetch/robot.xml",
+                "fetch/shared.xml",
+            ],
         },
     ]
 }
