@@ -64,6 +64,17 @@ pub struct Args {
     /// written after that checkpoint are dropped and computed again, identically.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
+    /// Hidden layer widths of the policy and value networks, e.g. `256,256,256`.
+    #[arg(long, default_value = "64,64", value_parser = parse_hidden_arg, conflicts_with = "resume")]
+    pub hidden: Hidden,
+}
+
+/// Hidden layer widths (`--hidden 64,64`).
+#[derive(Clone, Debug)]
+pub struct Hidden(pub Vec<usize>);
+
+fn parse_hidden_arg(text: &str) -> Result<Hidden, String> {
+    parse_hidden(text).map(Hidden).map_err(|e| e.to_string())
 }
 
 fn reward_name(r: RewardType) -> &'static str {
@@ -99,9 +110,6 @@ impl Args {
         Ok(cfg)
     }
 }
-
-/// The hidden layers of the examples' networks.
-pub const HIDDEN: [usize; 2] = [64, 64];
 
 /// Parses the `user.hidden` entry of a checkpoint (`"64,64"`).
 pub fn parse_hidden(text: &str) -> Result<Vec<usize>, Box<dyn Error>> {
@@ -161,6 +169,7 @@ pub fn train<E: GoalEnv + Send>(
     }
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let mut checkpoint_every = args.checkpoint_every;
+    let mut hidden = args.hidden.0.clone();
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
             let path = checkpoint_path(dir);
@@ -176,7 +185,7 @@ pub fn train<E: GoalEnv + Send>(
             if checkpoint_every.is_none() {
                 checkpoint_every = user.get("checkpoint_every").and_then(|k| k.parse().ok());
             }
-            let hidden = parse_hidden(user.get("hidden").map_or("", String::as_str))?;
+            hidden = parse_hidden(user.get("hidden").map_or("", String::as_str))?;
             let n_envs: usize = user.get("n_envs").map_or(Ok(0), |n| n.parse())?;
             let envs = (0..n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
             let eval_env = make_env(reward)?;
@@ -211,8 +220,8 @@ pub fn train<E: GoalEnv + Send>(
             let eval_env = make_env(reward)?;
             let spec = eval_env.spec().clone();
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &HIDDEN, &mut init_rng);
-            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &HIDDEN, &mut init_rng);
+            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut init_rng);
+            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng);
             let trainer = Trainer::new(cfg, envs, Some(eval_env), policy, value)?.with_threads(threads)?;
             (trainer, reward, out, None)
         }
@@ -223,7 +232,7 @@ pub fn train<E: GoalEnv + Send>(
     let mut user = BTreeMap::from([
         ("env".to_string(), env_name.to_string()),
         ("reward".to_string(), reward_name(reward).to_string()),
-        ("hidden".to_string(), HIDDEN.map(|w| w.to_string()).join(",")),
+        ("hidden".to_string(), hidden.iter().map(|w| w.to_string()).collect::<Vec<_>>().join(",")),
         ("n_envs".to_string(), n_envs.to_string()),
         ("algo".to_string(), cfg.algo.to_string()),
         ("seed".to_string(), cfg.seed.to_string()),

@@ -1,0 +1,83 @@
+//! Train PPO or HIPPO on a Fetch task (MuJoCo 3.17, faithful to gymnasium-robotics `Fetch*-v4`):
+//! reach, push, slide or pick-and-place; writes `metrics.csv`, `summary.json` and `curve.svg`.
+//!
+//! ```text
+//! cargo xtask setup      # once: MuJoCo and the Fetch assets
+//! cargo run --release --features mujoco --example fetch -- --task push --algo hippo --reward sparse --steps 2000000 --seed 1 --out runs/push
+//! ```
+//!
+//! With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees is an error).
+
+mod common;
+
+use clap::{Parser, ValueEnum};
+use hippo_rl::checkpoint::Checkpoint;
+use hippo_rl::envs::{Fetch, FetchTask, PickAndPlace, Push, Reach, Slide};
+use std::error::Error;
+use std::process::ExitCode;
+
+#[derive(Clone, Copy, PartialEq, Eq, Debug, ValueEnum)]
+enum Task {
+    Reach,
+    Push,
+    Slide,
+    PickAndPlace,
+}
+
+impl Task {
+    /// The env name recorded in summaries and checkpoints (gymnasium's, without version).
+    fn env_name(self) -> &'static str {
+        match self {
+            Task::Reach => Reach::PARAMS.name,
+            Task::Push => Push::PARAMS.name,
+            Task::Slide => Slide::PARAMS.name,
+            Task::PickAndPlace => PickAndPlace::PARAMS.name,
+        }
+    }
+
+    fn from_env_name(name: &str) -> Option<Task> {
+        [Task::Reach, Task::Push, Task::Slide, Task::PickAndPlace].into_iter().find(|t| t.env_name() == name)
+    }
+}
+
+/// Train PPO or HIPPO on a Fetch task; writes DIR/metrics.csv, DIR/summary.json and DIR/curve.svg
+/// (and DIR/checkpoint.safetensors with --checkpoint-every).
+#[derive(Parser)]
+struct FetchArgs {
+    /// The Fetch task (default reach; with --resume, the checkpoint's).
+    #[arg(long, value_enum)]
+    task: Option<Task>,
+    #[command(flatten)]
+    common: common::Args,
+}
+
+fn run<T: FetchTask>(args: &common::Args) -> Result<(), Box<dyn Error>> {
+    let model = Fetch::<T>::load_default_model()?; // loaded once, shared by every env
+    common::train(args, T::PARAMS.name, |reward| Ok(Fetch::<T>::new(model.clone(), reward)?))
+}
+
+fn main() -> ExitCode {
+    let args = FetchArgs::parse();
+    common::exit((|| {
+        let task = match &args.common.resume {
+            Some(dir) => {
+                let path = common::checkpoint_path(dir);
+                let ck = Checkpoint::read(&path)?;
+                let env = ck.user_metadata().get("env").cloned().unwrap_or_default();
+                let saved = Task::from_env_name(&env)
+                    .ok_or_else(|| format!("{} was saved by a run on `{env}`, not a Fetch task", path.display()))?;
+                if let Some(asked) = args.task.filter(|&t| t != saved) {
+                    return Err(format!("--task {asked:?} but {} was saved by a run on {env}", path.display()).into());
+                }
+                saved
+            }
+            None => args.task.unwrap_or(Task::Reach),
+        };
+        match task {
+            Task::Reach => run::<Reach>(&args.common),
+            Task::Push => run::<Push>(&args.common),
+            Task::Slide => run::<Slide>(&args.common),
+            Task::PickAndPlace => run::<PickAndPlace>(&args.common),
+        }
+    })())
+}
