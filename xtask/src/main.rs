@@ -3,7 +3,8 @@
 //! - `setup`: fetch MuJoCo 3.17.0's shared library and the Fetch robot assets into
 //!   `third_party/` (see docs/fetch_reach.md, "Setup");
 //! - `test`: setup when needed, then the full test suite, `cargo test --all-features`;
-//! - `fetch-reach`: setup when needed, then train HIPPO on FetchReach.
+//! - `fetch-reach`: setup when needed, then train HIPPO on FetchReach;
+//! - `fetch`: the same for any Fetch task (`--task reach|push|slide|pick-and-place`).
 //!
 //! Only std: the downloads go through `python3 -m pip download`, the unpacking through
 //! python3's zipfile module.
@@ -34,6 +35,9 @@ const FETCH_REACH_DEFAULTS: [(&str, &str); 5] = [
     ("--out", "runs/fetch_reach"),
 ];
 
+const FETCH_DEFAULTS: [(&str, &str); 4] =
+    [("--algo", "hippo"), ("--reward", "sparse"), ("--steps", "100000"), ("--seed", "1")];
+
 const HELP: &str = "\
 Project tasks for hippo-rl.
 
@@ -51,6 +55,10 @@ Tasks:
                              --algo hippo --reward sparse --steps 100000 --seed 1
                              --out runs/fetch_reach [ARGS]` (ARGS override these defaults;
                              with `--resume DIR` none are added: the run keeps its settings).
+  fetch [-- ARGS]            Setup when needed, then train on any Fetch task: the `fetch` example
+                             with `--task reach|push|slide|pick-and-place` (default reach) and
+                             the same defaults, output in runs/fetch_TASK unless --out is given,
+                             e.g. `cargo xtask fetch -- --task push --steps 2000000`.
   reproduce [ARGS]           PPO vs HIPPO on dense and sparse FetchReach over several seeds, and
                              the ablations: runs/reproduce/{results.md,figure.svg}
                              (`cargo xtask reproduce --help` for the presets and flags).
@@ -87,6 +95,7 @@ fn main() -> ExitCode {
         },
         Some("test") => test(&root, strip_dashdash(rest)),
         Some("fetch-reach") => fetch_reach(&root, strip_dashdash(rest)),
+        Some("fetch") => fetch(&root, strip_dashdash(rest)),
         Some("reproduce") => reproduce::run(&root, strip_dashdash(rest)),
         Some(other) => return usage_error(&format!("unknown task `{other}`")),
     };
@@ -100,7 +109,7 @@ fn main() -> ExitCode {
 }
 
 fn usage_error(msg: &str) -> ExitCode {
-    eprintln!("xtask: error: {msg} (tasks: setup, test, fetch-reach, reproduce; see `cargo xtask --help`)");
+    eprintln!("xtask: error: {msg} (tasks: setup, test, fetch-reach, fetch, reproduce; see `cargo xtask --help`)");
     ExitCode::from(2)
 }
 
@@ -511,9 +520,32 @@ fn test(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
 }
 
 fn fetch_reach(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
-    let example = ["examples/fetch_reach.rs", "examples/fetch_reach/main.rs"];
-    if !example.iter().any(|p| root.join(p).is_file()) {
-        return Err("the `fetch_reach` example does not exist yet (expected examples/fetch_reach.rs)".into());
+    train_example(root, "fetch_reach", &FETCH_REACH_DEFAULTS, extra)
+}
+
+/// `cargo xtask fetch -- --task TASK ...`: the general Fetch example, its output folder named for
+/// the task unless `--out` is given.
+fn fetch(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
+    let mut task = "reach".to_string();
+    let mut it = extra.iter().map(|a| a.to_string_lossy().into_owned());
+    while let Some(a) = it.next() {
+        if a == "--task" {
+            task = it.next().unwrap_or_default();
+        } else if let Some(v) = a.strip_prefix("--task=") {
+            task = v.to_string();
+        }
+    }
+    let out = format!("runs/fetch_{}", task.replace('-', "_"));
+    let defaults: Vec<(&str, &str)> = FETCH_DEFAULTS.iter().copied().chain([("--out", out.as_str())]).collect();
+    train_example(root, "fetch", &defaults, extra)
+}
+
+/// Setup when needed, then `cargo run --release --features mujoco --example EXAMPLE -- ARGS` with
+/// `defaults` for the flags the user did not give (none when resuming).
+fn train_example(root: &Path, example: &str, defaults: &[(&str, &str)], extra: Vec<OsString>) -> Result<ExitCode> {
+    let source = [format!("examples/{example}.rs"), format!("examples/{example}/main.rs")];
+    if !source.iter().any(|p| root.join(p).is_file()) {
+        return Err(format!("the `{example}` example does not exist (expected examples/{example}.rs)"));
     }
     setup(root, false)?;
 
@@ -527,7 +559,7 @@ fn fetch_reach(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
     let mut args: Vec<OsString> = Vec::new();
     // a resumed run takes its settings from the checkpoint, and its folder is the output
     let resuming = given("--resume");
-    for (flag, value) in FETCH_REACH_DEFAULTS {
+    for &(flag, value) in defaults {
         if !given(flag) && !resuming {
             args.push(flag.into());
             args.push(value.into());
@@ -536,15 +568,15 @@ fn fetch_reach(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
     args.extend(extra.iter().cloned());
     let out_dir = out_dir(&args);
 
-    println!("xtask: cargo run --release --features mujoco --example fetch_reach -- {}", show(&args));
+    println!("xtask: cargo run --release --features mujoco --example {example} -- {}", show(&args));
     let status = cargo()
         .current_dir(root)
-        .args(["run", "--release", "--features", "mujoco", "--example", "fetch_reach", "--"])
+        .args(["run", "--release", "--features", "mujoco", "--example", example, "--"])
         .args(&args)
         .status()
         .map_err(|e| format!("cannot run cargo: {e}"))?;
     if !status.success() {
-        eprintln!("xtask: the fetch_reach example failed ({status})");
+        eprintln!("xtask: the {example} example failed ({status})");
         return Ok(exit_code(status));
     }
     if extra.iter().any(|a| a == "--help" || a == "-h") {
