@@ -12,7 +12,9 @@ mod common;
 
 use clap::{Parser, ValueEnum};
 use hippo_rl::checkpoint::Checkpoint;
+use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::{Fetch, FetchTask, PickAndPlace, Push, Reach, Slide};
+use rand::SeedableRng;
 use std::error::Error;
 use std::process::ExitCode;
 
@@ -47,8 +49,35 @@ struct FetchArgs {
     /// The Fetch task (default reach; with --resume, the checkpoint's).
     #[arg(long, value_enum)]
     task: Option<Task>,
+    /// Train nothing: draw this many starts (resets, with --seed) and write the share that are
+    /// already solved (the achieved goal within the threshold of the goal) to OUT/start_solved.json.
+    #[arg(long, value_name = "EPISODES", conflicts_with = "resume")]
+    start_solved: Option<u64>,
     #[command(flatten)]
     common: common::Args,
+}
+
+/// The share of drawn starts that are already successes: what a policy that never moves the object
+/// scores, about.
+fn start_solved<T: FetchTask>(args: &common::Args, episodes: u64) -> Result<(), Box<dyn Error>> {
+    if episodes == 0 {
+        return Err("--start-solved needs at least 1 episode".into());
+    }
+    let out = args.out.clone().ok_or("--out is needed")?;
+    std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let mut env = Fetch::<T>::with_default_model(args.reward_type())?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let mut solved = 0u64;
+    for _ in 0..episodes {
+        let obs = env.reset(&mut rng)?;
+        solved += u64::from(env.is_success(&obs.achieved_goal, &obs.desired_goal));
+    }
+    let share = solved as f64 / episodes as f64;
+    let file = out.join("start_solved.json");
+    let json = serde_json::json!({ "env": T::PARAMS.name, "episodes": episodes, "solved": solved, "share": share, "seed": args.seed });
+    std::fs::write(&file, format!("{json}\n"))?;
+    println!("{}: {solved} of {episodes} drawn starts already solved ({share:.4}); {}", T::PARAMS.name, file.display());
+    Ok(())
 }
 
 fn run<T: FetchTask>(args: &common::Args) -> Result<(), Box<dyn Error>> {
@@ -73,6 +102,14 @@ fn main() -> ExitCode {
             }
             None => args.task.unwrap_or(Task::Reach),
         };
+        if let Some(n) = args.start_solved {
+            return match task {
+                Task::Reach => start_solved::<Reach>(&args.common, n),
+                Task::Push => start_solved::<Push>(&args.common, n),
+                Task::Slide => start_solved::<Slide>(&args.common, n),
+                Task::PickAndPlace => start_solved::<PickAndPlace>(&args.common, n),
+            };
+        }
         match task {
             Task::Reach => run::<Reach>(&args.common),
             Task::Push => run::<Push>(&args.common),

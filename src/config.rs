@@ -91,6 +91,11 @@ pub struct HindsightConfig {
     /// is too unlikely under the hindsight goal to carry a useful ratio. `None` keeps them all
     /// (non-finite ones are always dropped).
     pub max_goal_log_ratio: Option<f64>,
+    /// Drop a relabelled step whose hindsight goal was already achieved when the step began
+    /// (`env.is_success(ag_t, g')`): such a step only says "stay", and where the achieved goal
+    /// rarely moves (an object not yet touched) these trivial goals are most of the relabelled
+    /// batch. Counted in the stats as `dropped_achieved`. `false` keeps them (the paper).
+    pub drop_achieved_goals: bool,
 }
 
 impl Default for HindsightConfig {
@@ -101,6 +106,7 @@ impl Default for HindsightConfig {
             replay_iterations: 0,
             importance: ImportanceCorrection::None,
             max_goal_log_ratio: Some(5.0),
+            drop_achieved_goals: false,
         }
     }
 }

@@ -68,6 +68,7 @@ pub const CSV_COLUMNS: &[&str] = &[
     "learning_rate",
     "dropped_non_finite",
     "dropped_log_ratio",
+    "dropped_achieved",
     "log_ratio_clamped",
     "dual_clipped",
     "log_std_clamped",
@@ -111,6 +112,7 @@ pub fn csv_row(s: &IterationStats) -> String {
         s.learning_rate.to_string(),
         g.dropped_non_finite.to_string(),
         g.dropped_log_ratio.to_string(),
+        g.dropped_achieved.to_string(),
         g.log_ratio_clamped.to_string(),
         g.dual_clipped.to_string(),
         g.log_std_clamped.to_string(),
@@ -169,6 +171,7 @@ pub fn parse_csv_row(line: &str) -> Result<IterationStats, String> {
             "learning_rate" => s.learning_rate = f()?,
             "dropped_non_finite" => g.dropped_non_finite = u()?,
             "dropped_log_ratio" => g.dropped_log_ratio = u()?,
+            "dropped_achieved" => g.dropped_achieved = u()?,
             "log_ratio_clamped" => g.log_ratio_clamped = u()?,
             "dual_clipped" => g.dual_clipped = u()?,
             "log_std_clamped" => g.log_std_clamped = u()?,
@@ -343,6 +346,7 @@ impl Observer for SummaryObserver {
         let (a, g) = (&mut m.guards, &s.guards);
         a.dropped_non_finite += g.dropped_non_finite;
         a.dropped_log_ratio += g.dropped_log_ratio;
+        a.dropped_achieved += g.dropped_achieved;
         a.log_ratio_clamped += g.log_ratio_clamped;
         a.dual_clipped += g.dual_clipped;
         a.log_std_clamped += g.log_std_clamped;

@@ -26,6 +26,8 @@ pub struct Rollout {
     pub next_obs: Vec<f64>,
     /// The original goal `g` of step `t`.
     pub desired: Vec<f64>,
+    /// `ag_t`, the achieved goal when step `t` began.
+    pub achieved: Vec<f64>,
     /// `ag_{t+1}`, the achieved goal after step `t`.
     pub next_achieved: Vec<f64>,
     /// The sampled (unclipped) actions.
@@ -62,6 +64,7 @@ impl Rollout {
             &mut self.obs,
             &mut self.next_obs,
             &mut self.desired,
+            &mut self.achieved,
             &mut self.next_achieved,
             &mut self.actions,
             &mut self.logp_behaviour,
@@ -206,6 +209,7 @@ impl<E: GoalEnv> Lane<'_, E> {
         }
         out.obs.extend_from_slice(&actor.obs.observation);
         out.desired.extend_from_slice(&actor.obs.desired_goal);
+        out.achieved.extend_from_slice(&actor.obs.achieved_goal);
         out.next_obs.extend_from_slice(&result.obs.observation);
         out.next_achieved.extend_from_slice(&result.obs.achieved_goal);
         out.actions.extend_from_slice(&self.action);

@@ -9,6 +9,10 @@ pub struct GuardCounts {
     pub dropped_non_finite: usize,
     /// Relabelled samples dropped by `hindsight.max_goal_log_ratio`.
     pub dropped_log_ratio: usize,
+    /// Relabelled samples dropped by `hindsight.drop_achieved_goals` (goal already achieved
+    /// when the step began).
+    #[serde(default)]
+    pub dropped_achieved: usize,
     /// Sample evaluations whose log-ratio was clamped (`guards.max_log_ratio`).
     pub log_ratio_clamped: usize,
     /// Sample evaluations bounded by dual-clip.

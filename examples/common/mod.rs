@@ -67,6 +67,9 @@ pub struct Args {
     /// Hidden layer widths of the policy and value networks, e.g. `256,256,256`.
     #[arg(long, default_value = "64,64", value_parser = parse_hidden_arg, conflicts_with = "resume")]
     pub hidden: Hidden,
+    /// Initial log standard deviation of the Gaussian policy (0: std 1).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, conflicts_with = "resume")]
+    pub log_std_init: f64,
 }
 
 /// Hidden layer widths (`--hidden 64,64`).
@@ -220,7 +223,11 @@ pub fn train<E: GoalEnv + Send>(
             let eval_env = make_env(reward)?;
             let spec = eval_env.spec().clone();
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut init_rng);
+            if !args.log_std_init.is_finite() {
+                return Err("--log-std-init must be a finite number".into());
+            }
+            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut init_rng)
+                .with_log_std_init(args.log_std_init);
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng);
             let trainer = Trainer::new(cfg, envs, Some(eval_env), policy, value)?.with_threads(threads)?;
             (trainer, reward, out, None)

@@ -70,6 +70,7 @@ fn save_rollout(r: &Rollout, prefix: &str, out: &mut Tensors) {
     out.insert_f64(format!("{prefix}obs"), &[n, od], &r.obs);
     out.insert_f64(format!("{prefix}next_obs"), &[n, od], &r.next_obs);
     out.insert_f64(format!("{prefix}desired"), &[n, gd], &r.desired);
+    out.insert_f64(format!("{prefix}achieved"), &[n, gd], &r.achieved);
     out.insert_f64(format!("{prefix}next_achieved"), &[n, gd], &r.next_achieved);
     out.insert_f64(format!("{prefix}actions"), &[n, ad], &r.actions);
     out.insert_f64(format!("{prefix}logp_behaviour"), &[n], &r.logp_behaviour);
@@ -94,6 +95,7 @@ fn load_rollout(prefix: &str, spec: &EnvSpec, from: &Tensors) -> Result<Rollout,
     r.next_obs = f("next_obs", &[n, od])?;
     r.desired = f("desired", &[n, gd])?;
     r.next_achieved = f("next_achieved", &[n, gd])?;
+    r.achieved = f("achieved", &[n, gd])?;
     r.actions = f("actions", &[n, ad])?;
     r.logp_behaviour = f("logp_behaviour", &[n])?;
     r.rewards = f("rewards", &[n])?;
@@ -116,9 +118,10 @@ fn load_rollout(prefix: &str, spec: &EnvSpec, from: &Tensors) -> Result<Rollout,
         }
         r.episode_step.push(s as usize);
     }
-    let finite = [&r.obs, &r.next_obs, &r.desired, &r.next_achieved, &r.actions, &r.logp_behaviour, &r.rewards]
-        .iter()
-        .all(|v| v.iter().all(|x| x.is_finite()));
+    let finite =
+        [&r.obs, &r.next_obs, &r.desired, &r.achieved, &r.next_achieved, &r.actions, &r.logp_behaviour, &r.rewards]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()));
     if !finite {
         return Err(CheckpointError::Corrupt(format!("rollout `{prefix}` holds a non-finite value")));
     }

@@ -251,6 +251,13 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         importance_weights(h.importance, &log_ratio, &pieces, &r.episode_step, &mut weights);
         let (mut kept, mut wsum) = (0, 0.0);
         for t in 0..n {
+            if h.drop_achieved_goals {
+                let span = t * gd..(t + 1) * gd;
+                if env.is_success(&r.achieved[span.clone()], &goals[span]) {
+                    counts.dropped_achieved += 1;
+                    continue;
+                }
+            }
             match guard(e.logp[t], logp_orig[t], h.max_goal_log_ratio) {
                 Some(Drop::NonFinite) => counts.dropped_non_finite += 1,
                 Some(Drop::LogRatio) => counts.dropped_log_ratio += 1,

@@ -75,6 +75,7 @@ See docs/fetch_reach.md for details.
 
 type Result<T> = std::result::Result<T, String>;
 
+mod manipulation;
 mod report;
 mod reproduce;
 

@@ -12,6 +12,8 @@ type Result<T> = std::result::Result<T, String>;
 pub struct Report {
     pub results: PathBuf,
     pub figure: PathBuf,
+    /// `results.json`: one record per run.
+    pub json: PathBuf,
     /// Runs of the plan that have no finished metrics.
     pub missing: usize,
 }
@@ -31,6 +33,7 @@ pub struct Run {
     pub non_finite: bool,
     pub skipped_updates: u64,
     pub dropped_log_ratio: u64,
+    pub dropped_achieved: u64,
     pub dual_clipped: u64,
     pub log_ratio_clamped: u64,
     pub max_kl: f64,
@@ -42,7 +45,7 @@ pub struct Run {
 const WINDOW: usize = 5;
 
 impl Run {
-    fn read(path: &Path) -> Result<Run> {
+    pub fn read(path: &Path) -> Result<Run> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
         let mut lines = text.lines();
         let header: Vec<&str> =
@@ -67,6 +70,8 @@ impl Run {
             col("entropy")?,
             col("eval_mean_return")?,
         ];
+        // absent from runs of before `drop_achieved_goals`
+        let achieved_col = header.iter().position(|&c| c == "dropped_achieved");
         let mut r = Run { max_kl: 0.0, max_clip_fraction: 0.0, ..Default::default() };
         for line in lines {
             let cells: Vec<&str> = line.split(',').collect();
@@ -89,6 +94,8 @@ impl Run {
             r.max_clip_fraction = r.max_clip_fraction.max(f(7));
             r.skipped_updates += u(8);
             r.dropped_log_ratio += u(9);
+            r.dropped_achieved +=
+                achieved_col.and_then(|k| cells.get(k)).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
             r.dual_clipped += u(10);
             r.log_ratio_clamped += u(11);
             r.wall_s = f(12);
@@ -97,13 +104,13 @@ impl Run {
     }
 
     /// First evaluation at or above 0.9.
-    fn first_eval_0_9(&self) -> Option<f64> {
+    pub fn first_eval_0_9(&self) -> Option<f64> {
         self.eval.iter().find(|e| e.1 >= 0.9).map(|e| e.0)
     }
 
     /// Lowest single evaluation, and lowest mean of `WINDOW` consecutive evaluations, after the
     /// first one at or above 0.9.
-    fn lows_after_0_9(&self) -> Option<(f64, f64)> {
+    pub fn lows_after_0_9(&self) -> Option<(f64, f64)> {
         let i = self.eval.iter().position(|e| e.1 >= 0.9)?;
         let after: Vec<f64> = self.eval[i..].iter().map(|e| e.1).collect();
         let single = after.iter().copied().fold(f64::INFINITY, f64::min);
@@ -117,45 +124,149 @@ impl Run {
 
     /// Collapsed: after first reaching 0.9, the mean of `WINDOW` consecutive evaluations fell
     /// below 0.8 (the spec's "stay >= 0.8", robust to single 10-episode evaluations).
-    fn collapsed(&self) -> bool {
+    pub fn collapsed(&self) -> bool {
         self.lows_after_0_9().is_some_and(|(_, w)| w < 0.8)
     }
 
     /// Mean of the last `WINDOW` evaluations: the success at the budget.
-    fn final_eval(&self) -> f64 {
+    pub fn final_eval(&self) -> f64 {
         let k = self.eval.len().clamp(1, WINDOW);
         self.eval.iter().rev().take(k).map(|e| e.1).sum::<f64>() / k as f64
     }
 
     /// Mean of the last `WINDOW` iterations' mean episode reward.
-    fn final_return(&self) -> f64 {
+    pub fn final_return(&self) -> f64 {
         tail_mean(&self.mean_return)
+    }
+
+    /// Mean of the last `WINDOW` deterministic evaluation returns.
+    pub fn final_eval_return(&self) -> f64 {
+        tail_mean(&self.eval_return.iter().map(|e| e.1).collect::<Vec<_>>())
     }
 }
 
-fn tail_mean(v: &[f64]) -> f64 {
+/// Reads a number field of a run's `config.json` (a `HippoConfig` subset), if there.
+fn config_number(out: &Path, r: &RunSpec, field: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(out.join("runs").join(&r.name).join("config.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    v.get(field)?.as_u64()
+}
+
+/// gymnasium's env name of a task (`push` -> `FetchPush`).
+pub fn env_name(task: &str) -> &'static str {
+    match task {
+        "push" => "FetchPush",
+        "slide" => "FetchSlide",
+        "pick-and-place" => "FetchPickAndPlace",
+        _ => "FetchReach",
+    }
+}
+
+fn num(x: f64) -> serde_json::Value {
+    if x.is_finite() { serde_json::json!(x) } else { serde_json::Value::Null }
+}
+
+/// One `results.json` record: what the tables show for a run, from its own metrics.
+/// `ppo_final_reward` is the final training reward of the PPO run of the same env, reward and seed
+/// (dense runs), for `steps_to_ppo_final_reward`.
+pub fn record(out: &Path, grid: &str, r: &RunSpec, d: &Run, ppo_final_reward: Option<f64>) -> serde_json::Value {
+    let eval_episodes = config_number(out, r, "eval_episodes").unwrap_or(10);
+    serde_json::json!({
+        "grid": grid,
+        "name": r.name,
+        "env": env_name(r.task),
+        "algo": r.algo,
+        "reward": r.reward,
+        "seed": r.seed,
+        "ablation": r.ablation.as_ref().map(|(k, l)| format!("{k}: {l}")),
+        "config": serde_json::from_str::<serde_json::Value>(&r.config).unwrap_or(serde_json::Value::Null),
+        "extra_args": r.extra,
+        "planned_timesteps": r.steps,
+        "timesteps": d.timesteps.last().map_or(0, |&t| t as u64),
+        "eval_episodes": eval_episodes,
+        "eval_success_rate": num(d.final_eval()),
+        "last_eval_success_rate": d.eval.last().map_or(serde_json::Value::Null, |e| num(e.1)),
+        "final_mean_reward": num(d.final_return()),
+        "final_training_success_rate": num(tail_mean(&d.success)),
+        "final_eval_return": num(d.final_eval_return()),
+        "final_entropy": num(tail_mean(&d.entropy)),
+        "steps_to_eval_success_0_9": d.first_eval_0_9().map(|t| t as u64),
+        "lowest_eval_after_0_9": d.lows_after_0_9().map(|l| l.0),
+        "steps_to_ppo_final_reward": ppo_final_reward.and_then(|lv| first_reach(&returns(d), lv)).map(|t| t as u64),
+        "collapsed": d.collapsed(),
+        "non_finite": d.non_finite,
+        "skipped_updates": d.skipped_updates,
+        "dropped_log_ratio": d.dropped_log_ratio,
+        "dropped_achieved": d.dropped_achieved,
+        "wall_s": num(d.wall_s),
+    })
+}
+
+/// Writes `records` as `OUT/results.json`.
+pub fn write_records(out: &Path, command: &str, commit: &str, records: Vec<serde_json::Value>) -> Result<PathBuf> {
+    let doc = serde_json::json!({
+        "format": "hippo-rl results",
+        "version": 1,
+        "generated_by": command,
+        "commit": commit,
+        "records": records,
+    });
+    let path = out.join("results.json");
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(path)
+}
+
+/// Merges the records of `from` (one grid's `results.json`) into `into` (the committed
+/// `docs/results.json`), replacing that grid's earlier records and keeping the others'.
+pub fn merge_records(from: &Path, into: &Path, grid: &str) -> Result<()> {
+    let read = |p: &Path| -> Result<serde_json::Value> {
+        let text = std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
+    };
+    let new = read(from)?;
+    let mut records: Vec<serde_json::Value> =
+        if into.is_file() { read(into)?["records"].as_array().cloned().unwrap_or_default() } else { Vec::new() };
+    records.retain(|r| r["grid"] != grid);
+    records.extend(new["records"].as_array().cloned().unwrap_or_default());
+    let mut generated = if into.is_file() { read(into)?["generated_by"].clone() } else { serde_json::json!({}) };
+    if !generated.is_object() {
+        generated = serde_json::json!({});
+    }
+    generated[grid] = serde_json::json!({ "command": new["generated_by"], "commit": new["commit"] });
+    let doc = serde_json::json!({
+        "format": "hippo-rl results",
+        "version": 1,
+        "generated_by": generated,
+        "records": records,
+    });
+    let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
+    std::fs::write(into, text + "\n").map_err(|e| format!("cannot write {}: {e}", into.display()))
+}
+
+pub fn tail_mean(v: &[f64]) -> f64 {
     let tail: Vec<f64> = v.iter().rev().filter(|x| x.is_finite()).take(WINDOW).copied().collect();
     tail.iter().sum::<f64>() / tail.len().max(1) as f64
 }
 
-fn mean_std(v: &[f64]) -> (f64, f64) {
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let m = v.iter().sum::<f64>() / n;
     let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
     (m, var.sqrt())
 }
 
-fn pm(v: &[f64], digits: usize) -> String {
+pub fn pm(v: &[f64], digits: usize) -> String {
     let (m, s) = mean_std(v);
     format!("{m:.digits$} ± {s:.digits$}")
 }
 
-fn steps(x: Option<f64>) -> String {
+pub fn steps(x: Option<f64>) -> String {
     x.map_or("never".into(), |v| format!("{}", v as u64))
 }
 
 /// The seed-mean curve and its min and max, over iterations present in every run.
-fn band(runs: &[&Run], values: impl Fn(&Run) -> Vec<(f64, f64)>) -> Vec<(f64, f64, f64, f64)> {
+pub fn band(runs: &[&Run], values: impl Fn(&Run) -> Vec<(f64, f64)>) -> Vec<(f64, f64, f64, f64)> {
     let series: Vec<Vec<(f64, f64)>> = runs.iter().map(|r| values(r)).collect();
     let n = series.iter().map(Vec::len).min().unwrap_or(0);
     (0..n)
@@ -169,16 +280,16 @@ fn band(runs: &[&Run], values: impl Fn(&Run) -> Vec<(f64, f64)>) -> Vec<(f64, f6
         .collect()
 }
 
-fn returns(r: &Run) -> Vec<(f64, f64)> {
+pub fn returns(r: &Run) -> Vec<(f64, f64)> {
     r.timesteps.iter().copied().zip(r.mean_return.iter().copied()).filter(|p| p.1.is_finite()).collect()
 }
 
-fn evals(r: &Run) -> Vec<(f64, f64)> {
+pub fn evals(r: &Run) -> Vec<(f64, f64)> {
     r.eval.clone()
 }
 
 /// First timestep where the moving average (3 iterations) of `curve` reaches `level`.
-fn first_reach(curve: &[(f64, f64)], level: f64) -> Option<f64> {
+pub fn first_reach(curve: &[(f64, f64)], level: f64) -> Option<f64> {
     (0..curve.len()).find_map(|i| {
         let lo = i.saturating_sub(2);
         let w = &curve[lo..=i];
@@ -528,7 +639,21 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         ("HIPPO sparse", group("hippo", "sparse"), plotters::style::RGBColor(255, 127, 14)),
     ];
     draw(&figure, &curves).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
-    Ok(Report { results, figure, missing })
+    let mut records = Vec::new();
+    for r in plan {
+        let Some(d) = data.get(&r.name) else { continue };
+        let ppo_final = (r.reward == "dense")
+            .then(|| {
+                grid.iter()
+                    .find(|p| p.algo == "ppo" && p.reward == "dense" && p.seed == r.seed)
+                    .and_then(|p| data.get(&p.name))
+                    .map(Run::final_return)
+            })
+            .flatten();
+        records.push(record(out, "reach", r, d, ppo_final));
+    }
+    let json = write_records(out, command, commit, records)?;
+    Ok(Report { results, figure, json, missing })
 }
 
 /// Each knob's default against its alternatives, from the ablation rows.

@@ -1,6 +1,8 @@
 //! `cargo xtask reproduce`: the paper's comparison (PPO and HIPPO on dense and sparse FetchReach,
-//! several seeds) and the ablations, run as `fetch_reach` example processes, then summarised by
-//! [`crate::report`] into `results.md` and `figure.svg`.
+//! several seeds) and the ablations, or with `--grid manipulation` PPO and HIPPO on sparse
+//! FetchPush, FetchSlide and FetchPickAndPlace, run as `fetch` example processes, then summarised
+//! by [`crate::report`] (`results.md`, `figure.svg`) or [`crate::manipulation`]
+//! (`results-manipulation.md`, `figure-manipulation.svg`), each with `results.json`.
 //!
 //! Every run lives in `OUT/runs/NAME/` with its `config.json`, `metrics.csv`, `summary.json`,
 //! `checkpoint.safetensors` and `log.txt`. A run whose `summary.json` exists is skipped; one with
@@ -16,11 +18,19 @@ use std::time::{Duration, Instant};
 type Result<T> = std::result::Result<T, String>;
 
 pub const HELP: &str = "\
-cargo xtask reproduce [--quick | --full] [--seeds N] [--steps N] [--ablate KINDS] [--ablation-steps N]
-                      [--jobs N] [--out DIR] [--docs] [--report-only]
+cargo xtask reproduce [--grid reach|manipulation] [--quick | --full] [--seeds N] [--steps N]
+                      [--tasks LIST] [--ablate KINDS] [--ablation-steps N] [--jobs N] [--out DIR]
+                      [--docs] [--report-only]
 
 Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's settings (the crate's
-defaults), then writes OUT/results.md and OUT/figure.svg.
+defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one record per run).
+
+  --grid manipulation  instead: {ppo, hippo} x sparse x seeds on FetchPush, FetchSlide and
+                     FetchPickAndPlace with the manipulation preset (see docs/results-manipulation.md),
+                     3 seeds x 2M steps by default, into runs/reproduce-manipulation; writes
+                     results-manipulation.md, figure-manipulation.svg and results.json
+  --tasks LIST       with --grid manipulation: a comma-separated subset of push, slide,
+                     pick-and-place (default all three)
 
   --quick            2 seeds x 40k steps: checks the machinery (a few minutes on 2 cores)
   (default)          3 seeds x 300k steps
@@ -33,7 +43,8 @@ defaults), then writes OUT/results.md and OUT/figure.svg.
   --jobs N           runs at once (default: the number of cores); each run uses one thread
   --out DIR          where runs and the report go (default runs/reproduce, runs/reproduce-quick
                      with --quick, runs/reproduce-full with --full)
-  --docs             also copy results.md and figure.svg into docs/ (the committed results)
+  --docs             also copy the report and figure into docs/ (the committed results) and
+                     merge this grid's records into docs/results.json
   --report-only      write the report from the runs already there; run nothing
 
 Runs whose summary.json exists are skipped; interrupted runs resume from their checkpoint.
@@ -44,6 +55,10 @@ Runs whose summary.json exists are skipped; interrupted runs resume from their c
 pub struct RunSpec {
     /// Folder name under `OUT/runs/`.
     pub name: String,
+    /// The `fetch` example's `--task` (`reach`, `push`, `slide`, `pick-and-place`).
+    pub task: &'static str,
+    /// Extra flags of the example (network and policy settings that are not config fields).
+    pub extra: Vec<String>,
     pub algo: &'static str,
     pub reward: &'static str,
     pub seed: u64,
@@ -120,8 +135,19 @@ fn slug(label: &str) -> String {
     s.trim_matches('-').to_string()
 }
 
+/// The HIPPO settings of the manipulation grid (a `HippoConfig` subset; PPO runs the same config,
+/// whose hindsight fields it ignores): HER's `future` goals with k = 4, relabelled steps whose goal
+/// was already achieved dropped, and 50 evaluation episodes every 8 iterations.
+pub const MANIPULATION_CONFIG: &str = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "drop_achieved_goals": true}}"#;
+/// The example flags of the manipulation grid: the policy's initial log-std.
+pub const MANIPULATION_ARGS: [&str; 2] = ["--log-std-init", "-0.5"];
+/// The manipulation tasks, as the example's `--task` spells them.
+pub const MANIPULATION_TASKS: [&str; 3] = ["push", "slide", "pick-and-place"];
+
 #[derive(Debug)]
 struct Options {
+    grid: &'static str,
+    tasks: Vec<&'static str>,
     seeds: u64,
     steps: u64,
     ablation_steps: u64,
@@ -136,6 +162,8 @@ struct Options {
 fn parse(args: &[OsString]) -> Result<Options> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut preset = "default";
+    let mut grid = "reach";
+    let mut tasks: Vec<&'static str> = Vec::new();
     let (mut seeds, mut steps, mut ablation_steps, mut jobs, mut out) = (None, None, None, None, None);
     let mut ablate = Vec::new();
     let (mut docs, mut report_only) = (false, false);
@@ -147,6 +175,22 @@ fn parse(args: &[OsString]) -> Result<Options> {
     };
     while let Some(a) = it.next() {
         match a.as_str() {
+            "--grid" => {
+                grid = match it.next().as_deref() {
+                    Some("reach") => "reach",
+                    Some("manipulation") => "manipulation",
+                    other => return Err(format!("--grid {other:?}: expected reach or manipulation")),
+                }
+            }
+            "--tasks" => {
+                let v = it.next().ok_or("--tasks needs a list")?;
+                for t in v.split(',') {
+                    let t = t.trim();
+                    tasks.push(*MANIPULATION_TASKS.iter().find(|&&x| x == t).ok_or_else(|| {
+                        format!("--tasks: unknown task `{t}` (tasks: {})", MANIPULATION_TASKS.join(", "))
+                    })?);
+                }
+            }
             "--quick" => preset = "quick",
             "--full" => preset = "full",
             "--seeds" => seeds = Some(num("--seeds", it.next())?),
@@ -172,12 +216,26 @@ fn parse(args: &[OsString]) -> Result<Options> {
         }
     }
     ablate.dedup();
-    let (p_seeds, p_steps, p_abl, p_out) = match preset {
-        "quick" => (2, 40_000, 40_000, "runs/reproduce-quick"),
-        "full" => (6, 1_000_000, 300_000, "runs/reproduce-full"),
+    tasks.dedup();
+    if grid == "manipulation" && !ablate.is_empty() {
+        return Err("--ablate runs on FetchReach only; leave it out with --grid manipulation".into());
+    }
+    if grid == "reach" && !tasks.is_empty() {
+        return Err("--tasks needs --grid manipulation".into());
+    }
+    if tasks.is_empty() {
+        tasks = MANIPULATION_TASKS.to_vec();
+    }
+    let (p_seeds, p_steps, p_abl, p_out) = match (grid, preset) {
+        ("manipulation", "quick") => (1, 40_000, 40_000, "runs/reproduce-manipulation-quick"),
+        ("manipulation", _) => (3, 2_000_000, 300_000, "runs/reproduce-manipulation"),
+        (_, "quick") => (2, 40_000, 40_000, "runs/reproduce-quick"),
+        (_, "full") => (6, 1_000_000, 300_000, "runs/reproduce-full"),
         _ => (3, 300_000, 300_000, "runs/reproduce"),
     };
     Ok(Options {
+        grid,
+        tasks,
         seeds: seeds.unwrap_or(p_seeds),
         steps: steps.unwrap_or(p_steps),
         ablation_steps: ablation_steps.unwrap_or(p_abl),
@@ -193,11 +251,33 @@ fn parse(args: &[OsString]) -> Result<Options> {
 /// The runs of the grid and of the chosen ablations.
 fn plan(o: &Options) -> Vec<RunSpec> {
     let mut runs = Vec::new();
+    if o.grid == "manipulation" {
+        for &task in &o.tasks {
+            for algo in ["ppo", "hippo"] {
+                for seed in 1..=o.seeds {
+                    runs.push(RunSpec {
+                        name: format!("{task}-{algo}-sparse-s{seed}"),
+                        task,
+                        extra: MANIPULATION_ARGS.iter().map(|s| s.to_string()).collect(),
+                        algo,
+                        reward: "sparse",
+                        seed,
+                        steps: o.steps,
+                        ablation: None,
+                        config: MANIPULATION_CONFIG.into(),
+                    });
+                }
+            }
+        }
+        return runs;
+    }
     for reward in ["dense", "sparse"] {
         for algo in ["ppo", "hippo"] {
             for seed in 1..=o.seeds {
                 runs.push(RunSpec {
                     name: format!("{algo}-{reward}-s{seed}"),
+                    task: "reach",
+                    extra: Vec::new(),
                     algo,
                     reward,
                     seed,
@@ -223,6 +303,8 @@ fn plan(o: &Options) -> Vec<RunSpec> {
             };
             let spec = RunSpec {
                 name: name.clone(),
+                task: "reach",
+                extra: Vec::new(),
                 algo,
                 reward: "sparse",
                 seed: 1,
@@ -281,13 +363,14 @@ fn start(bin: &Path, root: &Path, out: &Path, r: &RunSpec) -> Result<Child> {
     } else {
         let cfg = dir.join("config.json");
         std::fs::write(&cfg, format!("{}\n", r.config)).map_err(|e| format!("cannot write {}: {e}", cfg.display()))?;
-        cmd.args(["--algo", r.algo, "--reward", r.reward])
+        cmd.args(["--task", r.task, "--algo", r.algo, "--reward", r.reward])
             .args(["--steps", &r.steps.to_string(), "--seed", &r.seed.to_string()])
             .arg("--out")
             .arg(&dir)
             .arg("--config")
             .arg(&cfg)
-            .args(["--threads", "1", "--checkpoint-every", "10"]);
+            .args(["--threads", "1", "--checkpoint-every", "10"])
+            .args(&r.extra);
     }
     cmd.spawn().map_err(|e| format!("cannot start {}: {e}", bin.display()))
 }
@@ -312,13 +395,16 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
         crate::setup(root, false)?;
         let status = crate::cargo()
             .current_dir(root)
-            .args(["build", "--release", "--features", "mujoco", "--example", "fetch_reach"])
+            .args(["build", "--release", "--features", "mujoco", "--example", "fetch"])
             .status()
             .map_err(|e| format!("cannot run cargo: {e}"))?;
         if !status.success() {
-            return Err("building the fetch_reach example failed".into());
+            return Err("building the fetch example failed".into());
         }
-        let bin = root.join("target/release/examples/fetch_reach");
+        let bin = root.join("target/release/examples/fetch");
+        if o.grid == "manipulation" {
+            start_solved(&bin, root, &out, &o.tasks)?;
+        }
         // a run shared by the grid and an ablation runs once
         let mut names = std::collections::BTreeSet::new();
         let unique: Vec<&RunSpec> = runs.iter().filter(|r| names.insert(r.name.clone())).collect();
@@ -400,16 +486,48 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
         }
     }
     let commit = git_commit(root);
-    let rep = report::write(&out, &runs, &command, &commit, o.report_only)?;
+    let rep = if o.grid == "manipulation" {
+        crate::manipulation::write(&out, &runs, &command, &commit, o.report_only)?
+    } else {
+        report::write(&out, &runs, &command, &commit, o.report_only)?
+    };
     println!("report: {}", rep.results.display());
     println!("figure: {}", rep.figure.display());
+    println!("records: {}", rep.json.display());
     if o.docs {
         let docs = root.join("docs");
-        std::fs::copy(&rep.results, docs.join("results.md")).map_err(|e| format!("cannot copy results.md: {e}"))?;
-        std::fs::copy(&rep.figure, docs.join("figure.svg")).map_err(|e| format!("cannot copy figure.svg: {e}"))?;
-        println!("copied into docs/results.md and docs/figure.svg");
+        for from in [&rep.results, &rep.figure] {
+            let name = from.file_name().ok_or("a report file has no name")?;
+            std::fs::copy(from, docs.join(name)).map_err(|e| format!("cannot copy {}: {e}", from.display()))?;
+        }
+        report::merge_records(&rep.json, &docs.join("results.json"), o.grid)?;
+        println!("copied into docs/ and merged the {} grid's records into docs/results.json", o.grid);
     }
     Ok(if rep.missing > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
+/// Runs the example's `--start-solved` count for each task into `OUT/start_solved-TASK.json`
+/// (skipped where the file exists): the share of drawn starts that are already successes.
+fn start_solved(bin: &Path, root: &Path, out: &Path, tasks: &[&str]) -> Result<()> {
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    for task in tasks {
+        let file = out.join(format!("start_solved-{task}.json"));
+        if file.is_file() {
+            continue;
+        }
+        let status = Command::new(bin)
+            .current_dir(root)
+            .args(["--task", task, "--start-solved", "10000", "--seed", "1", "--out"])
+            .arg(out.join(format!("start-solved-{task}")))
+            .status()
+            .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
+        let made = out.join(format!("start-solved-{task}")).join("start_solved.json");
+        if !status.success() || !made.is_file() {
+            return Err(format!("counting the solved starts of {task} failed ({status})"));
+        }
+        std::fs::rename(&made, &file).map_err(|e| format!("cannot move {}: {e}", made.display()))?;
+    }
+    Ok(())
 }
 
 fn git_commit(root: &Path) -> String {
