@@ -261,3 +261,56 @@ fn the_original_goal_control_doubles_the_batch_with_exact_copies() {
         assert_eq!(s.mean_vicarious_weight, 1.0);
     }
 }
+
+/// PointReach whose achieved goal never moves (an object nobody touches): every hindsight goal is
+/// the start, already achieved before each step.
+#[derive(Clone)]
+struct Untouched(PointReach);
+
+impl GoalEnv for Untouched {
+    type Error = <PointReach as GoalEnv>::Error;
+    fn spec(&self) -> &EnvSpec {
+        self.0.spec()
+    }
+    fn reset(&mut self, rng: &mut dyn Rng) -> Result<GoalObs, Self::Error> {
+        let mut obs = self.0.reset(rng)?;
+        obs.achieved_goal = vec![0.0; 3];
+        Ok(obs)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<Step, Self::Error> {
+        let mut s = self.0.step(action)?;
+        s.obs.achieved_goal = vec![0.0; 3];
+        s.reward = self.reward(&s.obs.achieved_goal, &s.obs.desired_goal);
+        Ok(s)
+    }
+    fn reward(&self, a: &[f64], d: &[f64]) -> f64 {
+        self.0.reward(a, d)
+    }
+    fn is_success(&self, a: &[f64], d: &[f64]) -> bool {
+        self.0.is_success(a, d)
+    }
+}
+
+#[test]
+fn drop_achieved_goals_drops_exactly_the_relabelled_steps_whose_goal_was_already_reached() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    cfg.hindsight.drop_achieved_goals = true;
+    // an achieved goal that never moves: every relabelled step is trivial, and all are dropped
+    let (p, v) = models(cfg.seed);
+    let env = Untouched(PointReach::new(RewardType::Sparse));
+    let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+    for s in t.run(2, &mut ()).unwrap() {
+        assert_eq!((s.samples_vicarious, s.guards.dropped_achieved), (0, 256));
+        assert!(s.policy_loss.is_finite());
+    }
+    // a moving point: some are dropped (the end of each segment is near its goal), and every
+    // relabelled step is either kept or counted
+    for s in run(cfg.clone(), 1, 2) {
+        assert!(s.guards.dropped_achieved > 0 && s.guards.dropped_achieved < 256, "{}", s.guards.dropped_achieved);
+        assert_eq!(s.samples_vicarious + s.guards.dropped_achieved + s.guards.dropped_non_finite, 256);
+    }
+    // off (the default): nothing is dropped for it
+    cfg.hindsight.drop_achieved_goals = false;
+    assert!(run(cfg, 1, 2).iter().all(|s| s.guards.dropped_achieved == 0));
+}

@@ -854,4 +854,24 @@ mod tests {
         assert_eq!((r.max_kl, r.max_clip_fraction, r.wall_s), (0.02, 0.3, 3.0));
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn merging_records_replaces_one_grid_and_keeps_the_others() {
+        let dir = std::env::temp_dir().join(format!("hippo-xtask-merge-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let docs = dir.join("docs.json");
+        let rec = |grid: &str, name: &str| serde_json::json!({"grid": grid, "name": name});
+        let a = write_records(&dir, "cmd reach", "c1", vec![rec("reach", "ppo-dense-s1")]).unwrap();
+        merge_records(&a, &docs, "reach").unwrap();
+        let b = write_records(&dir, "cmd manip", "c2", vec![rec("manipulation", "push-hippo-sparse-s1")]).unwrap();
+        merge_records(&b, &docs, "manipulation").unwrap();
+        let c = write_records(&dir, "cmd manip 2", "c3", vec![rec("manipulation", "push-ppo-sparse-s1")]).unwrap();
+        merge_records(&c, &docs, "manipulation").unwrap();
+        let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&docs).unwrap()).unwrap();
+        let names: Vec<&str> = doc["records"].as_array().unwrap().iter().map(|r| r["name"].as_str().unwrap()).collect();
+        assert_eq!(names, ["ppo-dense-s1", "push-ppo-sparse-s1"]);
+        assert_eq!(doc["generated_by"]["manipulation"]["command"], "cmd manip 2");
+        assert_eq!(doc["generated_by"]["reach"]["commit"], "c1");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -593,4 +593,24 @@ mod tests {
         assert!(plan(&o).iter().any(|r| r.name == "abl-hippo-default-s1"));
         assert_eq!(slug("Truncated { max: 1 }"), "truncated-max-1");
     }
+
+    #[test]
+    fn the_manipulation_grid_runs_every_task_with_the_preset() {
+        let o = opts(&["--grid", "manipulation"]);
+        assert_eq!((o.seeds, o.steps), (3, 2_000_000));
+        let runs = plan(&o);
+        assert_eq!(runs.len(), 3 * 2 * 3);
+        assert!(runs.iter().all(|r| r.reward == "sparse" && r.config == MANIPULATION_CONFIG && r.ablation.is_none()));
+        assert!(runs.iter().any(|r| r.name == "pick-and-place-hippo-sparse-s3" && r.task == "pick-and-place"));
+        let push = plan(&opts(&["--grid", "manipulation", "--tasks", "push", "--seeds", "1"]));
+        assert_eq!(push.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), ["push-ppo-sparse-s1", "push-hippo-sparse-s1"]);
+        assert!(parse(&["--grid", "manipulation", "--ablate", "h"].map(OsString::from)).is_err());
+        assert!(parse(&["--tasks", "push"].map(OsString::from)).is_err());
+        assert!(parse(&["--grid", "manipulation", "--tasks", "reach"].map(OsString::from)).is_err());
+        // the config is one the crate accepts
+        let v: serde_json::Value = serde_json::from_str(MANIPULATION_CONFIG).unwrap();
+        assert_eq!(v["hindsight"]["drop_achieved_goals"], true);
+        // the FetchReach grid keeps its names, on task reach
+        assert!(plan(&opts(&[])).iter().all(|r| r.task == "reach" && r.extra.is_empty()));
+    }
 }
