@@ -54,8 +54,26 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
         "FetchReach" => {
             report(&args.episodes, args.seed, &ck, &path, hippo_rl::envs::FetchReach::with_default_model(reward)?)
         }
+        #[cfg(feature = "mujoco")]
+        "FetchPush" => {
+            report(&args.episodes, args.seed, &ck, &path, hippo_rl::envs::FetchPush::with_default_model(reward)?)
+        }
+        #[cfg(feature = "mujoco")]
+        "FetchSlide" => {
+            report(&args.episodes, args.seed, &ck, &path, hippo_rl::envs::FetchSlide::with_default_model(reward)?)
+        }
+        #[cfg(feature = "mujoco")]
+        "FetchPickAndPlace" => report(
+            &args.episodes,
+            args.seed,
+            &ck,
+            &path,
+            hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?,
+        ),
         #[cfg(not(feature = "mujoco"))]
-        "FetchReach" => Err("this checkpoint is of FetchReach: rebuild with `--features mujoco`".into()),
+        name @ ("FetchReach" | "FetchPush" | "FetchSlide" | "FetchPickAndPlace") => {
+            Err(format!("this checkpoint is of {name}: rebuild with `--features mujoco`").into())
+        }
         other => Err(format!("{}: unknown env `{other}` in its `user.env` metadata", path.display()).into()),
     }
 }

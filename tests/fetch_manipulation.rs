@@ -261,3 +261,18 @@ fn envs_are_send_sync_and_clone() {
     assert_traits::<FetchSlide>();
     assert_traits::<FetchPickAndPlace>();
 }
+
+/// The manipulation envs meet what the pipeline relies on (`hippo_rl::testing`'s checks: spec,
+/// reward purity, determinism given the generator, episode ends, bad actions refused).
+#[cfg(feature = "testing")]
+#[test]
+fn the_manipulation_envs_pass_check_env() {
+    use hippo_rl::testing::{CheckConfig, check_env};
+    let config = CheckConfig::default().with_bad_action_length_check(true).with_episodes_per_case(2);
+    let push = model::<Push>();
+    check_env(|| FetchPush::new(push.clone(), RewardType::Sparse).unwrap(), &config).unwrap();
+    let slide = model::<Slide>();
+    check_env(|| FetchSlide::new(slide.clone(), RewardType::Dense).unwrap(), &config).unwrap();
+    let pp = model::<PickAndPlace>();
+    check_env(|| FetchPickAndPlace::new(pp.clone(), RewardType::Sparse).unwrap(), &config).unwrap();
+}

@@ -95,7 +95,13 @@ fn load_rollout(prefix: &str, spec: &EnvSpec, from: &Tensors) -> Result<Rollout,
     r.next_obs = f("next_obs", &[n, od])?;
     r.desired = f("desired", &[n, gd])?;
     r.next_achieved = f("next_achieved", &[n, gd])?;
-    r.achieved = f("achieved", &[n, gd])?;
+    // Files written before `Rollout::achieved` lack it; their runs cannot have
+    // `drop_achieved_goals` (the only reader) on, so the step's next achieved goal stands in.
+    r.achieved = if from.get(&format!("{prefix}achieved")).is_some() {
+        f("achieved", &[n, gd])?
+    } else {
+        r.next_achieved.clone()
+    };
     r.actions = f("actions", &[n, ad])?;
     r.logp_behaviour = f("logp_behaviour", &[n])?;
     r.rewards = f("rewards", &[n])?;

@@ -603,7 +603,10 @@ mod tests {
         assert!(runs.iter().all(|r| r.reward == "sparse" && r.config == MANIPULATION_CONFIG && r.ablation.is_none()));
         assert!(runs.iter().any(|r| r.name == "pick-and-place-hippo-sparse-s3" && r.task == "pick-and-place"));
         let push = plan(&opts(&["--grid", "manipulation", "--tasks", "push", "--seeds", "1"]));
-        assert_eq!(push.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), ["push-ppo-sparse-s1", "push-hippo-sparse-s1"]);
+        assert_eq!(
+            push.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(),
+            ["push-ppo-sparse-s1", "push-hippo-sparse-s1"]
+        );
         assert!(parse(&["--grid", "manipulation", "--ablate", "h"].map(OsString::from)).is_err());
         assert!(parse(&["--tasks", "push"].map(OsString::from)).is_err());
         assert!(parse(&["--grid", "manipulation", "--tasks", "reach"].map(OsString::from)).is_err());
