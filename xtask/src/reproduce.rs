@@ -31,6 +31,8 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
                      results-manipulation.md, figure-manipulation.svg and results.json
   --tasks LIST       with --grid manipulation: a comma-separated subset of push, slide,
                      pick-and-place (default all three)
+  --task-budget LIST with --grid manipulation: seeds and steps per task instead of --seeds and
+                     --steps, e.g. `slide=1x300000,pick-and-place=1x300000`
 
   --quick            2 seeds x 40k steps: checks the machinery (a few minutes on 2 cores)
   (default)          3 seeds x 300k steps
@@ -148,6 +150,8 @@ pub const MANIPULATION_TASKS: [&str; 3] = ["push", "slide", "pick-and-place"];
 struct Options {
     grid: &'static str,
     tasks: Vec<&'static str>,
+    /// `(task, seeds, steps)` overriding `seeds` and `steps` for that task.
+    budgets: Vec<(&'static str, u64, u64)>,
     seeds: u64,
     steps: u64,
     ablation_steps: u64,
@@ -164,6 +168,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
     let mut preset = "default";
     let mut grid = "reach";
     let mut tasks: Vec<&'static str> = Vec::new();
+    let mut budgets: Vec<(&'static str, u64, u64)> = Vec::new();
     let (mut seeds, mut steps, mut ablation_steps, mut jobs, mut out) = (None, None, None, None, None);
     let mut ablate = Vec::new();
     let (mut docs, mut report_only) = (false, false);
@@ -189,6 +194,21 @@ fn parse(args: &[OsString]) -> Result<Options> {
                     tasks.push(*MANIPULATION_TASKS.iter().find(|&&x| x == t).ok_or_else(|| {
                         format!("--tasks: unknown task `{t}` (tasks: {})", MANIPULATION_TASKS.join(", "))
                     })?);
+                }
+            }
+            "--task-budget" => {
+                let v = it.next().ok_or("--task-budget needs a list")?;
+                for item in v.split(',') {
+                    let bad = || format!("--task-budget: `{item}` is not TASK=SEEDSxSTEPS");
+                    let (t, b) = item.trim().split_once('=').ok_or_else(bad)?;
+                    let task = *MANIPULATION_TASKS.iter().find(|&&x| x == t).ok_or_else(bad)?;
+                    let (s, n) = b.split_once('x').ok_or_else(bad)?;
+                    let s: u64 = s.parse().map_err(|_| bad())?;
+                    let n: u64 = n.replace('_', "").parse().map_err(|_| bad())?;
+                    if s == 0 || n == 0 {
+                        return Err(bad());
+                    }
+                    budgets.push((task, s, n));
                 }
             }
             "--quick" => preset = "quick",
@@ -220,8 +240,8 @@ fn parse(args: &[OsString]) -> Result<Options> {
     if grid == "manipulation" && !ablate.is_empty() {
         return Err("--ablate runs on FetchReach only; leave it out with --grid manipulation".into());
     }
-    if grid == "reach" && !tasks.is_empty() {
-        return Err("--tasks needs --grid manipulation".into());
+    if grid == "reach" && (!tasks.is_empty() || !budgets.is_empty()) {
+        return Err("--tasks and --task-budget need --grid manipulation".into());
     }
     if tasks.is_empty() {
         tasks = MANIPULATION_TASKS.to_vec();
@@ -236,6 +256,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
     Ok(Options {
         grid,
         tasks,
+        budgets,
         seeds: seeds.unwrap_or(p_seeds),
         steps: steps.unwrap_or(p_steps),
         ablation_steps: ablation_steps.unwrap_or(p_abl),
@@ -253,8 +274,9 @@ fn plan(o: &Options) -> Vec<RunSpec> {
     let mut runs = Vec::new();
     if o.grid == "manipulation" {
         for &task in &o.tasks {
+            let (seeds, steps) = o.budgets.iter().find(|b| b.0 == task).map_or((o.seeds, o.steps), |b| (b.1, b.2));
             for algo in ["ppo", "hippo"] {
-                for seed in 1..=o.seeds {
+                for seed in 1..=seeds {
                     runs.push(RunSpec {
                         name: format!("{task}-{algo}-sparse-s{seed}"),
                         task,
@@ -262,7 +284,7 @@ fn plan(o: &Options) -> Vec<RunSpec> {
                         algo,
                         reward: "sparse",
                         seed,
-                        steps: o.steps,
+                        steps,
                         ablation: None,
                         config: MANIPULATION_CONFIG.into(),
                     });
@@ -609,6 +631,13 @@ mod tests {
         );
         assert!(parse(&["--grid", "manipulation", "--ablate", "h"].map(OsString::from)).is_err());
         assert!(parse(&["--tasks", "push"].map(OsString::from)).is_err());
+        let b = plan(&opts(&["--grid", "manipulation", "--task-budget", "slide=1x300_000"]));
+        assert_eq!(b.iter().filter(|r| r.task == "push").count(), 6);
+        let slide: Vec<_> = b.iter().filter(|r| r.task == "slide").collect();
+        assert_eq!(slide.len(), 2);
+        assert!(slide.iter().all(|r| r.steps == 300_000 && r.seed == 1));
+        assert!(parse(&["--grid", "manipulation", "--task-budget", "slide=0x5"].map(OsString::from)).is_err());
+        assert!(parse(&["--grid", "manipulation", "--task-budget", "slide=3"].map(OsString::from)).is_err());
         assert!(parse(&["--grid", "manipulation", "--tasks", "reach"].map(OsString::from)).is_err());
         // the config is one the crate accepts
         let v: serde_json::Value = serde_json::from_str(MANIPULATION_CONFIG).unwrap();
