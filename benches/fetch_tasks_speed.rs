@@ -37,13 +37,12 @@ fn actions(seed: u64) -> Vec<[f64; 4]> {
     (0..STEPS_PER_ROUND).map(|_| std::array::from_fn(|_| rng.random_range(-1.0..=1.0))).collect()
 }
 
-/// Steps the env through `actions` from fresh starts drawn with `seed`; returns env steps/s, the
-/// episodes' start states, the log and the final qpos.
-fn run_env<T: FetchTask>(
-    env: &mut Fetch<T>,
-    actions: &[[f64; 4]],
-    seed: u64,
-) -> (f64, Vec<MjData<Arc<MjModel>>>, Vec<(Logged, Vec<f64>)>, Vec<f64>) {
+/// What [`run_env`] returns: env steps/s, the episodes' start states, the log (with each step's
+/// `ctrl`) and the final qpos.
+type EnvRun = (f64, Vec<MjData<Arc<MjModel>>>, Vec<(Logged, Vec<f64>)>, Vec<f64>);
+
+/// Steps the env through `actions` from fresh starts drawn with `seed`.
+fn run_env<T: FetchTask>(env: &mut Fetch<T>, actions: &[[f64; 4]], seed: u64) -> EnvRun {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let (mut starts, mut log) = (Vec::new(), Vec::with_capacity(actions.len()));
     let t = Instant::now();
