@@ -277,6 +277,33 @@ impl CheckedConfig {
 }
 
 impl HippoConfig {
+    /// The paper's settings (baselines' `ppo2` MuJoCo defaults with the paper's hindsight): the
+    /// same as [`HippoConfig::default`], named so that the original result stays reproducible
+    /// whatever presets are added.
+    pub fn paper() -> Self {
+        HippoConfig::default()
+    }
+
+    /// The preset that solves sparse FetchPush (see `docs/results-manipulation.md`): the paper's
+    /// settings with HER's `future` goals (`k = 4`), relabelled steps whose goal was already
+    /// achieved dropped ([`HindsightConfig::drop_achieved_goals`]), and 50 evaluation episodes every
+    /// 8 iterations. Use it with a Gaussian policy whose log-std starts at -0.5
+    /// (`GaussianPolicy::with_log_std_init(-0.5)`; the examples' `--log-std-init -0.5`). As JSON:
+    /// `{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}},
+    /// "drop_achieved_goals": true}}`.
+    pub fn fetch_manipulation() -> Self {
+        HippoConfig {
+            eval_episodes: 50,
+            eval_every: 8,
+            hindsight: HindsightConfig {
+                strategy: GoalStrategy::Future { k: 4 },
+                drop_achieved_goals: true,
+                ..HindsightConfig::default()
+            },
+            ..HippoConfig::default()
+        }
+    }
+
     /// Validates every field once.
     pub fn check(&self) -> Result<CheckedConfig, ConfigError> {
         at_least("n_steps", self.n_steps, 1)?;

@@ -66,3 +66,14 @@ fn errors_name_the_field() {
     c.guards.log_std_min = 3.0;
     assert_eq!(c.check().unwrap_err().field, "guards.log_std_min");
 }
+
+#[test]
+fn the_named_presets_are_what_their_docs_say() {
+    assert_eq!(HippoConfig::paper(), HippoConfig::default());
+    // the manipulation preset is the JSON that `cargo xtask reproduce --grid manipulation` runs
+    let json = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "drop_achieved_goals": true}}"#;
+    let from_json: HippoConfig = serde_json::from_str(json).unwrap();
+    assert_eq!(HippoConfig::fetch_manipulation(), from_json);
+    assert!(HippoConfig::fetch_manipulation().check().is_ok());
+    assert!(!HippoConfig::default().hindsight.drop_achieved_goals);
+}
