@@ -20,7 +20,7 @@ type Result<T> = std::result::Result<T, String>;
 pub const HELP: &str = "\
 cargo xtask reproduce [--grid reach|manipulation] [--quick | --full] [--seeds N] [--steps N]
                       [--tasks LIST] [--ablate KINDS] [--ablation-steps N] [--jobs N] [--out DIR]
-                      [--docs] [--report-only]
+                      [--docs] [--reuse-docs] [--report-only]
 
 Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's settings (the crate's
 defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one record per run).
@@ -45,8 +45,12 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
   --jobs N           runs at once (default: the number of cores); each run uses one thread
   --out DIR          where runs and the report go (default runs/reproduce, runs/reproduce-quick
                      with --quick, runs/reproduce-full with --full)
-  --docs             also copy the report and figure into docs/ (the committed results) and
-                     merge this grid's records into docs/results.json
+  --docs             also copy the report and figure into docs/ (the committed results), merge
+                     this grid's records into docs/results.json and keep each finished run's
+                     config.json, metrics.csv and summary.json in docs/runs/GRID/NAME/
+  --reuse-docs       take the finished runs kept in docs/runs/GRID/ (same config, same steps)
+                     instead of running them again, so that a grid can be finished over several
+                     sessions or machines; without it every run is made here
   --report-only      write the report from the runs already there; run nothing
 
 Runs whose summary.json exists are skipped; interrupted runs resume from their checkpoint.
@@ -159,6 +163,7 @@ struct Options {
     jobs: usize,
     out: PathBuf,
     docs: bool,
+    reuse_docs: bool,
     report_only: bool,
     preset: &'static str,
 }
@@ -171,7 +176,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
     let mut budgets: Vec<(&'static str, u64, u64)> = Vec::new();
     let (mut seeds, mut steps, mut ablation_steps, mut jobs, mut out) = (None, None, None, None, None);
     let mut ablate = Vec::new();
-    let (mut docs, mut report_only) = (false, false);
+    let (mut docs, mut reuse_docs, mut report_only) = (false, false, false);
     let mut it = args.iter().map(|a| a.to_string_lossy().into_owned());
     let num = |flag: &str, v: Option<String>| -> Result<u64> {
         let v = v.ok_or_else(|| format!("{flag} needs a value"))?;
@@ -219,6 +224,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
             "--jobs" => jobs = Some(num("--jobs", it.next())? as usize),
             "--out" => out = Some(PathBuf::from(it.next().ok_or("--out needs a folder")?)),
             "--docs" => docs = true,
+            "--reuse-docs" => reuse_docs = true,
             "--report-only" => report_only = true,
             "--ablate" => {
                 let v = it.next().ok_or("--ablate needs a list of kinds")?;
@@ -264,6 +270,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
         jobs: jobs.unwrap_or(cores).max(1),
         out: out.unwrap_or_else(|| PathBuf::from(p_out)),
         docs,
+        reuse_docs,
         report_only,
         preset,
     })
@@ -359,6 +366,76 @@ fn done(dir: &Path) -> bool {
     dir.join("summary.json").is_file()
 }
 
+/// The files of a finished run that `--docs` keeps in `docs/runs/GRID/NAME/`: enough to rewrite
+/// every table, figure and record of the report (checkpoints and logs stay behind).
+const KEPT: [&str; 3] = ["config.json", "metrics.csv", "summary.json"];
+
+/// Whether the finished run in `dir` is the run `r` plans: the same config JSON and the same
+/// step budget (algo, task, reward and seed are in the name).
+fn is_run_of(dir: &Path, r: &RunSpec) -> bool {
+    if !done(dir) {
+        return false;
+    }
+    let same_config = std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() == r.config.trim());
+    let steps = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+        .and_then(|v| v["config"]["total_timesteps"].as_u64());
+    same_config && steps == Some(r.steps)
+}
+
+fn copy_files(from: &Path, to: &Path, names: &[&str]) -> Result<()> {
+    std::fs::create_dir_all(to).map_err(|e| format!("cannot create {}: {e}", to.display()))?;
+    for name in names {
+        let (a, b) = (from.join(name), to.join(name));
+        std::fs::copy(&a, &b).map_err(|e| format!("cannot copy {} to {}: {e}", a.display(), b.display()))?;
+    }
+    Ok(())
+}
+
+/// The `start_solved-TASK.json` files in `dir`.
+fn start_solved_files(dir: &Path) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(dir) else { return Vec::new() };
+    let mut names: Vec<String> = entries
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
+        .filter(|n| n.starts_with("start_solved-") && n.ends_with(".json"))
+        .collect();
+    names.sort();
+    names
+}
+
+/// Copies the kept files of every finished planned run from `out/runs/` into `kept/` (and the
+/// share-of-solved-starts files); returns how many runs were kept.
+fn keep_runs(out: &Path, kept: &Path, runs: &[&RunSpec]) -> Result<usize> {
+    let mut n = 0;
+    for r in runs {
+        let dir = out.join("runs").join(&r.name);
+        if is_run_of(&dir, r) {
+            copy_files(&dir, &kept.join(&r.name), &KEPT)?;
+            n += 1;
+        }
+    }
+    let solved = start_solved_files(out);
+    copy_files(out, kept, &solved.iter().map(String::as_str).collect::<Vec<_>>())?;
+    Ok(n)
+}
+
+/// Puts each planned run that `out` has not finished but `kept/` holds (same config and steps)
+/// into `out/runs/`, and the kept share-of-solved-starts files `out` lacks; returns how many runs.
+fn reuse_runs(out: &Path, kept: &Path, runs: &[&RunSpec]) -> Result<usize> {
+    let mut n = 0;
+    for r in runs {
+        let (dir, from) = (out.join("runs").join(&r.name), kept.join(&r.name));
+        if !done(&dir) && is_run_of(&from, r) {
+            copy_files(&from, &dir, &KEPT)?;
+            n += 1;
+        }
+    }
+    let missing: Vec<String> = start_solved_files(kept).into_iter().filter(|f| !out.join(f).is_file()).collect();
+    copy_files(kept, out, &missing.iter().map(String::as_str).collect::<Vec<_>>())?;
+    Ok(n)
+}
+
 /// Env steps a run has recorded so far (rows of its metrics.csv times the steps per row).
 fn progress(dir: &Path) -> u64 {
     let Ok(text) = std::fs::read_to_string(dir.join("metrics.csv")) else { return 0 };
@@ -408,6 +485,14 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
     };
     let out = if o.out.is_absolute() { o.out.clone() } else { root.join(&o.out) };
     let runs = plan(&o);
+    let kept = root.join("docs/runs").join(o.grid);
+    let mut names = std::collections::BTreeSet::new();
+    // a run shared by the grid and an ablation runs once
+    let unique: Vec<&RunSpec> = runs.iter().filter(|r| names.insert(r.name.clone())).collect();
+    if o.reuse_docs {
+        let n = reuse_runs(&out, &kept, &unique)?;
+        println!("reuse: {n} finished runs taken from docs/runs/{}/", o.grid);
+    }
     // the command that makes these runs (a --report-only rewrite shows the one that ran them)
     let command = std::iter::once("cargo xtask reproduce".to_string())
         .chain(args.iter().map(|a| a.to_string_lossy().into_owned()).filter(|a| a != "--report-only"))
@@ -427,9 +512,6 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
         if o.grid == "manipulation" {
             start_solved(&bin, root, &out, &o.tasks)?;
         }
-        // a run shared by the grid and an ablation runs once
-        let mut names = std::collections::BTreeSet::new();
-        let unique: Vec<&RunSpec> = runs.iter().filter(|r| names.insert(r.name.clone())).collect();
         let pending: Vec<&RunSpec> =
             unique.iter().copied().filter(|r| !done(&out.join("runs").join(&r.name))).collect();
         let total_steps: u64 = unique.iter().map(|r| r.steps).sum();
@@ -523,7 +605,11 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
             std::fs::copy(from, docs.join(name)).map_err(|e| format!("cannot copy {}: {e}", from.display()))?;
         }
         report::merge_records(&rep.json, &docs.join("results.json"), o.grid)?;
-        println!("copied into docs/ and merged the {} grid's records into docs/results.json", o.grid);
+        let n = keep_runs(&out, &kept, &unique)?;
+        println!(
+            "copied into docs/, merged the {} grid's records into docs/results.json, kept {n} finished runs in docs/runs/{}/",
+            o.grid, o.grid
+        );
     }
     Ok(if rep.missing > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS })
 }
@@ -644,5 +730,42 @@ mod tests {
         assert_eq!(v["hindsight"]["drop_achieved_goals"], true);
         // the FetchReach grid keeps its names, on task reach
         assert!(plan(&opts(&[])).iter().all(|r| r.task == "reach" && r.extra.is_empty()));
+    }
+
+    #[test]
+    fn kept_runs_come_back_only_for_the_same_config_and_steps() {
+        let tmp = std::env::temp_dir().join(format!("hippo-xtask-keep-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        let (out, kept, fresh) = (tmp.join("out"), tmp.join("kept"), tmp.join("fresh"));
+        let runs = plan(&opts(&["--grid", "manipulation", "--tasks", "push", "--seeds", "1"]));
+        let refs: Vec<&RunSpec> = runs.iter().collect();
+        let write = |dir: &Path, config: &str, steps: u64| {
+            std::fs::create_dir_all(dir).unwrap();
+            std::fs::write(dir.join("config.json"), format!("{config}\n")).unwrap();
+            std::fs::write(dir.join("metrics.csv"), "iteration,timesteps\n1,2048\n").unwrap();
+            let summary = format!(r#"{{"config": {{"total_timesteps": {steps}}}}}"#);
+            std::fs::write(dir.join("summary.json"), summary).unwrap();
+        };
+        // the PPO run is finished as planned; the HIPPO run ran with another budget
+        write(&out.join("runs/push-ppo-sparse-s1"), MANIPULATION_CONFIG, 2_000_000);
+        write(&out.join("runs/push-hippo-sparse-s1"), MANIPULATION_CONFIG, 1_000);
+        std::fs::write(out.join("start_solved-push.json"), "{}").unwrap();
+        assert_eq!(keep_runs(&out, &kept, &refs).unwrap(), 1);
+        assert!(kept.join("push-ppo-sparse-s1/metrics.csv").is_file());
+        assert!(!kept.join("push-hippo-sparse-s1").exists());
+        assert!(kept.join("start_solved-push.json").is_file());
+        // a fresh output folder gets the kept run back, byte for byte
+        assert_eq!(reuse_runs(&fresh, &kept, &refs).unwrap(), 1);
+        for f in KEPT {
+            let a = std::fs::read(out.join("runs/push-ppo-sparse-s1").join(f)).unwrap();
+            assert_eq!(a, std::fs::read(fresh.join("runs/push-ppo-sparse-s1").join(f)).unwrap(), "{f}");
+        }
+        assert!(done(&fresh.join("runs/push-ppo-sparse-s1")) && !done(&fresh.join("runs/push-hippo-sparse-s1")));
+        assert!(fresh.join("start_solved-push.json").is_file());
+        // a changed preset makes the kept run a different run
+        write(&kept.join("push-ppo-sparse-s1"), "{}", 2_000_000);
+        let other = tmp.join("other");
+        assert_eq!(reuse_runs(&other, &kept, &refs).unwrap(), 0);
+        std::fs::remove_dir_all(&tmp).unwrap();
     }
 }
