@@ -219,7 +219,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     }
     let _ = writeln!(
         w,
-        "\nEvery run's `metrics.csv`, `summary.json`, `config.json` and `log.txt` are in `{}/runs/` after the command.",
+        "\nEvery run's `metrics.csv`, `summary.json`, `config.json` and `log.txt` are in `{}/runs/` after the command; \
+         with `--docs` the first three are kept in `docs/runs/manipulation/` (`--reuse-docs` takes them back).",
         out.file_name().map_or("runs/reproduce-manipulation".into(), |n| format!("runs/{}", n.to_string_lossy()))
     );
 
