@@ -47,7 +47,8 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
                      with --quick, runs/reproduce-full with --full)
   --docs             also copy the report and figure into docs/ (the committed results), merge
                      this grid's records into docs/results.json and keep each finished run's
-                     config.json, metrics.csv and summary.json in docs/runs/GRID/NAME/
+                     config.json, metrics.csv and summary.json in docs/runs/GRID/NAME/ (as soon
+                     as it finishes, so a grid that is stopped keeps what it finished)
   --reuse-docs       take the finished runs kept in docs/runs/GRID/ (same config, same steps)
                      instead of running them again, so that a grid can be finished over several
                      sessions or machines; without it every run is made here
@@ -511,6 +512,9 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
         let bin = root.join("target/release/examples/fetch");
         if o.grid == "manipulation" {
             start_solved(&bin, root, &out, &o.tasks)?;
+            if o.docs {
+                keep_runs(&out, &kept, &[])?;
+            }
         }
         let pending: Vec<&RunSpec> =
             unique.iter().copied().filter(|r| !done(&out.join("runs").join(&r.name))).collect();
@@ -549,6 +553,10 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
                         let dir = out.join("runs").join(&r.name);
                         if status.success() && done(&dir) {
                             println!("  done: {} in {}", r.name, fmt_duration(started.elapsed()));
+                            // kept at once, so that a grid cut short still keeps what it finished
+                            if o.docs {
+                                keep_runs(&out, &kept, &[r])?;
+                            }
                         } else {
                             println!("  FAILED: {} ({status}); see {}", r.name, dir.join("log.txt").display());
                             failed.push(r.name.clone());
