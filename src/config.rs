@@ -96,6 +96,19 @@ pub struct HindsightConfig {
     /// rarely moves (an object not yet touched) these trivial goals are most of the relabelled
     /// batch. Counted in the stats as `dropped_achieved`. `false` keeps them (the paper).
     pub drop_achieved_goals: bool,
+    /// Relabel only in iterations whose collection ends at or before this many env steps; later
+    /// updates have original samples only (plain PPO from there on). Counted in the stats: such an
+    /// iteration has `samples_vicarious = 0`. `None` relabels throughout (the paper).
+    pub relabel_until: Option<u64>,
+    /// Relabel only the pieces of episodes that had not reached their own goal by the piece's last
+    /// step (`!env.is_success(ag_T, g)`); a piece that succeeded gives original samples only.
+    /// Counted as `skipped_succeeded` (relabelled samples not made). `false` relabels every piece
+    /// (the paper).
+    pub relabel_failed_only: bool,
+    /// Normalise the advantages of the vicarious samples apart from the original ones: within each
+    /// minibatch, each group to mean 0 and standard deviation 1 (with `normalize_advantages`).
+    /// `false` normalises the mixed minibatch as one (the paper, and PPO's usual practice).
+    pub normalize_vicarious_apart: bool,
 }
 
 impl Default for HindsightConfig {
@@ -107,6 +120,9 @@ impl Default for HindsightConfig {
             importance: ImportanceCorrection::None,
             max_goal_log_ratio: Some(5.0),
             drop_achieved_goals: false,
+            relabel_until: None,
+            relabel_failed_only: false,
+            normalize_vicarious_apart: false,
         }
     }
 }

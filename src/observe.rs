@@ -64,11 +64,14 @@ pub const CSV_COLUMNS: &[&str] = &[
     "samples_original",
     "samples_vicarious",
     "mean_vicarious_weight",
+    "log_std_push_original",
+    "log_std_push_vicarious",
     "epochs",
     "learning_rate",
     "dropped_non_finite",
     "dropped_log_ratio",
     "dropped_achieved",
+    "skipped_succeeded",
     "log_ratio_clamped",
     "dual_clipped",
     "log_std_clamped",
@@ -108,11 +111,14 @@ pub fn csv_row(s: &IterationStats) -> String {
         s.samples_original.to_string(),
         s.samples_vicarious.to_string(),
         s.mean_vicarious_weight.to_string(),
+        s.log_std_push_original.to_string(),
+        s.log_std_push_vicarious.to_string(),
         s.epochs.to_string(),
         s.learning_rate.to_string(),
         g.dropped_non_finite.to_string(),
         g.dropped_log_ratio.to_string(),
         g.dropped_achieved.to_string(),
+        g.skipped_succeeded.to_string(),
         g.log_ratio_clamped.to_string(),
         g.dual_clipped.to_string(),
         g.log_std_clamped.to_string(),
@@ -139,12 +145,20 @@ pub const CSV_WALL_CLOCK_COLUMNS: &[&str] =
 /// Parses a row written by [`csv_row`] back into stats. Every field reads back exactly except the
 /// wall-clock ones (rounded as written) and `env_faults` (not in the CSV).
 pub fn parse_csv_row(line: &str) -> Result<IterationStats, String> {
+    parse_csv_row_with(CSV_COLUMNS, line)
+}
+
+/// Like [`parse_csv_row`] for a row under `header`, a subset of [`CSV_COLUMNS`] in any order (the
+/// metrics of an older version of the crate, say): a column the header lacks reads as 0, or NaN
+/// for the `log_std_push_*` columns.
+pub fn parse_csv_row_with(header: &[&str], line: &str) -> Result<IterationStats, String> {
     let cells: Vec<&str> = line.trim_end_matches(['\r', '\n']).split(',').collect();
-    if cells.len() != CSV_COLUMNS.len() {
-        return Err(format!("{} cells where the header has {}", cells.len(), CSV_COLUMNS.len()));
+    if cells.len() != header.len() {
+        return Err(format!("{} cells where the header has {}", cells.len(), header.len()));
     }
-    let mut s = IterationStats::default();
-    for (&name, &cell) in CSV_COLUMNS.iter().zip(&cells) {
+    let mut s =
+        IterationStats { log_std_push_original: f64::NAN, log_std_push_vicarious: f64::NAN, ..Default::default() };
+    for (&name, &cell) in header.iter().zip(&cells) {
         let bad = |e: &dyn std::fmt::Display| format!("column `{name}`: `{cell}`: {e}");
         let f = || cell.parse::<f64>().map_err(|e| bad(&e));
         let u = || cell.parse::<usize>().map_err(|e| bad(&e));
@@ -167,11 +181,14 @@ pub fn parse_csv_row(line: &str) -> Result<IterationStats, String> {
             "samples_original" => s.samples_original = u()?,
             "samples_vicarious" => s.samples_vicarious = u()?,
             "mean_vicarious_weight" => s.mean_vicarious_weight = f()?,
+            "log_std_push_original" => s.log_std_push_original = f()?,
+            "log_std_push_vicarious" => s.log_std_push_vicarious = f()?,
             "epochs" => s.epochs = u()?,
             "learning_rate" => s.learning_rate = f()?,
             "dropped_non_finite" => g.dropped_non_finite = u()?,
             "dropped_log_ratio" => g.dropped_log_ratio = u()?,
             "dropped_achieved" => g.dropped_achieved = u()?,
+            "skipped_succeeded" => g.skipped_succeeded = u()?,
             "log_ratio_clamped" => g.log_ratio_clamped = u()?,
             "dual_clipped" => g.dual_clipped = u()?,
             "log_std_clamped" => g.log_std_clamped = u()?,
@@ -203,7 +220,10 @@ impl CsvObserver {
     /// checkpoint (they will be computed again), and appends from there. Returns the kept rows,
     /// parsed (see [`parse_csv_row`]), for the other observers to catch up on.
     ///
-    /// Errors if the file is missing rows, has another header, or a row does not parse.
+    /// A file written by an older version of the crate (a header of fewer known columns) is
+    /// rewritten with today's header, the columns it lacks filled as [`parse_csv_row_with`] reads
+    /// them. Errors if the file is missing rows, has a header with a column this version does not
+    /// know, or a row does not parse.
     pub fn resume(path: impl AsRef<Path>, iteration: usize) -> Result<(Self, Vec<IterationStats>), TrainError> {
         let path = path.as_ref().to_path_buf();
         let bad = |msg: String| {
@@ -218,17 +238,27 @@ impl CsvObserver {
         let text = std::fs::read_to_string(&path).map_err(|e| io_err(&path, e))?;
         let mut lines = text.lines();
         let header = CSV_COLUMNS.join(",");
-        if lines.next() != Some(header.as_str()) {
+        let old: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+        let known = old.iter().all(|c| CSV_COLUMNS.contains(c)) && old.contains(&"iteration");
+        let mut unique = old.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        if !known || unique.len() != old.len() {
             return Err(bad("its header is not hippo-rl's metrics header".into()));
         }
+        let same = old.as_slice() == CSV_COLUMNS;
         let mut kept = Vec::with_capacity(iteration);
         let mut out = header.clone() + "\n";
         for (k, line) in lines.take(iteration).enumerate() {
-            let s = parse_csv_row(line).map_err(|e| bad(format!("row {}: {e}", k + 1)))?;
+            let s = parse_csv_row_with(&old, line).map_err(|e| bad(format!("row {}: {e}", k + 1)))?;
             if s.iteration != k + 1 {
                 return Err(bad(format!("row {} is iteration {}", k + 1, s.iteration)));
             }
-            out.push_str(line);
+            if same {
+                out.push_str(line);
+            } else {
+                out.push_str(&csv_row(&s));
+            }
             out.push('\n');
             kept.push(s);
         }

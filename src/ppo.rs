@@ -144,6 +144,21 @@ pub fn normalize_advantages(adv: &mut [f64]) {
     }
 }
 
+/// [`normalize_advantages`] within each group apart: the entries with `group[i] == false` to mean 0
+/// and standard deviation 1 among themselves, and those with `true` among themselves. A group of
+/// fewer than 2 entries is left as it is.
+pub fn normalize_advantages_by_group(adv: &mut [f64], group: &[bool]) {
+    assert_eq!(adv.len(), group.len(), "one group flag per advantage");
+    for g in [false, true] {
+        let idx: Vec<usize> = (0..adv.len()).filter(|&i| group[i] == g).collect();
+        let mut part: Vec<f64> = idx.iter().map(|&i| adv[i]).collect();
+        normalize_advantages(&mut part);
+        for (&i, a) in idx.iter().zip(part) {
+            adv[i] = a;
+        }
+    }
+}
+
 /// `1 - Var(returns - values) / Var(returns)`: 1 is a perfect critic, 0 no better than a constant.
 /// NaN when the returns have no variance.
 pub fn explained_variance(values: &[f64], returns: &[f64]) -> f64 {

@@ -13,6 +13,10 @@ pub struct GuardCounts {
     /// when the step began).
     #[serde(default)]
     pub dropped_achieved: usize,
+    /// Relabelled samples not made because their episode piece had reached its own goal
+    /// (`hindsight.relabel_failed_only`).
+    #[serde(default)]
+    pub skipped_succeeded: usize,
     /// Sample evaluations whose log-ratio was clamped (`guards.max_log_ratio`).
     pub log_ratio_clamped: usize,
     /// Sample evaluations bounded by dual-clip.
@@ -65,6 +69,16 @@ pub struct IterationStats {
     pub samples_vicarious: usize,
     /// Mean importance weight of the kept relabelled samples.
     pub mean_vicarious_weight: f64,
+    /// How hard the original samples push the policy's spread up: minus the gradient of the
+    /// policy loss with respect to a common shift of every log-std, from those samples, averaged
+    /// over the minibatch updates (negative: they push it down). Computed from log-probabilities
+    /// and entropies as `2 * sum_i dL/dlogp_i * (logp_i + H_i)`, which is exact for a diagonal
+    /// Gaussian policy (as the crate's `GaussianPolicy`); NaN for discrete action spaces.
+    #[serde(default)]
+    pub log_std_push_original: f64,
+    /// The same for the vicarious (relabelled) samples.
+    #[serde(default)]
+    pub log_std_push_vicarious: f64,
     /// Epochs run (fewer than `n_epochs` after a KL early stop).
     pub epochs: usize,
     /// Learning rate used this iteration.

@@ -265,3 +265,37 @@ fn the_documented_tensor_layout_reproduces_the_policy() {
     }
     assert_eq!(policy.log_std(), t.policy().log_std());
 }
+
+#[test]
+fn metrics_of_an_older_version_resume_under_todays_header() {
+    let dir = scratch("old-metrics");
+    let (now, old) = (dir.join("now.csv"), dir.join("old.csv"));
+    let mut csv = CsvObserver::create(&now).unwrap();
+    fresh(&point_cfg(Algo::Hippo), &PointReach::new(RewardType::Sparse), 1, 1).run(3, &mut csv).unwrap();
+    drop(csv);
+    // the same metrics as a version without the three newest columns wrote them
+    let newer = ["log_std_push_original", "log_std_push_vicarious", "skipped_succeeded"];
+    let keep: Vec<bool> = CSV_COLUMNS.iter().map(|c| !newer.contains(c)).collect();
+    let text = std::fs::read_to_string(&now).unwrap();
+    let strip = |l: &str| l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c).collect::<Vec<_>>().join(",");
+    let old_text: String = text.lines().map(|l| strip(l) + "\n").collect();
+    std::fs::write(&old, &old_text).unwrap();
+
+    let (csv, history) = CsvObserver::resume(&old, 2).unwrap();
+    drop(csv);
+    assert_eq!(history.len(), 2);
+    assert!(history.iter().all(|s| s.log_std_push_vicarious.is_nan() && s.guards.skipped_succeeded == 0));
+    let resumed = std::fs::read_to_string(&old).unwrap();
+    let lines: Vec<&str> = resumed.lines().collect();
+    assert_eq!(lines.len(), 3, "header and the 2 rows up to the checkpoint");
+    assert_eq!(lines[0], CSV_COLUMNS.join(","));
+    // every column the old file had reads back as it was written
+    for (k, line) in lines.iter().enumerate() {
+        assert_eq!(strip(line), old_text.lines().nth(k).unwrap());
+    }
+    // a header with a column this version does not know is refused
+    std::fs::write(&old, old_text.replacen("iteration,", "iteration,novel,", 1)).unwrap();
+    let err = CsvObserver::resume(&old, 2).err().expect("an unknown column is refused").to_string();
+    assert!(err.contains("header"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -5,7 +5,7 @@
 use hippo_rl::env::EpisodeStatus::{self, *};
 use hippo_rl::gae::gae;
 use hippo_rl::importance::guard;
-use hippo_rl::ppo::{SurrogateParams, clipped_surrogate, value_loss};
+use hippo_rl::ppo::{SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss};
 use hippo_rl::relabel::{SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
 use proptest::prelude::*;
 use rand::SeedableRng;
@@ -277,5 +277,39 @@ proptest! {
                 prop_assert!((fd - d[i]).abs() < 1e-6, "i {i}: fd {fd} vs {}", d[i]);
             }
         }
+    }
+
+    #[test]
+    fn advantages_normalised_apart_have_mean_0_and_std_1_in_each_group(
+        adv in prop::collection::vec(-50.0..50.0f64, 2..60), flags in prop::collection::vec(any::<bool>(), 60),
+    ) {
+        let group = &flags[..adv.len()];
+        let mut out = adv.clone();
+        normalize_advantages_by_group(&mut out, group);
+        for g in [false, true] {
+            let (a, o): (Vec<f64>, Vec<f64>) =
+                adv.iter().zip(&out).zip(group).filter(|(_, f)| **f == g).map(|((a, o), _)| (*a, *o)).unzip();
+            let m = |x: &[f64]| x.iter().sum::<f64>() / x.len() as f64;
+            let sd = |x: &[f64]| (x.iter().map(|v| (v - m(x)).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+            if a.len() < 2 {
+                // a group of one is left alone
+                prop_assert_eq!(a, o);
+            } else if sd(&a) > 1e-3 {
+                prop_assert!(m(&o).abs() < 1e-9, "group {} mean {}", g, m(&o));
+                prop_assert!((sd(&o) - 1.0).abs() < 1e-6, "group {} std {}", g, sd(&o));
+                // the order inside a group is kept
+                for i in 0..a.len() {
+                    for j in 0..a.len() {
+                        prop_assert!(!(a[i] < a[j]) || o[i] <= o[j]);
+                    }
+                }
+            }
+        }
+        // one group only: the same as normalising the whole minibatch
+        let mut whole = adv.clone();
+        normalize_advantages(&mut whole);
+        let mut one = adv.clone();
+        normalize_advantages_by_group(&mut one, &vec![true; adv.len()]);
+        prop_assert_eq!(whole, one);
     }
 }

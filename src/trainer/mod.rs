@@ -13,7 +13,8 @@ use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
 use crate::ppo::{
-    SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, normalize_advantages, value_loss,
+    SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, normalize_advantages,
+    normalize_advantages_by_group, value_loss,
 };
 use crate::relabel::{GoalStrategy, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
@@ -249,8 +250,22 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
         let mut weights = vec![1.0; n];
         importance_weights(h.importance, &log_ratio, &pieces, &r.episode_step, &mut weights);
+        // pieces that reached their own goal give no relabelled samples when asked
+        let mut skip = vec![false; n];
+        if h.relabel_failed_only {
+            for p in &pieces {
+                let last = (p.end - 1) * gd..p.end * gd;
+                if env.is_success(&r.next_achieved[last.clone()], &r.desired[last]) {
+                    skip[p.clone()].fill(true);
+                }
+            }
+        }
         let (mut kept, mut wsum) = (0, 0.0);
         for t in 0..n {
+            if skip[t] {
+                counts.skipped_succeeded += 1;
+                continue;
+            }
             if h.drop_achieved_goals {
                 let span = t * gd..(t + 1) * gd;
                 if env.is_success(&r.achieved[span.clone()], &goals[span]) {
@@ -287,8 +302,11 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         };
         let mut order: Vec<usize> = (0..n).collect();
         let (mut m_obs, mut m_goals, mut m_act) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut m_lpo, mut m_vo, mut m_adv, mut m_ret, mut m_w) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut m_lpo, mut m_vo, mut m_adv, mut m_ret, mut m_w, mut m_vic) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        // the spread push of each group (see `IterationStats::log_std_push_original`)
+        let gaussian = matches!(self.spec.action_space, crate::env::ActionSpace::Box { .. });
+        let (mut push, mut push_seen, mut updates) = ([0.0f64; 2], [false; 2], 0usize);
         let (mut logp, mut ent, mut v) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
         let (mut dlogp, mut dent, mut dv) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
         let (mut sum_pl, mut sum_vl, mut sum_ent, mut sum_kl, mut clipped, mut seen) =
@@ -308,6 +326,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 m_adv.clear();
                 m_ret.clear();
                 m_w.clear();
+                m_vic.clear();
                 for &i in chunk {
                     m_obs.extend_from_slice(&b.obs[i * od..(i + 1) * od]);
                     m_goals.extend_from_slice(&b.goals[i * gd..(i + 1) * gd]);
@@ -317,9 +336,14 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                     m_adv.push(b.adv[i]);
                     m_ret.push(b.returns[i]);
                     m_w.push(b.weight[i]);
+                    m_vic.push(b.vicarious[i]);
                 }
                 if cfg.normalize_advantages {
-                    normalize_advantages(&mut m_adv);
+                    if cfg.hindsight.normalize_vicarious_apart {
+                        normalize_advantages_by_group(&mut m_adv, &m_vic);
+                    } else {
+                        normalize_advantages(&mut m_adv);
+                    }
                 }
                 let inputs = Inputs::new(&m_obs, &m_goals, od, gd);
                 let (lp, en, vv) = (&mut logp[..k], &mut ent[..k], &mut v[..k]);
@@ -364,6 +388,13 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                     || value.apply_gradients(scale, lr),
                 );
                 st.guards.log_std_clamped += clamped;
+                if gaussian {
+                    for ((&d, (&l, &h)), &vic) in dlp.iter().zip(lp.iter().zip(en.iter())).zip(&m_vic) {
+                        push[vic as usize] -= 2.0 * d * (l + h);
+                        push_seen[vic as usize] = true;
+                    }
+                    updates += 1;
+                }
                 sum_pl += s.loss * k as f64;
                 sum_vl += vl * k as f64;
                 sum_ent += en.iter().sum::<f64>();
@@ -389,6 +420,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         st.approx_kl = sum_kl / seen_f;
         st.clip_fraction = clipped as f64 / seen_f;
         st.explained_variance = explained_variance(&self.batch.values_old, &self.batch.returns);
+        let mean_push = |g: usize| if push_seen[g] { push[g] / updates as f64 } else { f64::NAN };
+        (st.log_std_push_original, st.log_std_push_vicarious) = (mean_push(0), mean_push(1));
     }
 }
 
@@ -724,7 +757,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             logp_orig.push(self.learner.add_original(r, cfg, it, &mut st.guards)?);
         }
         st.samples_original = self.learner.batch.len();
-        if cfg.algo == Algo::Hippo {
+        let relabel = cfg.hindsight.relabel_until.is_none_or(|until| self.timesteps <= until);
+        if cfg.algo == Algo::Hippo && relabel {
             let (mut kept, mut wsum) = (0usize, 0.0);
             let env = &self.envs[0];
             let fresh = self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice())));
@@ -738,6 +772,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             }
             st.samples_vicarious = kept;
             st.mean_vicarious_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
+        } else if cfg.algo == Algo::Hippo {
+            st.mean_vicarious_weight = f64::NAN;
         }
 
         // 5. optimise
