@@ -314,3 +314,76 @@ fn drop_achieved_goals_drops_exactly_the_relabelled_steps_whose_goal_was_already
     cfg.hindsight.drop_achieved_goals = false;
     assert!(run(cfg, 1, 2).iter().all(|s| s.guards.dropped_achieved == 0));
 }
+
+/// PointReach whose `is_success` is fixed: every piece counts as solved, or none does.
+#[derive(Clone)]
+struct Judged(PointReach, bool);
+
+impl GoalEnv for Judged {
+    type Error = <PointReach as GoalEnv>::Error;
+    fn spec(&self) -> &EnvSpec {
+        self.0.spec()
+    }
+    fn reset(&mut self, rng: &mut dyn Rng) -> Result<GoalObs, Self::Error> {
+        self.0.reset(rng)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<Step, Self::Error> {
+        self.0.step(action)
+    }
+    fn reward(&self, a: &[f64], d: &[f64]) -> f64 {
+        self.0.reward(a, d)
+    }
+    fn is_success(&self, _: &[f64], _: &[f64]) -> bool {
+        self.1
+    }
+}
+
+#[test]
+fn relabel_failed_only_relabels_exactly_the_pieces_that_missed_their_goal() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    cfg.hindsight.relabel_failed_only = true;
+    for (solved, skipped) in [(true, 256), (false, 0)] {
+        let (p, v) = models(cfg.seed);
+        let env = Judged(PointReach::new(RewardType::Sparse), solved);
+        let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+        for s in t.run(2, &mut ()).unwrap() {
+            assert_eq!(s.guards.skipped_succeeded, skipped, "solved = {solved}");
+            assert_eq!(s.samples_vicarious + s.guards.dropped_non_finite, 256 - skipped);
+            assert!(s.policy_loss.is_finite());
+        }
+    }
+    // on the real env every relabelled step is either made or counted
+    for s in run(cfg.clone(), 1, 3) {
+        assert_eq!(s.samples_vicarious + s.guards.skipped_succeeded + s.guards.dropped_non_finite, 256);
+    }
+    // off (the default): nothing is skipped for it
+    cfg.hindsight.relabel_failed_only = false;
+    let (p, v) = models(cfg.seed);
+    let env = Judged(PointReach::new(RewardType::Sparse), true);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+    assert!(t.run(2, &mut ()).unwrap().iter().all(|s| s.guards.skipped_succeeded == 0 && s.samples_vicarious > 0));
+}
+
+#[test]
+fn relabel_until_turns_hindsight_off_after_that_many_steps() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    cfg.hindsight.relabel_until = Some(512);
+    let st = run(cfg, 1, 4);
+    let vic: Vec<usize> = st.iter().map(|s| s.samples_vicarious).collect();
+    assert_eq!(vic, vec![256, 256, 0, 0]);
+    assert!(st[2..].iter().all(|s| s.mean_vicarious_weight.is_nan() && s.log_std_push_vicarious.is_nan()));
+    assert!(st[..2].iter().all(|s| s.log_std_push_vicarious.is_finite() && s.log_std_push_original.is_finite()));
+}
+
+#[test]
+fn normalising_vicarious_advantages_apart_changes_the_update_and_stays_finite() {
+    let mut cfg = small(Algo::Hippo);
+    let base = run(cfg.clone(), 1, 2);
+    cfg.hindsight.normalize_vicarious_apart = true;
+    let apart = run(cfg, 1, 2);
+    assert_eq!(base[0].samples_vicarious, apart[0].samples_vicarious, "the same batch");
+    assert_ne!(base[0].policy_loss, apart[0].policy_loss, "a different update");
+    assert!(apart.iter().all(|s| s.policy_loss.is_finite() && s.guards.skipped_updates == 0));
+}
