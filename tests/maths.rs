@@ -300,7 +300,7 @@ proptest! {
                 // the order inside a group is kept
                 for i in 0..a.len() {
                     for j in 0..a.len() {
-                        prop_assert!(!(a[i] < a[j]) || o[i] <= o[j]);
+                        prop_assert!(a[i] >= a[j] || o[i] <= o[j]);
                     }
                 }
             }
