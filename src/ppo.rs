@@ -159,6 +159,15 @@ pub fn normalize_advantages_by_group(adv: &mut [f64], group: &[bool]) {
     }
 }
 
+/// How hard the per-sample loss derivatives `dlogp` (`dL/dlog pi_i`) push a diagonal Gaussian
+/// policy's spread up: `-dL/dc` for a common shift `c` of every log-std, from the samples'
+/// log-probabilities and entropies alone. With `z = (a - mu) / sigma`,
+/// `dlog pi/dc = sum_j z_j^2 - d = -2 (log pi + H)`, so `-dL/dc = 2 sum_i dlogp_i (logp_i + H_i)`.
+/// Positive: a gradient step widens the policy. Exact for an unsquashed diagonal Gaussian.
+pub fn log_std_push(dlogp: &[f64], logp: &[f64], entropy: &[f64]) -> f64 {
+    dlogp.iter().zip(logp.iter().zip(entropy)).map(|(&d, (&l, &h))| 2.0 * d * (l + h)).sum()
+}
+
 /// `1 - Var(returns - values) / Var(returns)`: 1 is a perfect critic, 0 no better than a constant.
 /// NaN when the returns have no variance.
 pub fn explained_variance(values: &[f64], returns: &[f64]) -> f64 {

@@ -222,6 +222,28 @@ fn policy_backward_matches_finite_differences() {
 }
 
 #[test]
+fn log_std_push_is_minus_the_derivative_along_a_common_log_std_shift() {
+    let case = PolicyCase::new(210);
+    let mut rng = ChaCha8Rng::seed_from_u64(211);
+    let c = uniform(&mut rng, case.n, 1.0);
+    let zero = vec![0.0; case.n];
+    let mut probe = case.pi.clone();
+    let (mut lp, mut h) = (vec![0.0; case.n], vec![0.0; case.n]);
+    probe.log_prob(case.inputs(), &case.actions, &mut lp, &mut h);
+    let push = hippo_rl::ppo::log_std_push(&c, &lp, &h);
+    // L(s) = sum_i c_i logp_i with every log-std shifted by s; push = -dL/ds at 0
+    let base = case.pi.log_std().to_vec();
+    let mut at = |s: f64| {
+        probe.set_log_std(&base.iter().map(|l| l + s).collect::<Vec<_>>());
+        case.surrogate(&mut probe, &c, &zero)
+    };
+    let eps = 1e-6;
+    let numeric = -(at(eps) - at(-eps)) / (2.0 * eps);
+    assert!(push.abs() > 1e-3, "a push to measure: {push}");
+    assert!((push - numeric).abs() <= 1e-6 * (1.0 + numeric.abs()), "push {push} against {numeric}");
+}
+
+#[test]
 fn policy_entropy_gradient_reaches_only_log_std() {
     let mut case = PolicyCase::new(202);
     let zeros = vec![0.0; case.n];

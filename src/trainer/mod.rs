@@ -13,7 +13,7 @@ use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
 use crate::ppo::{
-    SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, normalize_advantages,
+    SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, log_std_push, normalize_advantages,
     normalize_advantages_by_group, value_loss,
 };
 use crate::relabel::{GoalStrategy, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
@@ -389,8 +389,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 );
                 st.guards.log_std_clamped += clamped;
                 if gaussian {
-                    for ((&d, (&l, &h)), &vic) in dlp.iter().zip(lp.iter().zip(en.iter())).zip(&m_vic) {
-                        push[vic as usize] -= 2.0 * d * (l + h);
+                    for (i, &vic) in m_vic.iter().enumerate() {
+                        push[vic as usize] += log_std_push(&dlp[i..=i], &lp[i..=i], &en[i..=i]);
                         push_seen[vic as usize] = true;
                     }
                     updates += 1;
