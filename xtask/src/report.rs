@@ -567,7 +567,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     if !abl.is_empty() {
         let _ = writeln!(
             w,
-            "\n## Ablations (sparse FetchReach, seed 1, {} env steps each)\n",
+            "\n## Ablations (FetchReach, seed 1, {} env steps each; sparse reward but for `precision`)\n",
             abl.first().map_or(0, |r| r.steps)
         );
         let _ = writeln!(
@@ -582,6 +582,10 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
                 continue;
             }
             let _ = writeln!(w, "### {kind}\n");
+            if kind == "precision" {
+                precision_table(w, &rows, &data);
+                continue;
+            }
             let _ = writeln!(
                 w,
                 "| variant | first eval >= 0.9 at | final eval | lowest eval after (single / {WINDOW}-mean) | collapsed | non-finite | skipped updates | dropped by relabel guard | dual-clipped | log-ratio clamped | max approx KL | max clip fraction | wall s |"
@@ -656,6 +660,48 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     Ok(Report { results, figure, json, missing })
 }
 
+/// The `precision` kind's table (dense FetchReach): how soon each variant's training reward
+/// reaches PPO's final one (the kind's PPO row), and where it ends.
+fn precision_table(w: &mut String, rows: &[&&RunSpec], data: &BTreeMap<String, Run>) {
+    let ppo = rows.iter().find(|r| r.algo == "ppo").and_then(|r| data.get(&r.name));
+    let level = ppo.map(Run::final_return);
+    let ppo_at = ppo.zip(level).and_then(|(p, lv)| first_reach(&returns(p), lv));
+    let _ = writeln!(
+        w,
+        "Dense reward. PPO's final mean training reward (last {WINDOW} iterations) is {}; \"reaches it at\" is the \
+         first step where a variant's 3-iteration moving average does, and \"x PPO\" that step over PPO's own. The \
+         dense target: at most 1/3 of PPO's steps, and a final training reward and evaluation return at least PPO's.\n",
+        level.map_or("-".into(), |l| format!("{l:.3}"))
+    );
+    let _ = writeln!(
+        w,
+        "| variant | final mean reward (training) | reaches PPO's final at | x PPO | final eval return | final policy entropy | first eval >= 0.9 at | collapsed | non-finite | wall s |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        let label = &r.ablation.as_ref().map_or(String::new(), |a| a.1.clone());
+        let Some(d) = data.get(&r.name) else {
+            let _ = writeln!(w, "| {label} | not finished | | | | | | | | |");
+            continue;
+        };
+        let at = level.and_then(|lv| first_reach(&returns(d), lv));
+        let ratio = at.zip(ppo_at).map_or("-".into(), |(a, p)| format!("{:.2}", a / p));
+        let _ = writeln!(
+            w,
+            "| {label} | {:.3} | {} | {ratio} | {:.3} | {:.2} | {} | {} | {} | {:.0} |",
+            d.final_return(),
+            steps(at),
+            d.final_eval_return(),
+            tail_mean(&d.entropy),
+            steps(d.first_eval_0_9()),
+            if d.collapsed() { "**yes**" } else { "no" },
+            if d.non_finite { "**yes**" } else { "no" },
+            d.wall_s
+        );
+    }
+    let _ = writeln!(w);
+}
+
 /// Each knob's default against its alternatives, from the ablation rows.
 fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Run>) {
     let _ = writeln!(w, "### The defaults, against the evidence\n");
@@ -676,7 +722,7 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
         )
     };
     for kind in ABLATION_KINDS {
-        if kind == "controls" {
+        if kind == "controls" || kind == "precision" {
             continue;
         }
         let rows: Vec<(&str, &Run)> = abl
@@ -714,7 +760,7 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
     // what the table means for the defaults
     let hippo_rows: Vec<(&str, &Run)> = abl
         .iter()
-        .filter(|r| r.algo == "hippo" && r.ablation.as_ref().is_some_and(|a| a.0 != "controls"))
+        .filter(|r| r.algo == "hippo" && r.ablation.as_ref().is_some_and(|a| a.0 != "controls" && a.0 != "precision"))
         .filter_map(|r| data.get(&r.name).map(|d| (r.ablation.as_ref().map_or("", |a| a.1.as_str()), d)))
         .collect();
     let Some(default) = hippo_rows.iter().find(|(l, _)| l.ends_with("(default)")).map(|p| p.1) else { return };

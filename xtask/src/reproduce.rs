@@ -39,8 +39,9 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
   --full             6 seeds x 1M steps, as the paper
   --seeds N          seeds 1..=N instead of the preset's
   --steps N          env steps per run instead of the preset's
-  --ablate KINDS     also run ablations on sparse FetchReach, one seed each: a comma-separated list
-                     of h, n, correction, segment-end, minibatch, guards, controls, or all
+  --ablate KINDS     also run ablations on FetchReach, one seed each: a comma-separated list of h, n,
+                     correction, segment-end, minibatch, guards, controls (sparse reward),
+                     precision (dense reward: what makes HIPPO end precise), or all
   --ablation-steps N env steps per ablation run (default 300k; 40k with --quick)
   --jobs N           runs at once (default: the number of cores); each run uses one thread
   --out DIR          where runs and the report go (default runs/reproduce, runs/reproduce-quick
@@ -120,6 +121,18 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
                 r#"{"hindsight": {"segment_end": "Bootstrap", "max_goal_log_ratio": null}, "guards": {"dual_clip": null}}"#,
             ),
         ],
+        "precision" => vec![
+            hippo("HIPPO (default)", "{}"),
+            hippo("advantages normalised apart", r#"{"hindsight": {"normalize_vicarious_apart": true}}"#),
+            hippo("failed pieces only", r#"{"hindsight": {"relabel_failed_only": true}}"#),
+            hippo(
+                "apart + failed pieces only",
+                r#"{"hindsight": {"normalize_vicarious_apart": true, "relabel_failed_only": true}}"#,
+            ),
+            hippo("relabel until 150k steps", r#"{"hindsight": {"relabel_until": 150000}}"#),
+            hippo("Truncated { max: 1 }", r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#),
+            ("PPO (default)".to_string(), "ppo", "{}".to_string()),
+        ],
         "controls" => vec![
             hippo("HIPPO (default)", "{}"),
             ("PPO (default)".to_string(), "ppo", "{}".to_string()),
@@ -130,7 +143,14 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
     }
 }
 
-pub const ABLATION_KINDS: [&str; 7] = ["h", "n", "correction", "segment-end", "minibatch", "guards", "controls"];
+pub const ABLATION_KINDS: [&str; 8] =
+    ["h", "n", "correction", "segment-end", "minibatch", "guards", "controls", "precision"];
+
+/// The reward of an ablation kind's runs: `precision` (how precise HIPPO ends on a dense reward)
+/// runs on dense FetchReach, every other kind on sparse.
+pub fn ablation_reward(kind: &str) -> &'static str {
+    if kind == "precision" { "dense" } else { "sparse" }
+}
 
 /// A short, file-safe name for a variant label.
 fn slug(label: &str) -> String {
@@ -320,13 +340,16 @@ fn plan(o: &Options) -> Vec<RunSpec> {
     }
     let mut seen = std::collections::BTreeSet::new();
     for &kind in &o.ablate {
+        let reward = ablation_reward(kind);
         for (label, algo, config) in ablation_variants(kind) {
             // the default variant of every kind is the same run: share it
             let name = if label.ends_with("(default)") && config_is_default(&config) {
                 if o.ablation_steps == o.steps {
-                    format!("{algo}-sparse-s1") // the grid's own run
-                } else {
+                    format!("{algo}-{reward}-s1") // the grid's own run
+                } else if reward == "sparse" {
                     format!("abl-{algo}-default-s1")
+                } else {
+                    format!("abl-{algo}-{reward}-default-s1")
                 }
             } else {
                 format!("abl-{kind}-{}-s1", slug(&label))
@@ -336,7 +359,7 @@ fn plan(o: &Options) -> Vec<RunSpec> {
                 task: "reach",
                 extra: Vec::new(),
                 algo,
-                reward: "sparse",
+                reward,
                 seed: 1,
                 steps: o.ablation_steps,
                 ablation: Some((kind, label)),
@@ -693,7 +716,12 @@ mod tests {
         assert_eq!(grid.len(), 2 * 2 * 3);
         let abl: Vec<_> = runs.iter().filter(|r| r.ablation.is_some()).collect();
         let defaults: Vec<_> = abl.iter().filter(|r| r.ablation.as_ref().unwrap().1.ends_with("(default)")).collect();
-        assert!(defaults.iter().all(|r| r.name == "hippo-sparse-s1" || r.name == "ppo-sparse-s1"), "{defaults:?}");
+        for r in &defaults {
+            // each kind's default row is the grid's own run of that reward
+            let want = [format!("hippo-{}-s1", r.reward), format!("ppo-{}-s1", r.reward)];
+            assert!(want.contains(&r.name), "{r:?}");
+        }
+        assert!(abl.iter().all(|r| (r.reward == "dense") == (r.ablation.as_ref().unwrap().0 == "precision")));
         for kind in ABLATION_KINDS {
             assert!(
                 defaults.iter().any(|r| r.ablation.as_ref().unwrap().0 == kind),
@@ -703,10 +731,12 @@ mod tests {
         let mut names: Vec<_> = runs.iter().map(|r| r.name.clone()).collect();
         names.sort();
         names.dedup();
-        assert_eq!(names.len(), 12 + 18, "12 grid runs and 18 ablation variants of their own");
+        assert_eq!(names.len(), 12 + 18 + 5, "12 grid runs, 18 sparse and 5 dense ablation variants of their own");
         // with another ablation budget the defaults get runs of their own
         let o = opts(&["--ablate", "h", "--ablation-steps", "1000"]);
         assert!(plan(&o).iter().any(|r| r.name == "abl-hippo-default-s1"));
+        let o = opts(&["--ablate", "precision", "--ablation-steps", "1000"]);
+        assert!(plan(&o).iter().any(|r| r.name == "abl-ppo-dense-default-s1" && r.reward == "dense"));
         assert_eq!(slug("Truncated { max: 1 }"), "truncated-max-1");
     }
 
