@@ -5,7 +5,9 @@
 use hippo_rl::env::EpisodeStatus::{self, *};
 use hippo_rl::gae::gae;
 use hippo_rl::importance::guard;
-use hippo_rl::ppo::{SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss};
+use hippo_rl::ppo::{
+    SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss,
+};
 use hippo_rl::relabel::{SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
 use proptest::prelude::*;
 use rand::SeedableRng;
