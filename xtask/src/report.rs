@@ -690,7 +690,7 @@ fn precision_table(w: &mut String, rows: &[&&RunSpec], data: &BTreeMap<String, R
             w,
             "| {label} | {:.3} | {} | {ratio} | {:.3} | {:.2} | {} | {} | {} | {:.0} |",
             d.final_return(),
-            steps(at),
+            if level.is_some() { steps(at) } else { "-".into() },
             d.final_eval_return(),
             tail_mean(&d.entropy),
             steps(d.first_eval_0_9()),
