@@ -131,6 +131,14 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
             ),
             hippo("relabel until 150k steps", r#"{"hindsight": {"relabel_until": 150000}}"#),
             hippo("Truncated { max: 1 }", r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#),
+            hippo(
+                "Truncated + failed pieces only",
+                r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}, "relabel_failed_only": true}}"#,
+            ),
+            hippo(
+                "Truncated + apart",
+                r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}, "normalize_vicarious_apart": true}}"#,
+            ),
             ("PPO (default)".to_string(), "ppo", "{}".to_string()),
         ],
         "controls" => vec![
@@ -731,7 +739,7 @@ mod tests {
         let mut names: Vec<_> = runs.iter().map(|r| r.name.clone()).collect();
         names.sort();
         names.dedup();
-        assert_eq!(names.len(), 12 + 18 + 5, "12 grid runs, 18 sparse and 5 dense ablation variants of their own");
+        assert_eq!(names.len(), 12 + 18 + 7, "12 grid runs, 18 sparse and 7 dense ablation variants of their own");
         // with another ablation budget the defaults get runs of their own
         let o = opts(&["--ablate", "h", "--ablation-steps", "1000"]);
         assert!(plan(&o).iter().any(|r| r.name == "abl-hippo-default-s1"));
