@@ -9,9 +9,15 @@
 //! Models and normalisers take part through [`Persist`]: they write their state under a prefix
 //! and read it back, checking names, dtypes and shapes before they change anything.
 //!
-//! Files are written with [`write_atomic`]: a temporary file in the same folder, `fsync`, then a
-//! rename over the old file and an `fsync` of the folder. A crash at any point leaves either the
-//! old checkpoint or the new one, never a torn file.
+//! Every file carries a checksum (CRC-32C, in the metadata entry `checksum`) over all its other
+//! bytes, and nothing is decoded from a file whose checksum does not match: a flipped bit anywhere
+//! (length, header, metadata, any tensor) is refused with [`CheckpointError::Damaged`]. See
+//! [`checksum_of`] for exactly what is covered.
+//!
+//! [`Checkpoint::write`] writes with [`write_atomic`]: a temporary file in the same folder, `fsync`,
+//! then a rename over the old file and an `fsync` of the folder. A crash at any point leaves either
+//! the old checkpoint or the new one, never a torn file. It also keeps the checkpoint it replaces
+//! beside the new one ([`previous_path`]), so that one damaged file never loses a run.
 
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use std::collections::{BTreeMap, HashMap};
@@ -20,8 +26,15 @@ use std::path::Path;
 
 /// The `format` entry of every checkpoint's metadata.
 pub const FORMAT: &str = "hippo-rl-checkpoint";
-/// The format version this crate writes and reads.
-pub const VERSION: u32 = 1;
+/// The format version this crate writes. Version 2 added the checksum; version 1 files (no
+/// checksum) are still read, unverified.
+pub const VERSION: u32 = 2;
+/// The oldest format version this crate reads.
+pub const OLDEST_VERSION: u32 = 1;
+/// The metadata key of the checksum, whose value is `crc32c:` and 8 lowercase hex digits.
+pub const CHECKSUM_KEY: &str = "checksum";
+const CHECKSUM_PREFIX: &str = "crc32c:";
+const CRC32C: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISCSI);
 
 /// Everything that can go wrong saving or loading a checkpoint.
 #[derive(Debug, thiserror::Error)]
@@ -49,7 +62,7 @@ pub enum CheckpointError {
     },
     /// The bytes are not a safetensors file with hippo-rl's metadata.
     #[error(
-        "not a readable hippo-rl checkpoint ({reason}); the file may be truncated or written by another program: use an intact checkpoint, or start afresh"
+        "not a readable hippo-rl checkpoint ({reason}); the file may be truncated, damaged or written by another program: use an intact checkpoint (the examples keep the previous one beside it, `checkpoint.prev.safetensors`), or start afresh"
     )]
     Format {
         /// What failed to parse.
@@ -57,12 +70,29 @@ pub enum CheckpointError {
     },
     /// A checkpoint of another format version.
     #[error(
-        "format version {found}, but this hippo-rl ({}) reads version {VERSION}: load it with the hippo-rl version that wrote it",
+        "format version {found}, but this hippo-rl ({}) reads versions {OLDEST_VERSION} to {VERSION}: load it with the hippo-rl version that wrote it",
         env!("CARGO_PKG_VERSION")
     )]
     Version {
         /// The version found in the file.
         found: String,
+    },
+    /// The file's checksum does not match its bytes: it changed after it was written (a disk, a
+    /// copy or a transfer flipped bits). Nothing was decoded from it.
+    #[error(
+        "checkpoint {path} is damaged: {problem}, so its bytes changed after it was written (disk, copy or transfer) and nothing was loaded from it. {}",
+        match previous {
+            Some(p) => format!("The previous checkpoint is kept beside it: resume from {p} (one checkpoint older; with the examples, `--resume {p}`)"),
+            None => "No previous checkpoint is kept beside it: restore the file from a copy, or start afresh".to_string(),
+        }
+    )]
+    Damaged {
+        /// The file (`<bytes>` when decoded from memory).
+        path: String,
+        /// What did not match.
+        problem: String,
+        /// The previous checkpoint kept beside it ([`previous_path`]), when that file exists.
+        previous: Option<String>,
     },
     /// A tensor the model or trainer needs is not in the checkpoint.
     #[error("no tensor `{name}`: the checkpoint was saved from a different kind of model or trainer")]
@@ -106,6 +136,11 @@ impl CheckpointError {
     /// Attaches the file name to an error about the file's contents.
     pub fn in_file(self, path: &Path) -> Self {
         match self {
+            CheckpointError::Damaged { problem, .. } => {
+                let prev = previous_path(path);
+                let previous = prev.is_file().then(|| prev.display().to_string());
+                CheckpointError::Damaged { path: path.display().to_string(), problem, previous }
+            }
             e @ (CheckpointError::Io { .. } | CheckpointError::InFile { .. }) => e,
             e => CheckpointError::InFile { path: path.display().to_string(), source: Box::new(e) },
         }
@@ -351,19 +386,37 @@ impl Checkpoint {
         Checkpoint { tensors, metadata }
     }
 
-    /// Decodes and checks the format and version. Never panics, whatever the bytes.
+    /// Decodes and checks the checksum, the format and the version. Never panics, whatever the
+    /// bytes. The `checksum` entry is checked and then left out of [`Checkpoint::metadata`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, CheckpointError> {
-        let (tensors, metadata) = Tensors::from_safetensors(bytes)?;
-        match metadata.get("format") {
+        // the header alone first: the checksum is checked before any tensor is decoded
+        let (_, header) =
+            SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format { reason: e.to_string() })?;
+        let header_meta = header.metadata().clone().unwrap_or_default();
+        // a checksum, when there is one, is checked first, whatever the version says: a flipped
+        // bit in the version is damage, not another version
+        let stored = header_meta.get(CHECKSUM_KEY);
+        if let Some(stored) = stored {
+            verify_checksum(bytes, stored)?;
+        }
+        match header_meta.get("format") {
             Some(f) if f == FORMAT => {}
             Some(f) => return Err(CheckpointError::Format { reason: format!("its format is `{f}`, not `{FORMAT}`") }),
             None => return Err(CheckpointError::Format { reason: "its metadata has no `format` entry".into() }),
         }
-        match metadata.get("format_version") {
-            Some(v) if v.parse() == Ok(VERSION) => {}
-            Some(v) => return Err(CheckpointError::Version { found: v.clone() }),
+        let version = match header_meta.get("format_version") {
+            Some(v) => match v.parse::<u32>() {
+                Ok(n) if (OLDEST_VERSION..=VERSION).contains(&n) => n,
+                _ => return Err(CheckpointError::Version { found: v.clone() }),
+            },
             None => return Err(CheckpointError::Version { found: "none".into() }),
+        };
+        if stored.is_none() && version >= 2 {
+            return Err(damaged(format!("it has no `{CHECKSUM_KEY}` entry (format version {version} always has one)")));
         }
+        // version 1 was written before checksums: read unverified
+        let (tensors, mut metadata) = Tensors::from_safetensors(bytes)?;
+        metadata.remove(CHECKSUM_KEY);
         Ok(Checkpoint { tensors, metadata })
     }
 
@@ -378,16 +431,30 @@ impl Checkpoint {
         Self::from_bytes(&bytes).map_err(|e| e.in_file(path))
     }
 
-    /// The safetensors bytes.
+    /// The safetensors bytes, with the `checksum` entry (see [`checksum_of`]).
     pub fn to_bytes(&self) -> Result<Vec<u8>, CheckpointError> {
-        self.tensors.to_safetensors(&self.metadata)
+        let mut metadata = self.metadata.clone();
+        metadata.insert(CHECKSUM_KEY.into(), checksum_text(0));
+        let mut bytes = self.tensors.to_safetensors(&metadata)?;
+        let at = checksum_digits(&bytes, &checksum_text(0)).ok_or_else(|| CheckpointError::Format {
+            reason: "the checksum entry is not in the header as written".into(),
+        })?;
+        let digits = format!("{:08x}", checksum_of(&bytes, at));
+        bytes[at..at + 8].copy_from_slice(digits.as_bytes());
+        Ok(bytes)
     }
 
-    /// Writes the file atomically (see [`write_atomic`]).
+    /// Writes the file atomically (see [`write_atomic`]) and keeps the file it replaces as
+    /// [`previous_path`]`(path)`: after a crash, or when the newest file turns out damaged, the
+    /// previous checkpoint is still there. A file it replaces that does not read as an intact
+    /// checkpoint (a damaged one a run was resumed around) is not kept: the kept file stays the
+    /// last intact one.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<(), CheckpointError> {
         let path = path.as_ref();
         let bytes = self.to_bytes().map_err(|e| e.in_file(path))?;
-        write_atomic(path, &bytes)
+        let old_is_intact = std::fs::read(path).is_ok_and(|old| Checkpoint::from_bytes(&old).is_ok());
+        let keep = previous_path(path);
+        write_atomic_keeping(path, &bytes, old_is_intact.then_some(keep.as_path()))
     }
 
     /// A metadata entry, or a [`CheckpointError::Corrupt`] naming it.
@@ -404,9 +471,86 @@ impl Checkpoint {
     }
 }
 
+/// Where [`Checkpoint::write`] keeps the checkpoint it replaced: `run/checkpoint.safetensors` keeps
+/// `run/checkpoint.prev.safetensors` (a name without an extension gets `.prev`).
+pub fn previous_path(path: &Path) -> std::path::PathBuf {
+    let stem = path.file_stem().unwrap_or_default();
+    let mut name = stem.to_os_string();
+    name.push(".prev");
+    if let Some(ext) = path.extension() {
+        name.push(".");
+        name.push(ext);
+    }
+    path.with_file_name(name)
+}
+
+/// The CRC-32C (Castagnoli, the iSCSI polynomial) of a checkpoint file's bytes with the 8 hex digits
+/// of its own checksum entry, at `digits..digits + 8`, read as `00000000`: everything else is
+/// covered, the 8-byte header length, the header JSON with every metadata entry, and every tensor
+/// byte. CRC-32C detects every change of up to 3 bits in files below 256 MiB (its Hamming
+/// distance is 4 up to 2^31 bits) and any other change with probability 1 - 2^-32.
+///
+/// To check a file elsewhere (Python, say): read the `checksum` entry of the metadata
+/// (`crc32c:` and 8 hex digits), find `"checksum":"crc32c:` in the header JSON, set the 8 digits
+/// after it to ASCII `0`s, and compute the CRC-32C of the whole file.
+pub fn checksum_of(bytes: &[u8], digits: usize) -> u32 {
+    let mut d = CRC32C.digest();
+    d.update(&bytes[..digits]);
+    d.update(b"00000000");
+    d.update(&bytes[digits + 8..]);
+    d.finalize()
+}
+
+fn checksum_text(crc: u32) -> String {
+    format!("{CHECKSUM_PREFIX}{crc:08x}")
+}
+
+fn damaged(problem: String) -> CheckpointError {
+    CheckpointError::Damaged { path: "<bytes>".into(), problem, previous: None }
+}
+
+/// The offset of the 8 digits of the entry `"checksum":"VALUE"` in the header JSON, when it
+/// occurs there exactly once.
+fn checksum_digits(bytes: &[u8], value: &str) -> Option<usize> {
+    let n = usize::try_from(u64::from_le_bytes(bytes.get(..8)?.try_into().ok()?)).ok()?;
+    let header = bytes.get(8..8usize.checked_add(n)?)?;
+    let needle = format!("\"{CHECKSUM_KEY}\":\"{value}\"");
+    let needle = needle.as_bytes();
+    let mut hits = header.windows(needle.len()).enumerate().filter(|(_, w)| *w == needle).map(|(i, _)| i);
+    let first = hits.next()?;
+    if hits.next().is_some() {
+        return None;
+    }
+    // the digits end just before the closing quote
+    Some(8 + first + needle.len() - 1 - 8)
+}
+
+fn verify_checksum(bytes: &[u8], stored: &str) -> Result<(), CheckpointError> {
+    let well_formed = stored.len() == CHECKSUM_PREFIX.len() + 8
+        && stored.starts_with(CHECKSUM_PREFIX)
+        && stored[CHECKSUM_PREFIX.len()..].bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b));
+    if !well_formed {
+        return Err(damaged(format!("its checksum entry `{stored}` is not `{CHECKSUM_PREFIX}` and 8 hex digits")));
+    }
+    let at = checksum_digits(bytes, stored)
+        .ok_or_else(|| damaged("its checksum entry is not in the header as this crate writes it".into()))?;
+    let computed = checksum_text(checksum_of(bytes, at));
+    if computed != stored {
+        return Err(damaged(format!("its checksum says {stored} but its bytes give {computed}")));
+    }
+    Ok(())
+}
+
 /// Writes `bytes` to `path` so that a crash leaves either the old file or the new one: a temporary
 /// file next to it is written and `fsync`ed, renamed over `path`, and the folder is `fsync`ed.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    write_atomic_keeping(path, bytes, None)
+}
+
+/// [`write_atomic`], and when `keep` is given and `path` exists, the old file is first made
+/// `keep` (a hard link, or a copy where links are not possible, renamed into place), so that
+/// `path` exists at every moment and `keep` is the file `path` was before.
+pub fn write_atomic_keeping(path: &Path, bytes: &[u8], keep: Option<&Path>) -> Result<(), CheckpointError> {
     let io = |action, p: &Path| {
         let path = p.display().to_string();
         move |source| CheckpointError::Io { action, path, source }
@@ -429,6 +573,18 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
         f.write_all(bytes).map_err(io("write", &tmp))?;
         f.sync_all().map_err(io("fsync", &tmp))?;
         drop(f);
+        if let Some(keep) = keep.filter(|_| path.is_file()) {
+            let mut kept_name = std::ffi::OsString::from(".");
+            kept_name.push(keep.file_name().unwrap_or_default());
+            kept_name.push(format!(".tmp-{}", std::process::id()));
+            let kept_tmp = keep.with_file_name(kept_name);
+            let _ = std::fs::remove_file(&kept_tmp);
+            if std::fs::hard_link(path, &kept_tmp).is_err() {
+                std::fs::copy(path, &kept_tmp).map_err(io("copy", &kept_tmp))?;
+                std::fs::File::open(&kept_tmp).and_then(|f| f.sync_all()).map_err(io("fsync", &kept_tmp))?;
+            }
+            std::fs::rename(&kept_tmp, keep).map_err(io("rename into place", keep))?;
+        }
         std::fs::rename(&tmp, path).map_err(io("rename into place", path))?;
         // the rename itself is durable once the folder is synced (not possible on every OS)
         if let Ok(d) = std::fs::File::open(&dir) {
@@ -494,6 +650,78 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"new");
         let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names.len(), 1, "{names:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_checksum_covers_every_byte_and_is_left_out_of_the_metadata() {
+        let ck = Checkpoint::new(sample(), BTreeMap::new());
+        let bytes = ck.to_bytes().unwrap();
+        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+        let stored = header.metadata().clone().unwrap()[CHECKSUM_KEY].clone();
+        let at = checksum_digits(&bytes, &stored).unwrap();
+        assert_eq!(&bytes[at..at + 8], &stored.as_bytes()[CHECKSUM_PREFIX.len()..]);
+        assert_eq!(stored, checksum_text(checksum_of(&bytes, at)));
+        assert!(!Checkpoint::from_bytes(&bytes).unwrap().metadata.contains_key(CHECKSUM_KEY));
+        // every single-bit flip of this small file is refused
+        let mut refused = 0;
+        for bit in 0..bytes.len() * 8 {
+            let mut b = bytes.clone();
+            b[bit / 8] ^= 1 << (bit % 8);
+            assert!(Checkpoint::from_bytes(&b).is_err(), "bit {bit} flipped still loads");
+            refused += 1;
+        }
+        assert_eq!(refused, bytes.len() * 8);
+    }
+
+    #[test]
+    fn version_1_without_checksum_is_read_and_version_2_without_one_is_damaged() {
+        let mut meta = BTreeMap::from([("format".to_string(), FORMAT.to_string())]);
+        meta.insert("format_version".into(), "1".into());
+        let v1 = sample().to_safetensors(&meta).unwrap();
+        assert_eq!(Checkpoint::from_bytes(&v1).unwrap().tensors, sample());
+        meta.insert("format_version".into(), "2".into());
+        let v2 = sample().to_safetensors(&meta).unwrap();
+        let e = Checkpoint::from_bytes(&v2).unwrap_err();
+        assert!(
+            matches!(&e, CheckpointError::Damaged { problem, .. } if problem.contains("no `checksum` entry")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn write_keeps_the_previous_file_and_the_error_names_it() {
+        assert_eq!(
+            previous_path(Path::new("run/checkpoint.safetensors")),
+            Path::new("run/checkpoint.prev.safetensors")
+        );
+        assert_eq!(previous_path(Path::new("ck")), Path::new("ck.prev"));
+        let dir = std::env::temp_dir().join(format!("hippo-rl-keep-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("c.safetensors");
+        let first = Checkpoint::new(sample(), BTreeMap::from([("user.n".to_string(), "1".to_string())]));
+        let second = Checkpoint::new(sample(), BTreeMap::from([("user.n".to_string(), "2".to_string())]));
+        first.write(&path).unwrap();
+        assert!(!previous_path(&path).exists(), "nothing to keep on the first write");
+        second.write(&path).unwrap();
+        assert_eq!(Checkpoint::read(&path).unwrap(), second);
+        assert_eq!(Checkpoint::read(previous_path(&path)).unwrap(), first);
+        let mut b = std::fs::read(&path).unwrap();
+        let last = b.len() - 1;
+        b[last] ^= 4;
+        std::fs::write(&path, &b).unwrap();
+        let e = Checkpoint::read(&path).unwrap_err();
+        let msg = e.to_string();
+        let prev = previous_path(&path).display().to_string();
+        assert!(matches!(&e, CheckpointError::Damaged { previous: Some(p), .. } if *p == prev), "{e}");
+        assert!(msg.contains(&path.display().to_string()) && msg.contains("damaged") && msg.contains(&prev), "{msg}");
+        let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 2, "no temporary file is left: {names:?}");
+        // writing over the damaged file keeps the intact previous one, not the damaged one
+        let third = Checkpoint::new(sample(), BTreeMap::from([("user.n".to_string(), "3".to_string())]));
+        third.write(&path).unwrap();
+        assert_eq!(Checkpoint::read(&path).unwrap(), third);
+        assert_eq!(Checkpoint::read(previous_path(&path)).unwrap(), first);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

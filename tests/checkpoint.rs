@@ -113,6 +113,49 @@ fn resume_equals_uninterrupted_on_point_reach() {
 }
 
 #[test]
+fn a_damaged_checkpoint_is_refused_and_the_kept_previous_one_resumes_exactly() {
+    let env = PointReach::new(RewardType::Sparse);
+    let cfg = point_cfg(Algo::Hippo);
+    let dir = scratch("damaged");
+    let (a, b, ck) = (dir.join("a.csv"), dir.join("b.csv"), dir.join("checkpoint.safetensors"));
+    let prev = hippo_rl::checkpoint::previous_path(&ck);
+    let mut csv = CsvObserver::create(&a).unwrap();
+    fresh(&cfg, &env, 2, 1).run(6, &mut csv).unwrap();
+    drop(csv);
+
+    // checkpoint after every iteration, as `--checkpoint-every 1` does, then the newest is damaged
+    let mut csv = CsvObserver::create(&b).unwrap();
+    let mut t = fresh(&cfg, &env, 2, 1);
+    for _ in 0..4 {
+        t.run(1, &mut csv).unwrap();
+        t.save_checkpoint(&ck, &BTreeMap::new()).unwrap();
+    }
+    drop((t, csv));
+    let mut bytes = std::fs::read(&ck).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x10; // one bit of some tensor
+    std::fs::write(&ck, &bytes).unwrap();
+    let (p, v) = models(env.spec(), 0);
+    let e = T::load_checkpoint(&ck, vec![env.clone(); 2], Some(env.clone()), p, v).err().unwrap();
+    let msg = e.to_string();
+    assert!(
+        matches!(&e, CheckpointError::Damaged { path, previous: Some(q), .. } if *path == ck.display().to_string() && *q == prev.display().to_string()),
+        "{e}"
+    );
+    assert!(msg.contains("damaged") && msg.contains("resume from"), "{msg}");
+
+    // the previous checkpoint is one iteration older and resumes to the same metrics
+    let mut t = resumed(&prev, &env, 2, 2);
+    assert_eq!(t.iteration(), 3);
+    let (mut csv, history) = CsvObserver::resume(&b, 3).unwrap();
+    assert_eq!(history.len(), 3);
+    t.run(3, &mut csv).unwrap();
+    drop(csv);
+    assert_eq!(arithmetic_columns(&a), arithmetic_columns(&b));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn the_same_seed_gives_identical_metrics() {
     let env = PointReach::new(RewardType::Dense);
     let cfg = point_cfg(Algo::Hippo);
@@ -175,12 +218,12 @@ fn mismatched_models_envs_and_versions_are_refused_with_clear_errors() {
     // another format version
     let mut ck = Checkpoint::read(&path).unwrap();
     assert_eq!(ck.user_metadata()["env"], "PointReach");
-    ck.metadata.insert("format_version".into(), "2".into());
-    let other = dir.join("v2.safetensors");
+    ck.metadata.insert("format_version".into(), "3".into());
+    let other = dir.join("v3.safetensors");
     ck.write(&other).unwrap();
     let (p, v) = models(&spec, 0);
     let e = T::load_checkpoint(&other, vec![env.clone(); 2], None, p, v).err().unwrap();
-    assert!(e.to_string().contains("format version 2") && e.to_string().contains("reads version 1"), "{e}");
+    assert!(e.to_string().contains("format version 3") && e.to_string().contains("reads versions 1 to 2"), "{e}");
     tried += 1;
 
     // a missing file

@@ -361,22 +361,98 @@ fn random_bytes_never_panic_the_loader() {
 }
 
 #[test]
-fn flipped_bytes_never_panic_the_loader() {
+fn flipped_bytes_are_refused_without_a_panic() {
     let strategy = prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8);
-    let loaded = AtomicUsize::new(0);
     let n = fuzz(3000, strategy, |flips| {
         let mut b = valid().to_vec();
         for (i, x) in flips {
             let k = i.index(b.len());
             b[k] ^= x | 1;
         }
-        // a flip inside a weight still loads; what matters is that nothing panics
-        loaded.fetch_add(load(&b).is_ok() as usize, Ordering::Relaxed);
+        // the checksum catches a change anywhere, a weight's bits included
+        prop_assert!(load(&b).is_err(), "a checkpoint with changed bytes loaded");
         Ok(())
     });
+    println!("{n} checkpoints with 1-7 changed bytes: every one refused, no panic");
+}
+
+/// The regions of a checkpoint file: (label, byte ranges).
+fn regions(v: &[u8]) -> Vec<(String, Vec<std::ops::Range<usize>>)> {
+    let n = u64::from_le_bytes(v[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&v[8..8 + n]).unwrap();
+    let text = &v[8..8 + n];
+    let find =
+        |needle: &[u8]| text.windows(needle.len()).position(|w| w == needle).map(|i| 8 + i..8 + i + needle.len());
+    let meta = header["__metadata__"].as_object().unwrap();
+    let trainer = serde_json::to_string(&meta["trainer"]).unwrap();
+    let trainer = find(trainer.as_bytes()).expect("the trainer entry as serialised");
+    let checksum = find(serde_json::to_string(&meta["checksum"]).unwrap().as_bytes()).expect("the checksum entry");
+    let mut out = vec![
+        ("header length".to_string(), std::iter::once(0..8).collect()),
+        ("trainer metadata (config, counters, generators)".to_string(), vec![trainer.clone()]),
+        ("checksum entry".to_string(), vec![checksum.clone()]),
+        ("rest of the header (tensor index, other metadata)".to_string(), {
+            let (a, b) = if trainer.start < checksum.start { (trainer, checksum) } else { (checksum, trainer) };
+            vec![8..a.start, a.end..b.start, b.end..8 + n]
+        }),
+    ];
+    let mut kinds: BTreeMap<&str, Vec<std::ops::Range<usize>>> = BTreeMap::new();
+    for (name, t) in header.as_object().unwrap().iter().filter(|(k, _)| *k != "__metadata__") {
+        let o = t["data_offsets"].as_array().unwrap();
+        let (a, b) = (o[0].as_u64().unwrap() as usize, o[1].as_u64().unwrap() as usize);
+        if a == b {
+            continue;
+        }
+        let kind = if name.contains(".adam.") {
+            "Adam moments and steps"
+        } else if name.starts_with("replay.") {
+            "extended-replay rollouts"
+        } else if name.starts_with("norm.") {
+            "input normaliser"
+        } else if name.starts_with("actors.") {
+            "actors' observations and actions"
+        } else {
+            "network weights and log-std"
+        };
+        kinds.entry(kind).or_default().push(8 + n + a..8 + n + b);
+    }
+    out.extend(kinds.into_iter().map(|(k, r)| (k.to_string(), r)));
+    out
+}
+
+#[test]
+fn every_flip_of_one_to_three_bits_is_refused_in_every_region() {
+    let v = valid();
+    assert!(load(v).is_ok(), "the intact file loads");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(14);
+    let mut report = Vec::new();
+    let mut total = 0;
+    for (label, ranges) in regions(v) {
+        let bytes: Vec<usize> = ranges.iter().flat_map(|r| r.clone()).collect();
+        assert!(!bytes.is_empty(), "{label} is empty");
+        let (mut damaged, mut other) = (0, 0);
+        for trial in 0..300 {
+            let mut b = v.to_vec();
+            let mut bits = std::collections::BTreeSet::new();
+            while bits.len() < 1 + trial % 3 {
+                bits.insert(bytes[rng.random_range(0..bytes.len())] * 8 + rng.random_range(0..8));
+            }
+            for bit in &bits {
+                b[bit / 8] ^= 1 << (bit % 8);
+            }
+            match load(&b) {
+                Ok(()) => panic!("{label}: bits {bits:?} flipped, and the file still loaded"),
+                Err(CheckpointError::Damaged { .. }) => damaged += 1,
+                Err(_) => other += 1,
+            }
+        }
+        total += damaged + other;
+        report.push(format!("{label} ({} bytes): {damaged} damaged, {other} unreadable", bytes.len()));
+    }
     println!(
-        "{n} checkpoints with 1-7 flipped bytes: {} still loaded, the rest refused, no panic",
-        loaded.into_inner()
+        "{total} flips of 1-3 bits in a {}-byte checkpoint, every one refused:\n  {}",
+        v.len(),
+        report.join("\n  ")
     );
 }
 
