@@ -139,6 +139,11 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
                 "Truncated + apart",
                 r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}, "normalize_vicarious_apart": true}}"#,
             ),
+            hippo("Bootstrap segment ends", r#"{"hindsight": {"segment_end": "Bootstrap"}}"#),
+            hippo(
+                "Truncated + Bootstrap",
+                r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}, "segment_end": "Bootstrap"}}"#,
+            ),
             ("PPO (default)".to_string(), "ppo", "{}".to_string()),
         ],
         "controls" => vec![
@@ -739,7 +744,7 @@ mod tests {
         let mut names: Vec<_> = runs.iter().map(|r| r.name.clone()).collect();
         names.sort();
         names.dedup();
-        assert_eq!(names.len(), 12 + 18 + 7, "12 grid runs, 18 sparse and 7 dense ablation variants of their own");
+        assert_eq!(names.len(), 12 + 18 + 9, "12 grid runs, 18 sparse and 9 dense ablation variants of their own");
         // with another ablation budget the defaults get runs of their own
         let o = opts(&["--ablate", "h", "--ablation-steps", "1000"]);
         assert!(plan(&o).iter().any(|r| r.name == "abl-hippo-default-s1"));
