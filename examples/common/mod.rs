@@ -15,6 +15,41 @@ use std::collections::BTreeMap;
 use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Set by the first SIGINT (Ctrl-C), SIGTERM or SIGHUP: the run stops after the iteration in
+/// progress, with a checkpoint when checkpointing is on.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// The exit status of a run stopped by a signal (128 + SIGINT's number, as shells report it).
+pub const INTERRUPTED_EXIT: u8 = 130;
+
+/// A run that was stopped by a signal before its end: the message says how to resume.
+#[derive(Debug)]
+pub struct Interrupted(pub String);
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl Error for Interrupted {}
+
+/// Catches SIGINT, SIGTERM and SIGHUP: the first asks the run to stop after the iteration in
+/// progress, a second one quits at once.
+fn install_stop_handler() {
+    let result = ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::SeqCst) {
+            eprintln!("\nsecond interrupt: quitting now, without finishing the iteration");
+            std::process::exit(i32::from(INTERRUPTED_EXIT));
+        }
+        eprintln!("\ninterrupted: finishing the iteration in progress, then stopping (interrupt again to quit now)");
+    });
+    if let Err(e) = result {
+        eprintln!("warning: cannot catch Ctrl-C ({e}); an interrupt will stop the run without a checkpoint");
+    }
+}
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum AlgoArg {
@@ -140,10 +175,15 @@ pub fn checkpoint_path(dir: &Path) -> PathBuf {
 /// The checkpoint's name in a run folder.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
-/// Prints an error with its chain of causes and turns it into an exit code.
+/// Prints an error with its chain of causes and turns it into an exit code ([`INTERRUPTED_EXIT`]
+/// for a run stopped by a signal).
 pub fn exit(result: Result<(), Box<dyn Error>>) -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.is::<Interrupted>() => {
+            eprintln!("{e}");
+            ExitCode::from(INTERRUPTED_EXIT)
+        }
         Err(e) => {
             let mut shown = e.to_string();
             eprintln!("error: {shown}");
@@ -275,18 +315,36 @@ pub fn train<E: GoalEnv + Send>(
     observers.push(Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * n_envs) as u64)));
     let ck_path = out.join(CHECKPOINT_FILE);
     let mut last = None;
+    install_stop_handler();
     while trainer.iteration() < iterations {
         let st = trainer.train_iteration()?;
         observers.observe(&st)?;
         for f in &st.env_faults {
             eprintln!("env fault, env reset: {f}");
         }
+        let stop = STOP.load(Ordering::SeqCst) && st.iteration < iterations;
         if let Some(k) = checkpoint_every
-            && (st.iteration.is_multiple_of(k) || st.iteration == iterations)
+            && (st.iteration.is_multiple_of(k) || st.iteration == iterations || stop)
         {
             let mut user = user.clone();
             user.insert("timesteps".to_string(), trainer.timesteps().to_string());
             trainer.save_checkpoint(&ck_path, &user)?;
+        }
+        if stop {
+            drop(observers); // flushes the CSV; the summary and curve are written by the finished run
+            let resume = match checkpoint_every {
+                Some(_) => {
+                    format!("checkpoint written to {}; resume with `--resume {}`", ck_path.display(), out.display())
+                }
+                None => "no checkpoint was written (run with --checkpoint-every K to be able to resume); \
+                         metrics.csv holds the iterations done"
+                    .to_string(),
+            };
+            return Err(Box::new(Interrupted(format!(
+                "stopped by a signal after iteration {} of {iterations} ({} env steps): {resume}",
+                st.iteration,
+                trainer.timesteps()
+            ))));
         }
         last = Some(st);
     }
