@@ -276,3 +276,42 @@ fn the_manipulation_envs_pass_check_env() {
     let pp = model::<PickAndPlace>();
     check_env(|| FetchPickAndPlace::new(pp.clone(), RewardType::Sparse).unwrap(), &config).unwrap();
 }
+
+/// The assets shipped inside the crate are the same files as the ones the fixtures were checked
+/// with, and load for every task to the same starts.
+fn packaged_assets_match<T: FetchTask>() {
+    quiet_mujoco_log();
+    let packaged = Fetch::<T>::load_model(hippo_rl::envs::PACKAGED_ASSETS_DIR).unwrap_or_else(|e| panic!("{e}"));
+    let mut a = Fetch::<T>::new(packaged, RewardType::Sparse).unwrap();
+    let mut b = Fetch::<T>::new(model::<T>(), RewardType::Sparse).unwrap();
+    for seed in 0..5 {
+        let oa = a.reset(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed)).unwrap();
+        let ob = b.reset(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed)).unwrap();
+        assert_eq!((oa.observation, oa.desired_goal), (ob.observation, ob.desired_goal), "{}", T::PARAMS.name);
+    }
+}
+
+#[test]
+fn the_assets_shipped_in_the_crate_are_the_tested_ones() {
+    let (packaged, configured) =
+        (PathBuf::from(hippo_rl::envs::PACKAGED_ASSETS_DIR), Fetch::<Push>::default_assets_dir().unwrap());
+    let mut files = 0;
+    for sub in ["fetch", "stls/fetch", "textures"] {
+        for e in std::fs::read_dir(configured.join(sub)).unwrap() {
+            let name = e.unwrap().file_name();
+            let (x, y) = (configured.join(sub).join(&name), packaged.join(sub).join(&name));
+            assert_eq!(std::fs::read(&x).unwrap(), std::fs::read(&y).unwrap_or_default(), "{}", y.display());
+            files += 1;
+        }
+    }
+    let shipped: usize = ["fetch", "stls/fetch", "textures"]
+        .iter()
+        .map(|sub| std::fs::read_dir(packaged.join(sub)).unwrap().count())
+        .sum();
+    assert_eq!(files, shipped, "the same files in both folders");
+    assert!(files >= 26, "{files} files compared (6 models, 18 meshes, 2 textures)");
+    packaged_assets_match::<hippo_rl::envs::Reach>();
+    packaged_assets_match::<Push>();
+    packaged_assets_match::<Slide>();
+    packaged_assets_match::<PickAndPlace>();
+}

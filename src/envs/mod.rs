@@ -15,7 +15,7 @@ mod point_reach;
 #[cfg(feature = "mujoco")]
 pub use fetch::{
     Fetch, FetchError, FetchModel, FetchPickAndPlace, FetchPush, FetchReach, FetchReachError, FetchSlide, FetchTask,
-    PickAndPlace, Push, Reach, Slide, TaskParams,
+    PACKAGED_ASSETS_DIR, PickAndPlace, Push, Reach, Slide, TaskParams,
 };
 pub use point_reach::{PointReach, PointReachError};
 

@@ -49,7 +49,11 @@ Tasks:
                              `python3 -m pip download`. A no-op once done; --force redoes it.
                              Uses your own copies instead when MUJOCO_DYNAMIC_LINK_DIR /
                              HIPPO_RL_FETCH_ASSETS are set in the environment.
-  test [-- CARGO_TEST_ARGS]  Setup when needed, then `cargo test --all-features [CARGO_TEST_ARGS]`.
+  test [-- CARGO_TEST_ARGS]  Setup when needed, then `cargo test --all-features [CARGO_TEST_ARGS]`;
+                             without CARGO_TEST_ARGS also the package check (next line).
+  package-check              Package the crate, build a crate outside the repository against the
+                             unpacked package (feature mujoco) and train one FetchReach iteration
+                             with no HIPPO_RL_FETCH_ASSETS and no LD_LIBRARY_PATH.
   fetch-reach [-- ARGS]      Setup when needed, then train on FetchReach:
                              `cargo run --release --features mujoco --example fetch_reach --
                              --algo hippo --reward sparse --steps 100000 --seed 1
@@ -76,6 +80,7 @@ See docs/fetch_reach.md for details.
 type Result<T> = std::result::Result<T, String>;
 
 mod manipulation;
+mod package_check;
 mod report;
 mod reproduce;
 
@@ -95,6 +100,7 @@ fn main() -> ExitCode {
             _ => return usage_error("`setup` takes no arguments but --force"),
         },
         Some("test") => test(&root, strip_dashdash(rest)),
+        Some("package-check") => package_check::run(&root).map(|()| ExitCode::SUCCESS),
         Some("fetch-reach") => fetch_reach(&root, strip_dashdash(rest)),
         Some("fetch") => fetch(&root, strip_dashdash(rest)),
         Some("reproduce") => reproduce::run(&root, strip_dashdash(rest)),
@@ -196,7 +202,7 @@ fn components() -> [Component; 2] {
 }
 
 /// Makes sure MuJoCo and the Fetch assets are there, fetching what is missing.
-fn setup(root: &Path, force: bool) -> Result<()> {
+pub(crate) fn setup(root: &Path, force: bool) -> Result<()> {
     let tp = root.join(THIRD_PARTY);
     let comps = components();
 
@@ -517,7 +523,11 @@ fn test(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
         .args(&extra)
         .status()
         .map_err(|e| format!("cannot run cargo: {e}"))?;
-    Ok(exit_code(status))
+    if !status.success() || !extra.is_empty() {
+        return Ok(exit_code(status)); // a filtered run is a subset: no package check
+    }
+    package_check::run(root)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn fetch_reach(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {

@@ -3,15 +3,17 @@
 use std::path::PathBuf;
 
 /// How to fix a missing asset, repeated in every asset error.
-const ASSETS_HINT: &str = "run `cargo xtask setup` or set HIPPO_RL_FETCH_ASSETS to the folder holding \
-                           fetch/*.xml, stls/ and textures/";
+const ASSETS_HINT: &str = "set HIPPO_RL_FETCH_ASSETS to a folder holding fetch/*.xml, stls/ and textures/ \
+                           (the crate ships one in src/envs/fetch/assets; in the hippo-rl repository, \
+                           `cargo xtask setup` fetches one)";
 
 /// Errors of the Fetch envs ([`Fetch`](super::Fetch), e.g. [`FetchReach`](super::FetchReach)) and of
 /// [`FetchModel`](super::FetchModel).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum FetchError {
-    /// Neither the runtime nor the build-time `HIPPO_RL_FETCH_ASSETS` is set, so
+    /// Neither the runtime nor the build-time `HIPPO_RL_FETCH_ASSETS` is set and the crate's own
+    /// copy ([`PACKAGED_ASSETS_DIR`](super::PACKAGED_ASSETS_DIR)) is not there either, so
     /// [`Fetch::load_default_model`](super::Fetch::load_default_model) does not know where the assets are.
     #[error("Fetch: no assets folder configured; {hint}", hint = ASSETS_HINT)]
     AssetsNotConfigured,

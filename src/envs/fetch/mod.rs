@@ -219,6 +219,12 @@ impl<T: FetchTask> FetchModel<T> {
     }
 }
 
+/// The Fetch assets shipped with the crate (`src/envs/fetch/assets`: gymnasium-robotics 1.4.2's
+/// `fetch/`, `stls/fetch/` and `textures/`, with their licence), where this crate's sources are:
+/// in a build from the registry, the unpacked package in Cargo's cache. A binary moved to a machine
+/// without that folder needs `HIPPO_RL_FETCH_ASSETS` (or [`Fetch::load_model`] with a folder).
+pub const PACKAGED_ASSETS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/src/envs/fetch/assets");
+
 fn structure_error(params: &TaskParams, detail: impl Into<String>) -> FetchError {
     FetchError::ModelStructure { task: params.name, detail: detail.into() }
 }
@@ -522,12 +528,13 @@ impl<T: FetchTask> Fetch<T> {
 
     /// The default assets folder: the runtime environment variable `HIPPO_RL_FETCH_ASSETS`
     /// if set, else its value at build time (set by this repository's `.cargo/config.toml`),
-    /// else `None`.
+    /// else the copy shipped inside the crate ([`PACKAGED_ASSETS_DIR`]) when it is there.
     pub fn default_assets_dir() -> Option<PathBuf> {
         std::env::var_os(Self::ASSETS_ENV_VAR)
             .filter(|v| !v.is_empty())
             .or_else(|| option_env!("HIPPO_RL_FETCH_ASSETS").map(OsString::from))
             .map(PathBuf::from)
+            .or_else(|| Some(PathBuf::from(PACKAGED_ASSETS_DIR)).filter(|d| d.is_dir()))
     }
 
     /// [`load_model`](Self::load_model) from [`default_assets_dir`](Self::default_assets_dir).
