@@ -389,32 +389,7 @@ impl Checkpoint {
     /// Decodes and checks the checksum, the format and the version. Never panics, whatever the
     /// bytes. The `checksum` entry is checked and then left out of [`Checkpoint::metadata`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, CheckpointError> {
-        // the header alone first: the checksum is checked before any tensor is decoded
-        let (_, header) =
-            SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format { reason: e.to_string() })?;
-        let header_meta = header.metadata().clone().unwrap_or_default();
-        // a checksum, when there is one, is checked first, whatever the version says: a flipped
-        // bit in the version is damage, not another version
-        let stored = header_meta.get(CHECKSUM_KEY);
-        if let Some(stored) = stored {
-            verify_checksum(bytes, stored)?;
-        }
-        match header_meta.get("format") {
-            Some(f) if f == FORMAT => {}
-            Some(f) => return Err(CheckpointError::Format { reason: format!("its format is `{f}`, not `{FORMAT}`") }),
-            None => return Err(CheckpointError::Format { reason: "its metadata has no `format` entry".into() }),
-        }
-        let version = match header_meta.get("format_version") {
-            Some(v) => match v.parse::<u32>() {
-                Ok(n) if (OLDEST_VERSION..=VERSION).contains(&n) => n,
-                _ => return Err(CheckpointError::Version { found: v.clone() }),
-            },
-            None => return Err(CheckpointError::Version { found: "none".into() }),
-        };
-        if stored.is_none() && version >= 2 {
-            return Err(damaged(format!("it has no `{CHECKSUM_KEY}` entry (format version {version} always has one)")));
-        }
-        // version 1 was written before checksums: read unverified
+        verify(bytes)?;
         let (tensors, mut metadata) = Tensors::from_safetensors(bytes)?;
         metadata.remove(CHECKSUM_KEY);
         Ok(Checkpoint { tensors, metadata })
@@ -452,7 +427,7 @@ impl Checkpoint {
     pub fn write(&self, path: impl AsRef<Path>) -> Result<(), CheckpointError> {
         let path = path.as_ref();
         let bytes = self.to_bytes().map_err(|e| e.in_file(path))?;
-        let old_is_intact = std::fs::read(path).is_ok_and(|old| Checkpoint::from_bytes(&old).is_ok());
+        let old_is_intact = std::fs::read(path).is_ok_and(|old| verify(&old).is_ok());
         let keep = previous_path(path);
         write_atomic_keeping(path, &bytes, old_is_intact.then_some(keep.as_path()))
     }
@@ -521,8 +496,39 @@ fn checksum_digits(bytes: &[u8], value: &str) -> Option<usize> {
     if hits.next().is_some() {
         return None;
     }
-    // the digits end just before the closing quote
-    Some(8 + first + needle.len() - 1 - 8)
+    // the 8 digits end just before the needle's closing quote; the header starts at byte 8
+    let closing_quote = 8 + first + needle.len() - 1;
+    Some(closing_quote - 8)
+}
+
+/// The checks of [`Checkpoint::from_bytes`] that need only the header and the raw bytes: the
+/// checksum first (whatever the version says: a flipped bit in the version is damage, not another
+/// version), then the format and the version. No tensor is decoded.
+fn verify(bytes: &[u8]) -> Result<(), CheckpointError> {
+    let (_, header) =
+        SafeTensors::read_metadata(bytes).map_err(|e| CheckpointError::Format { reason: e.to_string() })?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let stored = meta.get(CHECKSUM_KEY);
+    if let Some(stored) = stored {
+        verify_checksum(bytes, stored)?;
+    }
+    match meta.get("format") {
+        Some(f) if f == FORMAT => {}
+        Some(f) => return Err(CheckpointError::Format { reason: format!("its format is `{f}`, not `{FORMAT}`") }),
+        None => return Err(CheckpointError::Format { reason: "its metadata has no `format` entry".into() }),
+    }
+    let version = match meta.get("format_version") {
+        Some(v) => match v.parse::<u32>() {
+            Ok(n) if (OLDEST_VERSION..=VERSION).contains(&n) => n,
+            _ => return Err(CheckpointError::Version { found: v.clone() }),
+        },
+        None => return Err(CheckpointError::Version { found: "none".into() }),
+    };
+    if stored.is_none() && version >= 2 {
+        return Err(damaged(format!("it has no `{CHECKSUM_KEY}` entry (format version {version} always has one)")));
+    }
+    // version 1 was written before checksums: read unverified
+    Ok(())
 }
 
 fn verify_checksum(bytes: &[u8], stored: &str) -> Result<(), CheckpointError> {

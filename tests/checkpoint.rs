@@ -8,11 +8,14 @@ use hippo_rl::config::{Algo, HippoConfig};
 use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
-use hippo_rl::observe::{CSV_COLUMNS, CSV_WALL_CLOCK_COLUMNS, CsvObserver};
+mod support;
+
+use hippo_rl::observe::{CSV_COLUMNS, CsvObserver};
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use support::arithmetic_columns;
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hippo-rl-test-{name}-{}", std::process::id()));
@@ -41,16 +44,6 @@ fn resumed<E: GoalEnv + Clone + Send>(path: &Path, env: &E, n_envs: usize, threa
     let (p, v) = models(env.spec(), 999);
     let t = Trainer::load_checkpoint(path, vec![env.clone(); n_envs], Some(env.clone()), p, v).unwrap();
     t.with_threads(threads).unwrap()
-}
-
-/// The CSV without its wall-clock columns.
-fn arithmetic_columns(path: &Path) -> Vec<Vec<String>> {
-    let keep: Vec<bool> = CSV_COLUMNS.iter().map(|c| !CSV_WALL_CLOCK_COLUMNS.contains(c)).collect();
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c.to_string()).collect())
-        .collect()
 }
 
 /// Runs `total` iterations straight, and again with a checkpoint after `at`, `lost` more

@@ -7,13 +7,14 @@
 
 #[path = "../examples/common/mod.rs"]
 mod common;
+mod support;
 
 use clap::Parser;
 use hippo_rl::envs::PointReach;
-use hippo_rl::observe::{CSV_COLUMNS, CSV_WALL_CLOCK_COLUMNS};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+use support::arithmetic_columns;
 
 const CHILD_ARGS: &str = "HIPPO_RL_TEST_INTERRUPT_ARGS";
 
@@ -45,16 +46,6 @@ fn child<S: AsRef<str>>(args: &[S]) -> Command {
         .stdout(Stdio::null())
         .stderr(Stdio::piped());
     c
-}
-
-/// The CSV without its wall-clock columns.
-fn arithmetic_columns(path: &Path) -> Vec<Vec<String>> {
-    let keep: Vec<bool> = CSV_COLUMNS.iter().map(|c| !CSV_WALL_CLOCK_COLUMNS.contains(c)).collect();
-    std::fs::read_to_string(path)
-        .unwrap()
-        .lines()
-        .map(|l| l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c.to_string()).collect())
-        .collect()
 }
 
 fn rows(path: &Path) -> usize {
