@@ -80,12 +80,15 @@ pub enum EnvFaults {
 pub struct HindsightConfig {
     /// How hindsight goals are chosen. Default: the paper's segments of `h = 10`.
     pub strategy: GoalStrategy,
-    /// How a segment's end is treated by the vicarious GAE.
+    /// How a segment's end is treated by the vicarious GAE. Default: `Bootstrap` (with the
+    /// `Truncated` correction below; see `docs/experiments.md`, "The segment end, the critic, and what
+    /// limits the speed"). The paper's preset [`HippoConfig::paper`] keeps `Terminal`.
     pub segment_end: SegmentEnd,
     /// Extended replay: relabel the trajectories of the last `n` iterations too (the paper's
     /// "hindsight iterations horizon"). 0 = plain HIPPO.
     pub replay_iterations: usize,
-    /// Importance correction of vicarious samples.
+    /// Importance correction of vicarious samples. Default: `Truncated { max: 1.0 }`; the paper's
+    /// preset [`HippoConfig::paper`] keeps `None` (weight 1).
     pub importance: ImportanceCorrection,
     /// Drop a relabelled sample when `log pi_old(a|s,g') < log pi_old(a|s,g) - bound`: its action
     /// is too unlikely under the hindsight goal to carry a useful ratio. `None` keeps them all
@@ -111,13 +114,26 @@ pub struct HindsightConfig {
     pub normalize_vicarious_apart: bool,
 }
 
+impl HindsightConfig {
+    /// The hindsight of the paper as this crate first implemented it: segments of `h = 10`,
+    /// `Terminal` segment ends (what the authors' code did) and no importance correction (weight 1),
+    /// with the relabel guard on. [`HippoConfig::paper`] and [`HippoConfig::fetch_manipulation`] use it.
+    pub fn paper() -> Self {
+        HindsightConfig {
+            segment_end: SegmentEnd::Terminal,
+            importance: ImportanceCorrection::None,
+            ..HindsightConfig::default()
+        }
+    }
+}
+
 impl Default for HindsightConfig {
     fn default() -> Self {
         HindsightConfig {
             strategy: GoalStrategy::Segment { horizon: 10 },
-            segment_end: SegmentEnd::Terminal,
+            segment_end: SegmentEnd::Bootstrap,
             replay_iterations: 0,
-            importance: ImportanceCorrection::None,
+            importance: ImportanceCorrection::Truncated { max: 1.0 },
             max_goal_log_ratio: Some(5.0),
             drop_achieved_goals: false,
             relabel_until: None,
@@ -293,20 +309,23 @@ impl CheckedConfig {
 }
 
 impl HippoConfig {
-    /// The paper's settings (baselines' `ppo2` MuJoCo defaults with the paper's hindsight): the
-    /// same as [`HippoConfig::default`], named so that the original result stays reproducible
-    /// whatever presets are added.
+    /// The paper's settings (baselines' `ppo2` MuJoCo defaults with the paper's hindsight,
+    /// [`HindsightConfig::paper`]): the crate's defaults until the change that the CHANGELOG records,
+    /// named so that the original result stays reproducible. It differs from [`HippoConfig::default`] only in
+    /// `hindsight.segment_end` (`Terminal`) and `hindsight.importance` (`None`). As JSON:
+    /// `{"hindsight": {"segment_end": "Terminal", "importance": "None"}}`.
     pub fn paper() -> Self {
-        HippoConfig::default()
+        HippoConfig { hindsight: HindsightConfig::paper(), ..HippoConfig::default() }
     }
 
     /// The preset that solves sparse FetchPush (see `docs/results-manipulation.md`): the paper's
-    /// settings with HER's `future` goals (`k = 4`), relabelled steps whose goal was already
-    /// achieved dropped ([`HindsightConfig::drop_achieved_goals`]), and 50 evaluation episodes every
-    /// 8 iterations. Use it with a Gaussian policy whose log-std starts at -0.5
+    /// settings ([`HippoConfig::paper`]: `Terminal` segment ends, no importance correction) with
+    /// HER's `future` goals (`k = 4`), relabelled steps whose goal was already achieved dropped
+    /// ([`HindsightConfig::drop_achieved_goals`]), and 50 evaluation episodes every 8 iterations.
+    /// Use it with a Gaussian policy whose log-std starts at -0.5
     /// (`GaussianPolicy::with_log_std_init(-0.5)`; the examples' `--log-std-init -0.5`). As JSON:
     /// `{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}},
-    /// "drop_achieved_goals": true}}`.
+    /// "segment_end": "Terminal", "importance": "None", "drop_achieved_goals": true}}`.
     pub fn fetch_manipulation() -> Self {
         HippoConfig {
             eval_episodes: 50,
@@ -314,7 +333,7 @@ impl HippoConfig {
             hindsight: HindsightConfig {
                 strategy: GoalStrategy::Future { k: 4 },
                 drop_achieved_goals: true,
-                ..HindsightConfig::default()
+                ..HindsightConfig::paper()
             },
             ..HippoConfig::default()
         }

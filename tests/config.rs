@@ -69,9 +69,19 @@ fn errors_name_the_field() {
 
 #[test]
 fn the_named_presets_are_what_their_docs_say() {
-    assert_eq!(HippoConfig::paper(), HippoConfig::default());
+    // the paper's preset differs from the defaults in the two fields its docs name, and its JSON is that
+    let paper: HippoConfig =
+        serde_json::from_str(r#"{"hindsight": {"segment_end": "Terminal", "importance": "None"}}"#).unwrap();
+    assert_eq!(HippoConfig::paper(), paper);
+    assert_ne!(HippoConfig::paper(), HippoConfig::default());
+    let mut back = HippoConfig::paper();
+    back.hindsight.segment_end = HippoConfig::default().hindsight.segment_end;
+    back.hindsight.importance = HippoConfig::default().hindsight.importance;
+    assert_eq!(back, HippoConfig::default());
+    assert_eq!(HippoConfig::default().hindsight.importance, ImportanceCorrection::Truncated { max: 1.0 });
+    assert_eq!(HippoConfig::default().hindsight.segment_end, SegmentEnd::Bootstrap);
     // the manipulation preset is the JSON that `cargo xtask reproduce --grid manipulation` runs
-    let json = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "drop_achieved_goals": true}}"#;
+    let json = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Terminal", "importance": "None", "drop_achieved_goals": true}}"#;
     let from_json: HippoConfig = serde_json::from_str(json).unwrap();
     assert_eq!(HippoConfig::fetch_manipulation(), from_json);
     assert!(HippoConfig::fetch_manipulation().check().is_ok());

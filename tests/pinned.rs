@@ -78,7 +78,9 @@ fn check(name: &str, stats: &[IterationStats]) {
 
 #[test]
 fn hippo_on_point_reach_with_replay_is_unchanged() {
-    let mut cfg = HippoConfig { algo: Algo::Hippo, seed: 7, eval_episodes: 5, ..HippoConfig::default() };
+    // the paper's preset: recorded before the defaults changed, so it also shows that the change of
+    // defaults moved nothing else
+    let mut cfg = HippoConfig { algo: Algo::Hippo, seed: 7, eval_episodes: 5, ..HippoConfig::paper() };
     cfg.hindsight.replay_iterations = 2;
     check("point_reach_hippo", &run(cfg, PointReach::new(RewardType::Sparse), 1, 1, 4));
 }
@@ -92,20 +94,31 @@ fn ppo_on_dense_point_reach_is_unchanged() {
 /// Two actors, on one thread and on two and three: the same numbers each time.
 #[test]
 fn hippo_with_two_actors_is_unchanged_on_any_number_of_threads() {
-    let cfg = HippoConfig { algo: Algo::Hippo, seed: 5, n_steps: 1024, eval_episodes: 5, ..HippoConfig::default() };
+    let cfg = HippoConfig { algo: Algo::Hippo, seed: 5, n_steps: 1024, eval_episodes: 5, ..HippoConfig::paper() };
     for threads in [1, 2, 3] {
         check("point_reach_hippo_2_actors", &run(cfg.clone(), PointReach::new(RewardType::Sparse), 2, threads, 3));
     }
 }
 
-/// One actor, learning on one thread and on two.
+/// The crate's defaults (`Truncated { max: 1 }` weights, `Bootstrap` segment ends).
+#[test]
+fn hippo_with_the_defaults_on_point_reach_is_unchanged() {
+    let cfg = HippoConfig { algo: Algo::Hippo, seed: 7, eval_episodes: 5, ..HippoConfig::default() };
+    check("point_reach_hippo_defaults", &run(cfg, PointReach::new(RewardType::Sparse), 1, 1, 4));
+}
+
+/// One actor, learning on one thread and on two: the paper's preset and the defaults.
 #[cfg(feature = "mujoco")]
 #[test]
 fn hippo_on_fetch_reach_is_unchanged_on_one_thread_and_two() {
     use hippo_rl::envs::FetchReach;
-    let cfg = HippoConfig { algo: Algo::Hippo, seed: 1, eval_episodes: 5, ..HippoConfig::default() };
     let env = FetchReach::with_default_model(RewardType::Sparse).unwrap();
-    for threads in [1, 2] {
-        check("fetch_reach_hippo", &run(cfg.clone(), env.clone(), 1, threads, 2));
+    for (name, base) in
+        [("fetch_reach_hippo", HippoConfig::paper()), ("fetch_reach_hippo_defaults", HippoConfig::default())]
+    {
+        let cfg = HippoConfig { algo: Algo::Hippo, seed: 1, eval_episodes: 5, ..base };
+        for threads in [1, 2] {
+            check(name, &run(cfg.clone(), env.clone(), 1, threads, 2));
+        }
     }
 }

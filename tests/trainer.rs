@@ -251,14 +251,29 @@ fn mismatched_models_are_rejected_at_setup() {
 
 #[test]
 fn the_original_goal_control_doubles_the_batch_with_exact_copies() {
-    let mut cfg = small(Algo::Hippo);
-    cfg.hindsight.strategy = GoalStrategy::Original;
-    let st = run(cfg, 1, 2);
-    for s in &st {
-        // g' = g: every copy has the ratio of its original, so the relabel guard drops none
-        assert_eq!((s.samples_original, s.samples_vicarious), (256, 256));
-        assert_eq!((s.guards.dropped_log_ratio, s.guards.dropped_non_finite), (0, 0));
-        assert_eq!(s.mean_vicarious_weight, 1.0);
+    for (importance, normalize_inputs) in [
+        (ImportanceCorrection::None, true),
+        (ImportanceCorrection::Truncated { max: 1.0 }, false),
+        (ImportanceCorrection::Truncated { max: 1.0 }, true),
+    ] {
+        let mut cfg = small(Algo::Hippo);
+        cfg.hindsight.strategy = GoalStrategy::Original;
+        cfg.hindsight.importance = importance;
+        cfg.normalize_inputs = normalize_inputs;
+        let st = run(cfg, 1, 2);
+        for s in &st {
+            // g' = g: every copy has the ratio of its original, so the relabel guard drops none
+            assert_eq!((s.samples_original, s.samples_vicarious), (256, 256));
+            assert_eq!((s.guards.dropped_log_ratio, s.guards.dropped_non_finite), (0, 0));
+            // weight 1 exactly, but where the truncated weight's denominator, the behaviour policy's
+            // log-prob recorded at sampling, saw the input normaliser before this iteration's update
+            let w = s.mean_vicarious_weight;
+            if importance == ImportanceCorrection::None || !normalize_inputs {
+                assert_eq!(w, 1.0, "{importance:?}, normalised inputs {normalize_inputs}");
+            } else {
+                assert!(w <= 1.0 && w > 0.98, "{importance:?}: {w}");
+            }
+        }
     }
 }
 

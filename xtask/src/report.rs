@@ -298,6 +298,20 @@ pub fn first_reach(curve: &[(f64, f64)], level: f64) -> Option<f64> {
     })
 }
 
+/// The hindsight settings a finished run recorded in its `summary.json` (goal strategy, importance
+/// correction, segment end), as compact JSON.
+fn hindsight_of(dir: &Path) -> Option<String> {
+    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let h = &v["config"]["hindsight"];
+    Some(format!(
+        "`strategy` {}, `importance` {}, `segment_end` {}",
+        h.get("strategy")?,
+        h.get("importance")?,
+        h.get("segment_end")?
+    ))
+}
+
 pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritten: bool) -> Result<Report> {
     let mut data: BTreeMap<String, Run> = BTreeMap::new();
     let mut missing = 0;
@@ -332,10 +346,14 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
          Env: FetchReach (MuJoCo 3.17, faithful to gymnasium-robotics `FetchReach-v4`), the paper's PPO \
          settings (the crate's defaults: 2048 steps per iteration, 10 epochs, 32 minibatches, lr 3e-4 \
          annealed, clip 0.2), 1 actor, evaluation of the deterministic policy on 10 fresh episodes after \
-         every iteration. Seeds {:?}, {} env steps per run.\n",
+         every iteration. Seeds {:?}, {} env steps per run. HIPPO's hindsight, as its runs record it: {}.\n",
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
         seeds,
-        grid.first().map_or(0, |r| r.steps)
+        grid.first().map_or(0, |r| r.steps),
+        grid.iter()
+            .find(|r| r.algo == "hippo")
+            .and_then(|r| hindsight_of(&out.join("runs").join(&r.name)))
+            .unwrap_or_else(|| "no HIPPO run finished".into())
     );
     let _ = writeln!(w, "![PPO and HIPPO on FetchReach](figure.svg)\n");
     let _ = writeln!(
@@ -771,14 +789,28 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
         hippo_rows.iter().map(|(l, d)| (d.max_kl, *l)).fold((0.0, ""), |acc, x| if x.0 > acc.0 { x } else { acc });
     let steps_all = abl.first().map_or(0, |r| r.steps);
     if bad.is_empty() {
+        let sooner: Vec<&str> = hippo_rows
+            .iter()
+            .filter(|(l, d)| {
+                !l.ends_with("(default)")
+                    && match (d.first_eval_0_9(), default.first_eval_0_9()) {
+                        (Some(x), Some(y)) => x < y,
+                        (Some(_), None) => true,
+                        _ => false,
+                    }
+            })
+            .map(|p| p.0)
+            .collect();
+        let sooner =
+            if sooner.is_empty() { "no variant sooner".to_string() } else { format!("sooner: {}", sooner.join(", ")) };
         let _ = writeln!(
             w,
             "No HIPPO variant collapsed or went non-finite within {steps_all} steps. They reached 0.9 between \
-             {fmin:.0} and {fmax:.0} steps; the default at {}, no variant sooner. On stability this evidence does \
-             not separate the knobs on sparse FetchReach, so the stability defaults stay as chosen on the longer \
+             {fmin:.0} and {fmax:.0} steps; the default at {}, {sooner}. On stability this evidence does \
+             not separate the knobs on sparse FetchReach, so the stability guards stay as chosen on the longer \
              runs of [experiments.md](experiments.md): there the paper-faithful setting collapsed on PointReach \
-             after about 356k steps, and `Terminal` segment ends or the relabel guard prevented it. The defaults' \
-             largest per-iteration approximate KL was {:.3}, against up to {kl_max:.3} ({kl_label}).\n",
+             after about 356k steps, and the relabel guard (on by default) or `Terminal` segment ends prevented it. \
+             The defaults' largest per-iteration approximate KL was {:.3}, against up to {kl_max:.3} ({kl_label}).\n",
             steps(default.first_eval_0_9()),
             default.max_kl
         );

@@ -97,13 +97,13 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
             })
             .collect(),
         "correction" => vec![
-            hippo("None (default)", r#"{"hindsight": {"importance": "None"}}"#),
-            hippo("Truncated { max: 1 }", r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#),
+            hippo("None", r#"{"hindsight": {"importance": "None"}}"#),
+            hippo("Truncated { max: 1 } (default)", r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#),
             hippo("PerDecisionWeighted", r#"{"hindsight": {"importance": "PerDecisionWeighted"}}"#),
         ],
         "segment-end" => vec![
-            hippo("Terminal (default)", r#"{"hindsight": {"segment_end": "Terminal"}}"#),
-            hippo("Bootstrap", r#"{"hindsight": {"segment_end": "Bootstrap"}}"#),
+            hippo("Terminal", r#"{"hindsight": {"segment_end": "Terminal"}}"#),
+            hippo("Bootstrap (default)", r#"{"hindsight": {"segment_end": "Bootstrap"}}"#),
         ],
         "minibatch" => vec![
             hippo("Count(32) (default)", r#"{"minibatch": {"Count": 32}}"#),
@@ -117,33 +117,31 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
             hippo("log-std bounds off", r#"{"guards": {"log_std_min": -1e9, "log_std_max": 1e9}}"#),
             hippo("KL early stop on (0.05)", r#"{"guards": {"target_kl": 0.05}}"#),
             hippo(
-                "paper-faithful (Bootstrap, no relabel guard, no dual-clip)",
-                r#"{"hindsight": {"segment_end": "Bootstrap", "max_goal_log_ratio": null}, "guards": {"dual_clip": null}}"#,
+                "paper-faithful (Bootstrap, no correction, no relabel guard, no dual-clip)",
+                r#"{"hindsight": {"segment_end": "Bootstrap", "importance": "None", "max_goal_log_ratio": null}, "guards": {"dual_clip": null}}"#,
             ),
         ],
+        // the default (Truncated + Bootstrap) against the paper's hindsight, each part alone, and the
+        // controls that found the cause (run on the paper's hindsight, where they were first run)
         "precision" => vec![
-            hippo("HIPPO (default)", "{}"),
-            hippo("advantages normalised apart", r#"{"hindsight": {"normalize_vicarious_apart": true}}"#),
-            hippo("failed pieces only", r#"{"hindsight": {"relabel_failed_only": true}}"#),
+            hippo("Truncated + Bootstrap (default)", "{}"),
+            hippo("paper's hindsight (Terminal, no correction)", PAPER_HINDSIGHT),
+            hippo("Truncated alone (Terminal ends)", r#"{"hindsight": {"segment_end": "Terminal"}}"#),
+            hippo("Bootstrap alone (no correction)", r#"{"hindsight": {"importance": "None"}}"#),
             hippo(
-                "apart + failed pieces only",
-                r#"{"hindsight": {"normalize_vicarious_apart": true, "relabel_failed_only": true}}"#,
-            ),
-            hippo("relabel until 150k steps", r#"{"hindsight": {"relabel_until": 150000}}"#),
-            hippo("Truncated { max: 1 }", r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#),
-            hippo(
-                "Truncated + failed pieces only",
-                r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}, "relabel_failed_only": true}}"#,
+                "paper's + advantages normalised apart",
+                r#"{"hindsight": {"segment_end": "Terminal", "importance": "None", "normalize_vicarious_apart": true}}"#,
             ),
             hippo(
-                "Truncated + apart",
-                r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}, "normalize_vicarious_apart": true}}"#,
+                "paper's + failed pieces only",
+                r#"{"hindsight": {"segment_end": "Terminal", "importance": "None", "relabel_failed_only": true}}"#,
             ),
-            hippo("Bootstrap segment ends", r#"{"hindsight": {"segment_end": "Bootstrap"}}"#),
             hippo(
-                "Truncated + Bootstrap",
-                r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}, "segment_end": "Bootstrap"}}"#,
+                "paper's + relabel until 150k steps",
+                r#"{"hindsight": {"segment_end": "Terminal", "importance": "None", "relabel_until": 150000}}"#,
             ),
+            hippo("default + failed pieces only", r#"{"hindsight": {"relabel_failed_only": true}}"#),
+            hippo("default + advantages normalised apart", r#"{"hindsight": {"normalize_vicarious_apart": true}}"#),
             ("PPO (default)".to_string(), "ppo", "{}".to_string()),
         ],
         "controls" => vec![
@@ -176,9 +174,15 @@ fn slug(label: &str) -> String {
 }
 
 /// The HIPPO settings of the manipulation grid (a `HippoConfig` subset; PPO runs the same config,
-/// whose hindsight fields it ignores): HER's `future` goals with k = 4, relabelled steps whose goal
-/// was already achieved dropped, and 50 evaluation episodes every 8 iterations.
-pub const MANIPULATION_CONFIG: &str = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "drop_achieved_goals": true}}"#;
+/// whose hindsight fields it ignores): `HippoConfig::fetch_manipulation()`, i.e. the paper's
+/// hindsight (`Terminal` segment ends, no importance correction) with HER's `future` goals with
+/// k = 4, relabelled steps whose goal was already achieved dropped, and 50 evaluation episodes every
+/// 8 iterations.
+pub const MANIPULATION_CONFIG: &str = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Terminal", "importance": "None", "drop_achieved_goals": true}}"#;
+
+/// The paper's hindsight (`HippoConfig::paper()`), as a config: `Terminal` segment ends and no
+/// importance correction, where the crate's defaults have `Bootstrap` and `Truncated { max: 1 }`.
+pub const PAPER_HINDSIGHT: &str = r#"{"hindsight": {"segment_end": "Terminal", "importance": "None"}}"#;
 /// The example flags of the manipulation grid: the policy's initial log-std.
 pub const MANIPULATION_ARGS: [&str; 2] = ["--log-std-init", "-0.5"];
 /// The manipulation tasks, as the example's `--task` spells them.
@@ -393,8 +397,8 @@ fn config_is_default(config: &str) -> bool {
         config,
         "{}" | r#"{"hindsight": {"strategy": {"Segment": {"horizon": 10}}}}"#
             | r#"{"hindsight": {"replay_iterations": 0}}"#
-            | r#"{"hindsight": {"importance": "None"}}"#
-            | r#"{"hindsight": {"segment_end": "Terminal"}}"#
+            | r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#
+            | r#"{"hindsight": {"segment_end": "Bootstrap"}}"#
             | r#"{"minibatch": {"Count": 32}}"#
     )
 }
@@ -744,7 +748,7 @@ mod tests {
         let mut names: Vec<_> = runs.iter().map(|r| r.name.clone()).collect();
         names.sort();
         names.dedup();
-        assert_eq!(names.len(), 12 + 18 + 9, "12 grid runs, 18 sparse and 9 dense ablation variants of their own");
+        assert_eq!(names.len(), 12 + 18 + 8, "12 grid runs, 18 sparse and 8 dense ablation variants of their own");
         // with another ablation budget the defaults get runs of their own
         let o = opts(&["--ablate", "h", "--ablation-steps", "1000"]);
         assert!(plan(&o).iter().any(|r| r.name == "abl-hippo-default-s1"));
