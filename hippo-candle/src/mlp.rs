@@ -1,0 +1,130 @@
+//! A `tanh` multi-layer perceptron on candle tensors, with its weights as candle `Var`s.
+
+use crate::ok;
+use candle_core::{Device, Tensor, Var};
+use rand::Rng;
+use rand_distr::{Distribution, Uniform};
+
+/// `input -> hidden.. -> output`: `Y = X W + b` per layer, `tanh` after every hidden layer, linear
+/// output. `W` is `fan_in x fan_out`, so a batch is one sample per row.
+#[derive(Debug, Clone)]
+pub struct CandleMlp {
+    sizes: Vec<usize>,
+    /// `(W, b)` per layer.
+    layers: Vec<(Var, Var)>,
+}
+
+impl CandleMlp {
+    /// Widths `[input, hidden.., output]`; weights uniform in `+-1/sqrt(fan_in)` (the output
+    /// layer's times `output_gain`), biases 0.
+    ///
+    /// Panics if there are fewer than two widths or a width is 0.
+    #[track_caller]
+    pub fn new(sizes: &[usize], output_gain: f64, rng: &mut dyn Rng, device: &Device) -> Self {
+        assert!(
+            sizes.len() >= 2 && sizes.iter().all(|&w| w > 0),
+            "widths must be >= 1, at least two of them: {sizes:?}"
+        );
+        let last = sizes.len() - 2;
+        let layers = sizes
+            .windows(2)
+            .enumerate()
+            .map(|(l, w)| {
+                let bound = 1.0 / (w[0] as f64).sqrt() * if l == last { output_gain } else { 1.0 };
+                let u = Uniform::new_inclusive(-bound, bound).expect("a finite bound");
+                let weights: Vec<f64> = (0..w[0] * w[1]).map(|_| u.sample(rng)).collect();
+                (ok(Var::from_vec(weights, (w[0], w[1]), device)), ok(Var::from_vec(vec![0.0; w[1]], w[1], device)))
+            })
+            .collect();
+        CandleMlp { sizes: sizes.to_vec(), layers }
+    }
+
+    /// A network with the given layers: `(W, b)` with `W` row-major `fan_in x fan_out`.
+    ///
+    /// Panics if the shapes do not chain.
+    #[track_caller]
+    pub fn from_layers(layers: &[(Vec<f64>, Vec<f64>)], input_dim: usize, device: &Device) -> Self {
+        let mut sizes = vec![input_dim];
+        let mut vars = Vec::with_capacity(layers.len());
+        for (w, b) in layers {
+            let fan_in = *sizes.last().expect("sizes starts non-empty");
+            assert!(
+                !b.is_empty() && w.len() == fan_in * b.len(),
+                "layer {} does not chain: {} weights, {} biases, fan-in {fan_in}",
+                vars.len(),
+                w.len(),
+                b.len()
+            );
+            vars.push((
+                ok(Var::from_vec(w.clone(), (fan_in, b.len()), device)),
+                ok(Var::from_vec(b.clone(), b.len(), device)),
+            ));
+            sizes.push(b.len());
+        }
+        assert!(!vars.is_empty(), "a network needs at least one layer");
+        CandleMlp { sizes, layers: vars }
+    }
+
+    /// A copy of a reference [`hippo_rl::nn::Mlp`]'s weights.
+    pub fn from_reference(net: &hippo_rl::nn::Mlp, device: &Device) -> Self {
+        let layers: Vec<(Vec<f64>, Vec<f64>)> = (0..net.num_layers())
+            .map(|l| {
+                let w = net.weight(l);
+                let mut rows = Vec::with_capacity(w.nrows() * w.ncols());
+                for i in 0..w.nrows() {
+                    for j in 0..w.ncols() {
+                        rows.push(w[(i, j)]);
+                    }
+                }
+                (rows, net.bias(l).to_vec())
+            })
+            .collect();
+        CandleMlp::from_layers(&layers, net.input_dim(), device)
+    }
+
+    /// `[input, hidden.., output]`.
+    pub fn sizes(&self) -> &[usize] {
+        &self.sizes
+    }
+
+    /// Every weight and bias, layer by layer (`W` then `b`).
+    pub fn vars(&self) -> Vec<Var> {
+        self.layers.iter().flat_map(|(w, b)| [w.clone(), b.clone()]).collect()
+    }
+
+    /// The output for a batch `x` (`n x input`), as a graph candle can differentiate.
+    pub fn forward(&self, x: &Tensor) -> Tensor {
+        let mut h = x.clone();
+        let last = self.layers.len() - 1;
+        for (l, (w, b)) in self.layers.iter().enumerate() {
+            h = ok(ok(h.matmul(w.as_tensor())).broadcast_add(b.as_tensor()));
+            if l < last {
+                h = ok(h.tanh());
+            }
+        }
+        h
+    }
+
+    /// The parameters flat in the layout of [`hippo_rl::nn::Mlp::params`] (per layer, `W`
+    /// column-major, then `b`), taken from `get(var)` (the weights themselves, or their gradients).
+    pub(crate) fn flat(&self, mut get: impl FnMut(&Var) -> Option<Tensor>) -> Vec<f64> {
+        let mut out = Vec::new();
+        for (w, b) in &self.layers {
+            let (fan_in, fan_out) = ok(w.as_tensor().dims2());
+            match get(w) {
+                Some(t) => {
+                    let rows = ok(t.to_vec2::<f64>());
+                    for j in 0..fan_out {
+                        out.extend((0..fan_in).map(|i| rows[i][j]));
+                    }
+                }
+                None => out.extend(std::iter::repeat_n(0.0, fan_in * fan_out)),
+            }
+            match get(b) {
+                Some(t) => out.extend(ok(t.to_vec1::<f64>())),
+                None => out.extend(std::iter::repeat_n(0.0, fan_out)),
+            }
+        }
+        out
+    }
+}

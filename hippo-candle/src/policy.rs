@@ -1,0 +1,225 @@
+//! The Gaussian policy on candle.
+
+use crate::{CandleMlp, adam, grad_sq_norm, input_tensor, ok, scale_grads};
+use candle_core::backprop::GradStore;
+use candle_core::{D, Device, Tensor, Var};
+use candle_nn::{AdamW, Optimizer};
+use hippo_rl::policy::{Inputs, Policy};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::f64::consts::PI;
+
+/// `pi(a | s, g) = N(mu(s, g), diag(exp(log_std))^2)` with the mean a [`CandleMlp`] of
+/// `[obs | goal]` and a state-independent `log_std` (initially 0), as
+/// [`hippo_rl::nn::GaussianPolicy`]:
+///
+/// - `log pi(a) = -0.5 * sum(((a - mu) / sigma)^2) - sum(log_std) - 0.5 * d * ln(2 pi)`
+/// - `H = sum(log_std) + 0.5 * d * (1 + ln(2 pi))`
+///
+/// Both are candle graphs in [`Policy::forward_train`], so [`Policy::backward`] is candle's
+/// autodiff of the surrogate, not a hand-written gradient.
+pub struct CandleGaussianPolicy {
+    obs_dim: usize,
+    goal_dim: usize,
+    action_dim: usize,
+    mean: CandleMlp,
+    log_std: Var,
+    opt: AdamW,
+    device: Device,
+    /// `(log pi, H)` of the last `forward_train`, as graphs.
+    kept: Option<(Tensor, Tensor)>,
+    grads: Option<GradStore>,
+}
+
+impl std::fmt::Debug for CandleGaussianPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CandleGaussianPolicy")
+            .field("obs_dim", &self.obs_dim)
+            .field("goal_dim", &self.goal_dim)
+            .field("action_dim", &self.action_dim)
+            .field("sizes", &self.mean.sizes())
+            .field("log_std", &self.log_std())
+            .finish_non_exhaustive()
+    }
+}
+
+impl CandleGaussianPolicy {
+    /// A policy for `obs_dim + goal_dim` inputs and `action_dim` actions with the given hidden
+    /// widths (the output layer's initial weights scaled by 0.01, so the first actions are near 0),
+    /// on the CPU, with Adam's `eps` 1e-5 (the reference's).
+    pub fn new(obs_dim: usize, goal_dim: usize, action_dim: usize, hidden: &[usize], rng: &mut dyn Rng) -> Self {
+        let device = Device::Cpu;
+        let sizes: Vec<usize> =
+            std::iter::once(obs_dim + goal_dim).chain(hidden.iter().copied()).chain([action_dim]).collect();
+        let mean = CandleMlp::new(&sizes, 0.01, rng, &device);
+        let log_std = ok(Var::from_vec(vec![0.0; action_dim], action_dim, &device));
+        Self::assemble(obs_dim, goal_dim, mean, log_std, 1e-5, device)
+    }
+
+    /// A copy of a reference policy: its mean network's weights, its log-std and its Adam `eps`
+    /// (not its Adam moments).
+    pub fn from_reference(reference: &hippo_rl::nn::GaussianPolicy) -> Self {
+        let device = Device::Cpu;
+        let mean = CandleMlp::from_reference(reference.mean_net(), &device);
+        let log_std = ok(Var::from_vec(reference.log_std().to_vec(), reference.log_std().len(), &device));
+        Self::assemble(reference.obs_dim(), reference.goal_dim(), mean, log_std, reference.adam().eps, device)
+    }
+
+    fn assemble(obs_dim: usize, goal_dim: usize, mean: CandleMlp, log_std: Var, eps: f64, device: Device) -> Self {
+        let action_dim = ok(log_std.as_tensor().dims1());
+        let opt = adam(mean.vars().into_iter().chain([log_std.clone()]).collect(), eps);
+        CandleGaussianPolicy { obs_dim, goal_dim, action_dim, mean, log_std, opt, device, kept: None, grads: None }
+    }
+
+    /// Sets every log-std to `value` (builder style).
+    pub fn with_log_std_init(self, value: f64) -> Self {
+        ok(self.log_std.set(&ok(Tensor::full(value, self.action_dim, &self.device))));
+        self
+    }
+
+    /// The current log-std values.
+    pub fn log_std(&self) -> Vec<f64> {
+        ok(self.log_std.as_tensor().to_vec1::<f64>())
+    }
+
+    /// Every parameter, flat, in the layout of [`hippo_rl::nn::GaussianPolicy::params`].
+    pub fn params(&self) -> Vec<f64> {
+        let mut p = self.mean.flat(|v| Some(v.as_tensor().clone()));
+        p.extend(self.log_std());
+        p
+    }
+
+    /// The kept gradient (after [`Policy::backward`]), flat, in the same layout; `None` when no
+    /// gradient is kept.
+    pub fn gradient(&self) -> Option<Vec<f64>> {
+        let g = self.grads.as_ref()?;
+        let mut out = self.mean.flat(|v| g.get(v.as_tensor()).cloned());
+        match g.get(self.log_std.as_tensor()) {
+            Some(t) => out.extend(ok(t.to_vec1::<f64>())),
+            None => out.extend(std::iter::repeat_n(0.0, self.action_dim)),
+        }
+        Some(out)
+    }
+
+    fn vars(&self) -> Vec<Var> {
+        self.mean.vars().into_iter().chain([self.log_std.clone()]).collect()
+    }
+
+    #[track_caller]
+    fn check(&self, inputs: &Inputs<'_>) {
+        assert_eq!(
+            (inputs.obs_dim, inputs.goal_dim),
+            (self.obs_dim, self.goal_dim),
+            "inputs are (obs_dim, goal_dim) = ({}, {}), the policy takes ({}, {})",
+            inputs.obs_dim,
+            inputs.goal_dim,
+            self.obs_dim,
+            self.goal_dim
+        );
+    }
+
+    /// The mean action for every row, as plain numbers.
+    fn mean_rows(&self, inputs: Inputs<'_>) -> Vec<f64> {
+        self.check(&inputs);
+        let mu = self.mean.forward(&input_tensor(inputs, &self.device));
+        ok(ok(mu.detach().flatten_all()).to_vec1::<f64>())
+    }
+
+    /// `(log pi, H)` per row, as graphs.
+    fn log_prob_graph(&self, inputs: Inputs<'_>, actions: &[f64]) -> (Tensor, Tensor) {
+        self.check(&inputs);
+        let (n, d) = (inputs.len(), self.action_dim);
+        assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
+        let mu = self.mean.forward(&input_tensor(inputs, &self.device));
+        let a = ok(Tensor::from_slice(actions, (n, d), &self.device));
+        let ls = self.log_std.as_tensor();
+        let z = ok(ok(a - mu).broadcast_mul(&ok(ok(ls.neg()).exp())));
+        let sum_ls = ok(ls.sum_all());
+        let half_d = 0.5 * d as f64;
+        let logp = ok(ok(ok(z.sqr()).sum(D::Minus1)).affine(-0.5, -half_d * (2.0 * PI).ln()));
+        let logp = ok(logp.broadcast_sub(&sum_ls));
+        let h = ok(ok(sum_ls.affine(1.0, half_d * (1.0 + (2.0 * PI).ln()))).broadcast_as(n));
+        (logp, h)
+    }
+}
+
+impl Policy for CandleGaussianPolicy {
+    fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
+        let mu = self.mean_rows(inputs);
+        let d = self.action_dim;
+        let ls = self.log_std();
+        let sum_ls: f64 = ls.iter().sum();
+        let log_norm = 0.5 * d as f64 * (2.0 * PI).ln();
+        for i in 0..inputs.len() {
+            let mut sq = 0.0;
+            for j in 0..d {
+                let eps: f64 = StandardNormal.sample(rng);
+                actions[i * d + j] = mu[i * d + j] + ls[j].exp() * eps;
+                sq += eps * eps;
+            }
+            logp[i] = -0.5 * sq - sum_ls - log_norm;
+        }
+    }
+
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
+        actions.copy_from_slice(&self.mean_rows(inputs));
+    }
+
+    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+        let (l, h) = self.log_prob_graph(inputs, actions);
+        logp.copy_from_slice(&ok(l.detach().to_vec1::<f64>()));
+        entropy.copy_from_slice(&ok(h.detach().to_vec1::<f64>()));
+    }
+
+    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+        let (l, h) = self.log_prob_graph(inputs, actions);
+        logp.copy_from_slice(&ok(l.to_vec1::<f64>()));
+        entropy.copy_from_slice(&ok(h.to_vec1::<f64>()));
+        self.kept = Some((l, h));
+        self.grads = None;
+    }
+
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
+        let (l, h) = self.kept.as_ref().expect("CandleGaussianPolicy::backward needs a forward_train first");
+        let n = ok(l.dims1());
+        assert!(
+            dlogp.len() == n && dentropy.len() == n,
+            "dlogp and dentropy must hold {n} values (the last forward_train)"
+        );
+        let cl = ok(Tensor::from_slice(dlogp, n, &self.device));
+        let ch = ok(Tensor::from_slice(dentropy, n, &self.device));
+        // the surrogate whose gradient is the pipeline's: sum_i(dlogp_i * logp_i + dentropy_i * H_i)
+        let surrogate = ok(ok(ok(l * cl).sum_all()) + ok(ok(h * ch).sum_all()));
+        let grads = ok(surrogate.backward());
+        let norm = grad_sq_norm(&grads, &self.vars());
+        self.grads = Some(grads);
+        norm
+    }
+
+    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+        let Some(mut grads) = self.grads.take() else { return };
+        scale_grads(&mut grads, &self.vars(), scale);
+        self.opt.set_learning_rate(lr);
+        ok(self.opt.step(&grads));
+        self.kept = None;
+    }
+
+    fn discard_gradients(&mut self) {
+        self.grads = None;
+        self.kept = None;
+    }
+
+    fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
+        let ls = self.log_std();
+        let clamped: Vec<f64> = ls.iter().map(|v| v.clamp(min, max)).collect();
+        let n = ls.iter().zip(&clamped).filter(|(a, b)| a != b).count();
+        if n > 0 {
+            ok(self.log_std.set(&ok(Tensor::from_vec(clamped, self.action_dim, &self.device))));
+        }
+        n
+    }
+}
