@@ -113,10 +113,9 @@ impl CandleMlp {
             let (fan_in, fan_out) = ok(w.as_tensor().dims2());
             match get(w) {
                 Some(t) => {
-                    let rows = ok(t.to_vec2::<f64>());
-                    for j in 0..fan_out {
-                        out.extend((0..fan_in).map(|i| rows[i][j]));
-                    }
+                    // column-major: the transpose's rows are the columns
+                    let cols = ok(ok(t.t()).to_vec2::<f64>());
+                    out.extend(cols.into_iter().flatten());
                 }
                 None => out.extend(std::iter::repeat_n(0.0, fan_in * fan_out)),
             }
