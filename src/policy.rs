@@ -57,6 +57,19 @@ impl<'a> Inputs<'a> {
         Inputs { obs, goals, obs_dim, goal_dim }
     }
 
+    /// Panics, naming `model` ("policy", "critic"), unless the batch has the widths the model was
+    /// built for: a mismatch is a programming error, and every model checks it the same way.
+    #[track_caller]
+    pub fn assert_widths(&self, obs_dim: usize, goal_dim: usize, model: &str) {
+        assert_eq!(
+            (self.obs_dim, self.goal_dim),
+            (obs_dim, goal_dim),
+            "inputs are (obs_dim, goal_dim) = ({}, {}), the {model} takes ({obs_dim}, {goal_dim})",
+            self.obs_dim,
+            self.goal_dim
+        );
+    }
+
     /// Number of rows.
     pub fn len(&self) -> usize {
         self.obs.len() / self.obs_dim

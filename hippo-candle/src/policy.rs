@@ -107,15 +107,7 @@ impl CandleGaussianPolicy {
 
     #[track_caller]
     fn check(&self, inputs: &Inputs<'_>) {
-        assert_eq!(
-            (inputs.obs_dim, inputs.goal_dim),
-            (self.obs_dim, self.goal_dim),
-            "inputs are (obs_dim, goal_dim) = ({}, {}), the policy takes ({}, {})",
-            inputs.obs_dim,
-            inputs.goal_dim,
-            self.obs_dim,
-            self.goal_dim
-        );
+        inputs.assert_widths(self.obs_dim, self.goal_dim, "policy");
     }
 
     /// The mean action for every row, as plain numbers.

@@ -63,15 +63,7 @@ impl CandleValueNet {
     }
 
     fn values(&self, inputs: Inputs<'_>) -> Tensor {
-        assert_eq!(
-            (inputs.obs_dim, inputs.goal_dim),
-            (self.obs_dim, self.goal_dim),
-            "inputs are (obs_dim, goal_dim) = ({}, {}), the critic takes ({}, {})",
-            inputs.obs_dim,
-            inputs.goal_dim,
-            self.obs_dim,
-            self.goal_dim
-        );
+        inputs.assert_widths(self.obs_dim, self.goal_dim, "critic");
         ok(self.net.forward(&input_tensor(inputs, &self.device)).flatten_all())
     }
 }

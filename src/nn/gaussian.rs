@@ -160,15 +160,7 @@ impl GaussianPolicy {
 
     #[track_caller]
     fn check(&self, inputs: &Inputs<'_>) {
-        assert_eq!(
-            (inputs.obs_dim, inputs.goal_dim),
-            (self.obs_dim, self.goal_dim),
-            "inputs are (obs_dim, goal_dim) = ({}, {}), the policy takes ({}, {})",
-            inputs.obs_dim,
-            inputs.goal_dim,
-            self.obs_dim,
-            self.goal_dim
-        );
+        inputs.assert_widths(self.obs_dim, self.goal_dim, "policy");
     }
 
     fn sum_log_std(&self) -> f64 {

@@ -103,15 +103,7 @@ impl ValueNet {
 
     #[track_caller]
     fn run(&mut self, inputs: Inputs<'_>, out: &mut [f64], train: bool) {
-        assert_eq!(
-            (inputs.obs_dim, inputs.goal_dim),
-            (self.obs_dim, self.goal_dim),
-            "inputs are (obs_dim, goal_dim) = ({}, {}), the critic takes ({}, {})",
-            inputs.obs_dim,
-            inputs.goal_dim,
-            self.obs_dim,
-            self.goal_dim
-        );
+        inputs.assert_widths(self.obs_dim, self.goal_dim, "critic");
         let n = inputs.len();
         assert_eq!(out.len(), n, "out must hold {n} values");
         if train {
