@@ -90,6 +90,9 @@ fn report<E: GoalEnv>(
     let spec = env.spec().clone();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut rng);
+    if user.get("std").map(String::as_str) == Some(common::STATE_DEPENDENT_STD) {
+        policy = policy.with_state_dependent_std();
+    }
     policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
     let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, 10.0, true);
     norm.load_state("norm.", &ck.tensors).map_err(|e| e.in_file(path))?;

@@ -391,6 +391,15 @@ mod checker {
         check_env_seed(|| PointReach::new(RewardType::Dense), 12345, &config).unwrap();
     }
 
+    #[test]
+    fn bit_flip_passes_check_env() {
+        let config = CheckConfig::default().with_bad_action_length_check(true);
+        for n in [1, 4, 16, 50] {
+            check_env(|| hippo_rl::envs::BitFlip::new(n).unwrap(), &config).unwrap();
+            check_env(|| hippo_rl::envs::BitFlip::new(n).unwrap().with_fixed_start(true), &config).unwrap();
+        }
+    }
+
     /// A configurable faulty wrapper around PointReach.
     #[derive(Debug, Clone, Copy, PartialEq)]
     enum Fault {

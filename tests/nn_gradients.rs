@@ -222,6 +222,64 @@ fn policy_backward_matches_finite_differences() {
 }
 
 #[test]
+fn state_dependent_log_std_backward_matches_finite_differences_and_stops_at_the_bounds() {
+    for (bounds, clamps) in [((-5.0, 2.0), false), ((-0.15, 0.15), true)] {
+        let mut case = PolicyCase::new(220);
+        case.pi = case.pi.clone().with_state_dependent_std();
+        // Give the new log-std outputs weights, so that they vary with the state.
+        let mut rng = ChaCha8Rng::seed_from_u64(221);
+        let p: Vec<f64> =
+            case.pi.params().iter().zip(uniform(&mut rng, case.pi.num_params(), 0.3)).map(|(w, u)| w + u).collect();
+        case.pi.set_params(&p);
+        case.pi.bound_log_std(bounds.0, bounds.1);
+        let c = uniform(&mut rng, case.n, 1.0);
+        let e = uniform(&mut rng, case.n, 1.0);
+        let norm = case.backward(&c, &e);
+        let clamped = case.pi.bound_log_std(bounds.0, bounds.1);
+        assert_eq!(clamped > 0, clamps, "{clamped} outputs clamped within {bounds:?}");
+        let analytic = case.pi.grads();
+        let p = case.pi.params();
+        let mut probe = case.pi.clone();
+        let numeric = fd_gradient(&p, |q| {
+            probe.set_params(q);
+            case.surrogate(&mut probe, &c, &e)
+        });
+        assert_close(&analytic, &numeric, "GaussianPolicy, state-dependent log-std");
+        assert!((norm - sq_norm(&analytic)).abs() <= 1e-12 * norm, "backward returned {norm}");
+        // The log-std outputs' biases (the last ACT parameters) get a gradient unless every row clamps.
+        let k = case.pi.num_params() - ACT;
+        assert!(analytic[k..].iter().any(|g| g.abs() > 1e-6));
+    }
+}
+
+#[test]
+fn a_state_dependent_log_std_starts_as_the_policy_it_replaces() {
+    let case = PolicyCase::new(222);
+    let mut before = case.pi.clone();
+    let mut after = case.pi.clone().with_state_dependent_std();
+    assert!(after.state_dependent_std() && after.log_std().is_empty());
+    assert_eq!(after.num_params(), before.num_params() + ACT * 5);
+    let (mut lp0, mut h0, mut lp1, mut h1) =
+        (vec![0.0; case.n], vec![0.0; case.n], vec![0.0; case.n], vec![0.0; case.n]);
+    before.log_prob(case.inputs(), &case.actions, &mut lp0, &mut h0);
+    after.log_prob(case.inputs(), &case.actions, &mut lp1, &mut h1);
+    for i in 0..case.n {
+        assert!((lp0[i] - lp1[i]).abs() < 1e-12 && (h0[i] - h1[i]).abs() < 1e-12);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    #[rustfmt::skip]
+    let (mut a0, mut a1, mut l0, mut l1) = (vec![0.0; case.n * ACT], vec![0.0; case.n * ACT], vec![0.0; case.n], vec![0.0; case.n]);
+    before.sample(case.inputs(), &mut ChaCha8Rng::seed_from_u64(0), &mut a0, &mut l0);
+    after.sample(case.inputs(), &mut rng, &mut a1, &mut l1);
+    assert!(a0.iter().zip(&a1).all(|(x, y)| (x - y).abs() < 1e-12));
+    // The init builder sets the bias of the log-std outputs.
+    let mut low = after.clone().with_log_std_init(-1.0);
+    low.log_prob(case.inputs(), &case.actions, &mut lp1, &mut h1);
+    let d = ACT as f64;
+    assert!(h1.iter().all(|h| (h - (-d + 0.5 * d * (1.0 + (2.0 * std::f64::consts::PI).ln()))).abs() < 1e-12));
+}
+
+#[test]
 fn log_std_push_is_minus_the_derivative_along_a_common_log_std_shift() {
     let case = PolicyCase::new(210);
     let mut rng = ChaCha8Rng::seed_from_u64(211);

@@ -4,11 +4,13 @@
 
 use clap::{Parser, ValueEnum};
 use hippo_rl::checkpoint::Checkpoint;
+use hippo_rl::checkpoint::Persist;
 use hippo_rl::config::{Algo, HippoConfig};
-use hippo_rl::env::GoalEnv;
+use hippo_rl::env::{EnvSpec, GoalEnv};
 use hippo_rl::envs::RewardType;
-use hippo_rl::nn::{GaussianPolicy, ValueNet};
+use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, ValueNet};
 use hippo_rl::observe::{CsvObserver, CurveObserver, Observer, ProgressObserver, RunSummary, SummaryObserver};
+use hippo_rl::policy::Policy;
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 use std::collections::BTreeMap;
@@ -105,11 +107,18 @@ pub struct Args {
     /// Initial log standard deviation of the Gaussian policy (0: std 1).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, conflicts_with = "resume")]
     pub log_std_init: f64,
+    /// Make the Gaussian policy's log-std a function of the state and goal (extra network outputs,
+    /// starting at `--log-std-init`) instead of one parameter per action dimension.
+    #[arg(long, conflicts_with = "resume")]
+    pub state_dependent_std: bool,
 }
 
 /// Hidden layer widths (`--hidden 64,64`).
 #[derive(Clone, Debug)]
 pub struct Hidden(pub Vec<usize>);
+
+/// The checkpoint metadata value of `std` for a policy with a state-dependent log-std.
+pub const STATE_DEPENDENT_STD: &str = "state-dependent";
 
 fn parse_hidden_arg(text: &str) -> Result<Hidden, String> {
     parse_hidden(text).map(Hidden).map_err(|e| e.to_string())
@@ -201,8 +210,87 @@ pub fn exit(result: Result<(), Box<dyn Error>>) -> ExitCode {
     }
 }
 
-/// Trains on envs made by `make_env` (given the reward type) and shows the result.
+/// The policy network an example trains, built from the command line or for a checkpoint.
+pub trait ExamplePolicy: Policy + Persist + Send + Sized {
+    /// A fresh policy for `spec` with hidden layers `hidden`, from the command line's options.
+    fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>>;
+    /// An untrained policy of the shape that a checkpoint's metadata describes (its weights are
+    /// loaded next).
+    fn for_checkpoint(
+        spec: &EnvSpec,
+        hidden: &[usize],
+        user: &BTreeMap<String, String>,
+        rng: &mut dyn rand::Rng,
+    ) -> Self;
+    /// What [`ExamplePolicy::for_checkpoint`] needs to know, as checkpoint metadata.
+    fn describe(&self, user: &mut BTreeMap<String, String>);
+}
+
+impl ExamplePolicy for GaussianPolicy {
+    fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>> {
+        if !args.log_std_init.is_finite() {
+            return Err("--log-std-init must be a finite number".into());
+        }
+        let mut policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), hidden, rng);
+        if args.state_dependent_std {
+            policy = policy.with_state_dependent_std();
+        }
+        Ok(policy.with_log_std_init(args.log_std_init))
+    }
+
+    fn for_checkpoint(
+        spec: &EnvSpec,
+        hidden: &[usize],
+        user: &BTreeMap<String, String>,
+        rng: &mut dyn rand::Rng,
+    ) -> Self {
+        let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), hidden, rng);
+        match user.get("std").map(String::as_str) {
+            Some(STATE_DEPENDENT_STD) => policy.with_state_dependent_std(),
+            _ => policy,
+        }
+    }
+
+    fn describe(&self, user: &mut BTreeMap<String, String>) {
+        if self.state_dependent_std() {
+            user.insert("std".to_string(), STATE_DEPENDENT_STD.to_string());
+        }
+    }
+}
+
+impl ExamplePolicy for CategoricalPolicy {
+    fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>> {
+        if args.log_std_init != 0.0 || args.state_dependent_std {
+            return Err(
+                "--log-std-init and --state-dependent-std are for a Gaussian policy; this env's actions are discrete"
+                    .into(),
+            );
+        }
+        Ok(Self::for_checkpoint(spec, hidden, &BTreeMap::new(), rng))
+    }
+
+    fn for_checkpoint(spec: &EnvSpec, hidden: &[usize], _: &BTreeMap<String, String>, rng: &mut dyn rand::Rng) -> Self {
+        let n = match spec.action_space {
+            hippo_rl::env::ActionSpace::Discrete { n } => n,
+            hippo_rl::env::ActionSpace::Box { .. } => spec.action_dim(),
+        };
+        CategoricalPolicy::new(spec.obs_dim, spec.goal_dim, n, hidden, rng)
+    }
+
+    fn describe(&self, _: &mut BTreeMap<String, String>) {}
+}
+
+/// Trains a Gaussian policy on envs made by `make_env` (given the reward type) and shows the result.
 pub fn train<E: GoalEnv + Send>(
+    args: &Args,
+    env_name: &str,
+    make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
+) -> Result<(), Box<dyn Error>> {
+    train_with::<E, GaussianPolicy>(args, env_name, make_env)
+}
+
+/// Trains a policy of type `P` on envs made by `make_env` and shows the result.
+pub fn train_with<E: GoalEnv + Send, P: ExamplePolicy>(
     args: &Args,
     env_name: &str,
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
@@ -234,7 +322,7 @@ pub fn train<E: GoalEnv + Send>(
             let eval_env = make_env(reward)?;
             let spec = eval_env.spec().clone();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0); // overwritten by the checkpoint
-            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut rng);
+            let policy = P::for_checkpoint(&spec, &hidden, &user, &mut rng);
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut rng);
             let trainer = Trainer::from_checkpoint(&ck, envs, Some(eval_env), policy, value)
                 .map_err(|e| e.in_file(&path))?
@@ -263,11 +351,7 @@ pub fn train<E: GoalEnv + Send>(
             let eval_env = make_env(reward)?;
             let spec = eval_env.spec().clone();
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-            if !args.log_std_init.is_finite() {
-                return Err("--log-std-init must be a finite number".into());
-            }
-            let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &hidden, &mut init_rng)
-                .with_log_std_init(args.log_std_init);
+            let policy = P::build(&spec, &hidden, args, &mut init_rng)?;
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng);
             let trainer = Trainer::new(cfg, envs, Some(eval_env), policy, value)?.with_threads(threads)?;
             (trainer, reward, out, None)
@@ -287,6 +371,7 @@ pub fn train<E: GoalEnv + Send>(
     if let Some(k) = checkpoint_every {
         user.insert("checkpoint_every".to_string(), k.to_string());
     }
+    trainer.policy().describe(&mut user);
 
     let reward = reward_name(reward);
     let summary = RunSummary {

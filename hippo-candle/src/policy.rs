@@ -58,7 +58,14 @@ impl CandleGaussianPolicy {
 
     /// A copy of a reference policy: its mean network's weights, its log-std and its Adam `eps`
     /// (not its Adam moments).
+    ///
+    /// Panics if the reference has a state-dependent log-std, which this policy does not model.
+    #[track_caller]
     pub fn from_reference(reference: &hippo_rl::nn::GaussianPolicy) -> Self {
+        assert!(
+            !reference.state_dependent_std(),
+            "CandleGaussianPolicy has a state-independent log-std; the reference policy's depends on the state"
+        );
         let device = Device::Cpu;
         let mean = CandleMlp::from_reference(reference.mean_net(), &device);
         let log_std = ok(Var::from_vec(reference.log_std().to_vec(), reference.log_std().len(), &device));

@@ -1,5 +1,7 @@
 //! Ready-made goal environments.
 //!
+//! - [`BitFlip`]: the HER paper's bit-flipping task (`n` bits, action `i` flips bit `i`, reward
+//!   -1 until the state equals the goal), discrete actions, no dependencies.
 //! - [`PointReach`]: a dependency-free 3-d point-mass imitation of gymnasium-robotics'
 //!   `FetchReach-v4` (end-effector position as the achieved goal, 50-step episodes, sparse or
 //!   dense reward with a 0.05 distance threshold).
@@ -8,10 +10,12 @@
 //!   3.17, one core ([`Fetch`]) configured by the task ([`FetchTask`]), each model loaded once
 //!   ([`FetchModel`]) and shared between envs.
 
+mod bit_flip;
 #[cfg(feature = "mujoco")]
 mod fetch;
 mod point_reach;
 
+pub use bit_flip::{BitFlip, BitFlipError};
 #[cfg(feature = "mujoco")]
 pub use fetch::{
     Fetch, FetchError, FetchModel, FetchPickAndPlace, FetchPush, FetchReach, FetchReachError, FetchSlide, FetchTask,

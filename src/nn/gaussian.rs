@@ -1,4 +1,5 @@
-//! The diagonal Gaussian policy with a state-independent log-std.
+//! The diagonal Gaussian policy, with a state-independent log-std (the default) or one that the
+//! network outputs per state.
 
 use super::{Adam, Mlp, fill_inputs};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
@@ -17,6 +18,11 @@ use std::f64::consts::PI;
 ///
 /// One [`Adam`] (eps 1e-5 unless [`GaussianPolicy::with_adam_eps`]) updates all parameters: the
 /// MLP's, then `log_std`, which is also the order of [`GaussianPolicy::params`].
+///
+/// With [`GaussianPolicy::with_state_dependent_std`] the network has `2 * action_dim` outputs
+/// instead: the mean, then `log sigma(s, g)`, clamped into the bounds of the last
+/// [`Policy::bound_log_std`] call (initially `[-5, 2]`, the default guards) with no gradient
+/// where it was clamped. There is no separate `log_std` vector then.
 ///
 /// [`Policy::backward`] *overwrites* the kept gradient (it is not summed over minibatches);
 /// [`Policy::apply_gradients`] and [`Policy::discard_gradients`] clear it, and `apply_gradients`
@@ -51,6 +57,16 @@ pub struct GaussianPolicy {
     /// Rows of the last `forward_train`, while its activations are still valid.
     train_rows: Option<usize>,
     has_grad: bool,
+    /// Whether the network outputs the log-std (the last `action_dim` outputs).
+    state_std: bool,
+    /// State-dependent mode: the clamp bounds of the network's log-std outputs.
+    std_bounds: (f64, f64),
+    /// State-dependent mode: the clamped log-std of the last `forward_train`, `n x action_dim`.
+    train_log_std: Vec<f64>,
+    /// State-dependent mode: where that output was outside the bounds (no gradient there).
+    train_clamped: Vec<bool>,
+    /// State-dependent mode: outputs clamped by training forwards since the last `bound_log_std`.
+    clamped_outputs: usize,
 }
 
 impl GaussianPolicy {
@@ -72,13 +88,61 @@ impl GaussianPolicy {
             z: Vec::new(),
             train_rows: None,
             has_grad: false,
+            state_std: false,
+            std_bounds: (-5.0, 2.0),
+            train_log_std: Vec::new(),
+            train_clamped: Vec::new(),
+            clamped_outputs: 0,
         }
     }
 
-    /// Sets every log-std to `log_std` (builder style; the default is 0).
+    /// Sets every log-std to `log_std` (builder style; the default is 0). With a state-dependent
+    /// log-std this sets the bias of the log-std outputs, so that every state starts there.
     pub fn with_log_std_init(mut self, log_std: f64) -> Self {
-        self.log_std.fill(log_std);
+        if self.state_std {
+            let n = self.mean.num_params();
+            self.mean.params_mut()[n - self.action_dim..].fill(log_std);
+        } else {
+            self.log_std.fill(log_std);
+        }
         self
+    }
+
+    /// Makes the log-std a function of the state and goal (builder style): the network gains
+    /// `action_dim` outputs, `log sigma(s, g)`, with zero weights and the current log-std as their
+    /// bias, so the policy is unchanged until it learns. Call it before [`Policy::sample`]; it
+    /// resets the optimiser's state. Doing it twice changes nothing.
+    pub fn with_state_dependent_std(mut self) -> Self {
+        if self.state_std {
+            return self;
+        }
+        let d = self.action_dim;
+        let sizes = self.mean.layer_sizes().to_vec();
+        let (input, hidden, out) = (sizes[0], &sizes[1..sizes.len() - 1], sizes[sizes.len() - 1]);
+        let fan_in = sizes[sizes.len() - 2];
+        // Every weight is overwritten below; the generator only fills the new net's shape.
+        let mut shape_rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+        let mut wide = Mlp::new(input, hidden, out + d, 0.01, &mut shape_rng);
+        let old = self.mean.params();
+        let last_w = old.len() - out * fan_in - out;
+        let mut p = Vec::with_capacity(wide.num_params());
+        p.extend_from_slice(&old[..last_w + out * fan_in]);
+        p.extend(std::iter::repeat_n(0.0, d * fan_in));
+        p.extend_from_slice(&old[last_w + out * fan_in..]);
+        p.extend_from_slice(&self.log_std);
+        wide.set_params(&p);
+        self.mean = wide;
+        self.log_std.clear();
+        self.log_std_grad.clear();
+        self.adam = Adam::new(self.mean.num_params()).with_eps(self.adam.eps);
+        self.state_std = true;
+        self
+    }
+
+    /// Whether the log-std is a function of the state (see
+    /// [`GaussianPolicy::with_state_dependent_std`]).
+    pub fn state_dependent_std(&self) -> bool {
+        self.state_std
     }
 
     /// Uses `eps` in Adam's denominator (builder style; the default is 1e-5).
@@ -97,12 +161,14 @@ impl GaussianPolicy {
         self.goal_dim
     }
 
-    /// The state-independent log standard deviations, one per action dimension.
+    /// The state-independent log standard deviations, one per action dimension (empty with a
+    /// state-dependent log-std).
     pub fn log_std(&self) -> &[f64] {
         &self.log_std
     }
 
-    /// Overwrites the log standard deviations.
+    /// Overwrites the log standard deviations (`action_dim` values; none with a state-dependent
+    /// log-std).
     #[track_caller]
     pub fn set_log_std(&mut self, log_std: &[f64]) {
         self.log_std.copy_from_slice(log_std);
@@ -128,9 +194,10 @@ impl GaussianPolicy {
         &mut self.adam
     }
 
-    /// Total number of parameters: the MLP's plus `action_dim` log-stds.
+    /// Total number of parameters: the MLP's plus `action_dim` log-stds (none with a
+    /// state-dependent log-std).
     pub fn num_params(&self) -> usize {
-        self.mean.num_params() + self.action_dim
+        self.mean.num_params() + self.log_std.len()
     }
 
     /// All parameters as one vector: [`Mlp::params`] of the mean network, then `log_std`.
@@ -163,19 +230,12 @@ impl GaussianPolicy {
         inputs.assert_widths(self.obs_dim, self.goal_dim, "policy");
     }
 
-    fn sum_log_std(&self) -> f64 {
-        self.log_std.iter().sum()
-    }
-
     fn log_norm(&self) -> f64 {
         0.5 * self.action_dim as f64 * (2.0 * PI).ln()
     }
 
-    fn entropy_value(&self) -> f64 {
-        self.sum_log_std() + 0.5 * self.action_dim as f64 * (1.0 + (2.0 * PI).ln())
-    }
-
-    /// `log_prob` and entropy through either pass; for training also keeps `z = (a - mu) / sigma`.
+    /// `log_prob` and entropy through either pass; for training also keeps `z = (a - mu) / sigma`
+    /// (and, with a state-dependent log-std, the clamped log-std of every row).
     #[track_caller]
     fn evaluate(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64], train: bool) {
         self.check(&inputs);
@@ -183,26 +243,61 @@ impl GaussianPolicy {
         assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
         assert_eq!(logp.len(), n, "logp must hold {n} values");
         assert_eq!(entropy.len(), n, "entropy must hold {n} values");
-        let (sum_ls, log_norm, h) = (self.sum_log_std(), self.log_norm(), self.entropy_value());
+        let (log_norm, h_const) = (self.log_norm(), 0.5 * d as f64 * (1.0 + (2.0 * PI).ln()));
         if train {
             self.z.resize(n * d, 0.0);
+            if self.state_std {
+                self.train_log_std.resize(n * d, 0.0);
+                self.train_clamped.resize(n * d, false);
+            }
             self.train_rows = None;
         }
+        // Field by field, so that the mean network can be borrowed mutably beside it.
+        let std = StdSource { state: self.state_std, params: &self.log_std, bounds: self.std_bounds, d };
         let mu = self.mean.forward_filled(n, train, |x| fill_inputs(inputs, x));
         for i in 0..n {
-            let mut sq = 0.0;
+            let (mut sq, mut sum_ls) = (0.0, 0.0);
             for j in 0..d {
-                let z = (actions[i * d + j] - mu[(i, j)]) * (-self.log_std[j]).exp();
+                let (ls, clamped) = std.get(mu, i, j);
+                let z = (actions[i * d + j] - mu[(i, j)]) * (-ls).exp();
                 if train {
                     self.z[i * d + j] = z;
+                    if std.state {
+                        self.train_log_std[i * d + j] = ls;
+                        self.train_clamped[i * d + j] = clamped;
+                        self.clamped_outputs += usize::from(clamped);
+                    }
                 }
                 sq += z * z;
+                sum_ls += ls;
             }
             logp[i] = -0.5 * sq - sum_ls - log_norm;
-            entropy[i] = h;
+            entropy[i] = sum_ls + h_const;
         }
         if train {
             self.train_rows = Some(n);
+        }
+    }
+}
+
+/// Where a row's log-std comes from: the parameter vector, or the network's last `d` outputs,
+/// clamped into the bounds.
+struct StdSource<'a> {
+    state: bool,
+    params: &'a [f64],
+    bounds: (f64, f64),
+    d: usize,
+}
+
+impl StdSource<'_> {
+    /// `(log sigma_ij, whether it was clamped)`.
+    fn get(&self, out: faer::MatRef<'_, f64>, i: usize, j: usize) -> (f64, bool) {
+        if self.state {
+            let raw = out[(i, self.d + j)];
+            let c = raw.clamp(self.bounds.0, self.bounds.1);
+            (c, c != raw)
+        } else {
+            (self.params[j], false)
         }
     }
 }
@@ -217,14 +312,17 @@ impl Policy for GaussianPolicy {
         let (n, d) = (inputs.len(), self.action_dim);
         assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
         assert_eq!(logp.len(), n, "logp must hold {n} values");
-        let (sum_ls, log_norm) = (self.sum_log_std(), self.log_norm());
+        let log_norm = self.log_norm();
+        let std = StdSource { state: self.state_std, params: &self.log_std, bounds: self.std_bounds, d };
         let mu = self.mean.forward_filled(n, false, |x| fill_inputs(inputs, x));
         for i in 0..n {
-            let mut sq = 0.0;
+            let (mut sq, mut sum_ls) = (0.0, 0.0);
             for j in 0..d {
                 let eps: f64 = StandardNormal.sample(rng);
-                actions[i * d + j] = mu[(i, j)] + self.log_std[j].exp() * eps;
+                let (ls, _) = std.get(mu, i, j);
+                actions[i * d + j] = mu[(i, j)] + ls.exp() * eps;
                 sq += eps * eps;
+                sum_ls += ls;
             }
             logp[i] = -0.5 * sq - sum_ls - log_norm;
         }
@@ -257,20 +355,27 @@ impl Policy for GaussianPolicy {
         assert_eq!(dlogp.len(), n, "dlogp must hold {n} values (the last forward_train)");
         assert_eq!(dentropy.len(), n, "dentropy must hold {n} values (the last forward_train)");
         // d logp / d mu_j = z_j / sigma_j; d logp / d log_std_j = z_j^2 - 1; dH / d log_std_j = 1.
-        let dent: f64 = dentropy.iter().sum();
-        self.log_std_grad.fill(dent);
-        for (zi, &c) in self.z.chunks_exact(d).zip(dlogp) {
-            for (g, &z) in self.log_std_grad.iter_mut().zip(zi) {
-                *g += c * (z * z - 1.0);
+        if !self.state_std {
+            let dent: f64 = dentropy.iter().sum();
+            self.log_std_grad.fill(dent);
+            for (zi, &c) in self.z.chunks_exact(d).zip(dlogp) {
+                for (g, &z) in self.log_std_grad.iter_mut().zip(zi) {
+                    *g += c * (z * z - 1.0);
+                }
             }
         }
-        let (z, log_std) = (&self.z, &self.log_std);
+        let (z, log_std, row_ls, clamped, state) =
+            (&self.z, &self.log_std, &self.train_log_std, &self.train_clamped, self.state_std);
         self.mean.zero_grads();
         self.mean.backward_filled(|mut dmu| {
             for j in 0..d {
-                let inv_sigma = (-log_std[j]).exp();
                 for i in 0..n {
-                    dmu[(i, j)] = dlogp[i] * z[i * d + j] * inv_sigma;
+                    let k = i * d + j;
+                    let ls = if state { row_ls[k] } else { log_std[j] };
+                    dmu[(i, j)] = dlogp[i] * z[k] * (-ls).exp();
+                    if state {
+                        dmu[(i, d + j)] = if clamped[k] { 0.0 } else { dlogp[i] * (z[k] * z[k] - 1.0) + dentropy[i] };
+                    }
                 }
             }
         });
@@ -297,7 +402,13 @@ impl Policy for GaussianPolicy {
         self.has_grad = false;
     }
 
+    /// With a state-dependent log-std: sets the clamp bounds of the network's log-std outputs and
+    /// returns how many of the last training forward's values lay outside them.
     fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
+        if self.state_std {
+            self.std_bounds = (min, max);
+            return std::mem::take(&mut self.clamped_outputs);
+        }
         let mut clamped = 0;
         for s in &mut self.log_std {
             let c = s.clamp(min, max);
@@ -310,20 +421,31 @@ impl Policy for GaussianPolicy {
     }
 }
 
-/// Tensors `{prefix}mean.layers.{l}.weight` / `.bias` (the mean network, see [`Mlp`]),
-/// `{prefix}log_std` (`[action_dim]`) and `{prefix}adam.*` (see [`Adam`]; moments in the order of
+/// Tensors `{prefix}mean.layers.{l}.weight` / `.bias` (the mean network, see [`Mlp`]; with a
+/// state-dependent log-std its last layer has `2 * action_dim` outputs), `{prefix}log_std`
+/// (`[action_dim]`, only with a state-independent log-std; with a state-dependent one
+/// `{prefix}log_std_bounds`, `[2]`) and `{prefix}adam.*` (see [`Adam`]; moments in the order of
 /// [`GaussianPolicy::params`]).
 impl Persist for GaussianPolicy {
     fn save_state(&self, prefix: &str, out: &mut Tensors) {
         self.mean.save_state(&format!("{prefix}mean."), out);
-        out.insert_f64(format!("{prefix}log_std"), &[self.action_dim], &self.log_std);
+        if self.state_std {
+            out.insert_f64(format!("{prefix}log_std_bounds"), &[2], &[self.std_bounds.0, self.std_bounds.1]);
+        } else {
+            out.insert_f64(format!("{prefix}log_std"), &[self.action_dim], &self.log_std);
+        }
         self.adam.save_state(&format!("{prefix}adam."), out);
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
         let mut next = self.clone();
         next.mean.load_state(&format!("{prefix}mean."), from)?;
-        next.log_std.copy_from_slice(from.f64(&format!("{prefix}log_std"), &[self.action_dim])?);
+        if self.state_std {
+            let b = from.f64(&format!("{prefix}log_std_bounds"), &[2])?;
+            next.std_bounds = (b[0], b[1]);
+        } else {
+            next.log_std.copy_from_slice(from.f64(&format!("{prefix}log_std"), &[self.action_dim])?);
+        }
         next.adam.load_state(&format!("{prefix}adam."), from)?;
         next.log_std_grad.fill(0.0);
         next.train_rows = None;
@@ -443,6 +565,28 @@ mod tests {
         pi.apply_gradients(1.0, 1e-2);
         pi.log_prob(inputs, &a, &mut lp, &mut h);
         assert!(lp.iter().sum::<f64>() > before);
+    }
+
+    #[test]
+    fn a_state_dependent_policy_round_trips_and_does_not_load_into_a_parameter_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(15);
+        let mut pi = GaussianPolicy::new(3, 2, 2, &[8], &mut rng).with_state_dependent_std().with_log_std_init(-0.7);
+        let p: Vec<f64> = pi.params().iter().enumerate().map(|(i, w)| w + 0.01 * (i % 7) as f64).collect();
+        pi.set_params(&p);
+        pi.bound_log_std(-3.0, 1.0);
+        let mut ts = Tensors::new();
+        pi.save_state("p.", &mut ts);
+        let mut back = GaussianPolicy::new(3, 2, 2, &[8], &mut rng).with_state_dependent_std();
+        back.load_state("p.", &ts).unwrap();
+        assert_eq!(back.params(), pi.params());
+        assert_eq!(back.std_bounds, (-3.0, 1.0));
+        let mut plain = GaussianPolicy::new(3, 2, 2, &[8], &mut rng);
+        assert!(plain.load_state("p.", &ts).is_err());
+        // The log-std differs between states once its weights are not zero.
+        let (obs, goals) = ([0.5, -1.0, 2.0, -2.0, 0.3, 0.9], [0.1, 0.2, -0.4, 0.0]);
+        let (mut lp, mut h) = ([0.0; 2], [0.0; 2]);
+        pi.log_prob(Inputs::new(&obs, &goals, 3, 2), &[0.0; 4], &mut lp, &mut h);
+        assert!((h[0] - h[1]).abs() > 1e-6, "entropies {h:?}");
     }
 
     #[test]

@@ -1,0 +1,38 @@
+//! Bit flipping (the HER paper's first benchmark): `--bits N` bits, action `i` flips bit `i`,
+//! reward -1 until the state equals the goal. A categorical policy; every other flag is the
+//! `point_reach` example's (see there), except `--reward`, which must stay `sparse`.
+//!
+//! ```text
+//! cargo run --release --example bit_flip -- --bits 16 --algo hippo --steps 100000 --out runs/bits16
+//! ```
+//!
+//! A resumed run needs the `--bits` (and `--fixed-start`) it was started with.
+
+mod common;
+
+use clap::Parser;
+use hippo_rl::envs::{BitFlip, RewardType};
+use hippo_rl::nn::CategoricalPolicy;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+struct BitFlipArgs {
+    /// Number of bits (the episode lasts at most this many steps).
+    #[arg(long, default_value_t = 16)]
+    bits: usize,
+    /// Start every episode from all zeros instead of a random state.
+    #[arg(long)]
+    fixed_start: bool,
+    #[command(flatten)]
+    common: common::Args,
+}
+
+fn main() -> ExitCode {
+    let args = BitFlipArgs::parse();
+    let name = format!("BitFlip{}{}", args.bits, if args.fixed_start { "FixedStart" } else { "" });
+    let (bits, fixed) = (args.bits, args.fixed_start);
+    common::exit(common::train_with::<_, CategoricalPolicy>(&args.common, &name, |reward| match reward {
+        RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),
+        RewardType::Dense => Err("BitFlip has a sparse reward only (--reward sparse)".into()),
+    }))
+}

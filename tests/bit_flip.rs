@@ -1,0 +1,61 @@
+//! The bit-flip learning claim at a small size: on 6 bits, HIPPO reaches deterministic-eval success
+//! >= 0.9 within 10k steps, where plain PPO stays near 0. Fixed seeds; the same code path for both.
+//! (At 8 bits seed 2 is still at 0.78 after 32k steps: the larger sizes are issue 15's open part.)
+
+use hippo_rl::config::{Algo, HindsightConfig, HippoConfig};
+use hippo_rl::envs::BitFlip;
+use hippo_rl::nn::{CategoricalPolicy, ValueNet};
+use hippo_rl::relabel::GoalStrategy;
+use hippo_rl::stats::IterationStats;
+use hippo_rl::trainer::Trainer;
+use rand::SeedableRng;
+
+const BITS: usize = 6;
+const BUDGET: u64 = 10_240;
+
+fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
+    // Short iterations, a higher learning rate and a shorter horizon, as HTRPO runs bit flipping.
+    let cfg = HippoConfig {
+        algo,
+        seed,
+        n_steps: 512,
+        learning_rate: 1e-3,
+        gamma: 0.98,
+        total_timesteps: BUDGET,
+        eval_episodes: 50,
+        hindsight: HindsightConfig { strategy: GoalStrategy::Future { k: 4 }, ..HindsightConfig::default() },
+        ..HippoConfig::default()
+    }
+    .check()
+    .unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let policy = CategoricalPolicy::new(BITS, BITS, BITS, &[64, 64], &mut rng);
+    let value = ValueNet::new(BITS, BITS, &[64, 64], &mut rng);
+    let env = BitFlip::new(BITS).unwrap();
+    let mut t = Trainer::new(cfg, vec![env.clone()], Some(env), policy, value).unwrap();
+    let n = t.planned_iterations();
+    t.run(n, &mut ()).unwrap()
+}
+
+/// Mean eval success over the last three iterations (each evaluates 50 fresh episodes).
+fn final_eval(stats: &[IterationStats]) -> f64 {
+    let last: Vec<f64> = stats.iter().rev().take(3).map(|s| s.eval_success_rate.unwrap()).collect();
+    last.iter().sum::<f64>() / last.len() as f64
+}
+
+#[test]
+fn hippo_learns_6_bit_flipping_where_ppo_does_not() {
+    for seed in [1, 2] {
+        let hippo = train(Algo::Hippo, seed);
+        let ppo = train(Algo::Ppo, seed);
+        let (h, p) = (final_eval(&hippo), final_eval(&ppo));
+        let first = hippo.iter().find(|s| s.eval_success_rate.unwrap() >= 0.9).map(|s| s.timesteps);
+        eprintln!("seed {seed}: hippo eval {h:.2} (first >= 0.9 at {first:?} steps), ppo eval {p:.2}");
+        assert!(first.is_some(), "seed {seed}: HIPPO never reached eval success 0.9 in {BUDGET} steps");
+        assert!(h >= 0.8, "seed {seed}: HIPPO final eval success {h} < 0.8");
+        assert!(p <= 0.2, "seed {seed}: PPO final eval success {p} is not near 0");
+        for s in hippo.iter().chain(&ppo) {
+            assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite());
+        }
+    }
+}
