@@ -155,4 +155,19 @@ pub trait GoalEnv {
 
     /// Whether `achieved` counts as reaching `desired` (gymnasium's `info["is_success"]`).
     fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool;
+
+    /// Whether having achieved `achieved` ends the episode when `desired` was asked for: a pure
+    /// function, gymnasium's `compute_terminated`. The default, `false`, is for envs whose goal never
+    /// ends an episode (the Fetch tasks, PointReach). An env that stops when the goal is reached
+    /// (e.g. [`BitFlip`](crate::envs::BitFlip)) returns `is_success(achieved, desired)`, and its
+    /// `step` must then report [`EpisodeStatus::Terminated`] exactly there.
+    ///
+    /// The pipeline relabels with it: under a hindsight goal `g'`, a step whose achieved goal
+    /// reaches `g'` ends the relabelled episode, and a step that ended the episode only because it
+    /// reached the original goal does not (its future is bootstrapped). Terminations for other
+    /// reasons stay terminations.
+    fn terminated(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        let _ = (achieved, desired);
+        false
+    }
 }

@@ -143,6 +143,31 @@ pub fn vicarious_status(
     }
 }
 
+/// Corrects relabelled statuses (from [`vicarious_status`]) for an env whose goal ends its
+/// episodes ([`GoalEnv::terminated`](crate::env::GoalEnv::terminated)): with `ends_original[t]` =
+/// `terminated(ag_{t+1}, g_t)` and `ends_hindsight[t]` = `terminated(ag_{t+1}, g'_t)`,
+///
+/// - a step that reaches its hindsight goal terminates the relabelled episode;
+/// - a step that terminated only because it reached the original goal, and does not reach `g'`, is
+///   a truncation under `g'` (the episode would have gone on: bootstrap `V(s_{t+1}, g')`);
+/// - every other status is kept, terminations for other reasons included.
+///
+/// With an env whose goal never ends an episode (both slices all `false`) nothing changes.
+pub fn goal_termination(
+    original: &[EpisodeStatus],
+    ends_original: &[bool],
+    ends_hindsight: &[bool],
+    status: &mut [EpisodeStatus],
+) {
+    for (t, s) in status.iter_mut().enumerate() {
+        if ends_hindsight[t] {
+            *s = EpisodeStatus::Terminated;
+        } else if original[t] == EpisodeStatus::Terminated && ends_original[t] {
+            *s = EpisodeStatus::Truncated;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

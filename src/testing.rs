@@ -57,7 +57,8 @@
 //! - `is_success(ag, ag)` and `is_success(g, g)` hold, and `reward(ag, ag) >= reward(ag, g)`:
 //!   the achieved goal itself gets the best reward (what hindsight relabelling relies on);
 //! - relabelled rewards `reward(ag_t, ag_{t-1})` are finite;
-//! - every episode has a non-`Running` status no later than `max_episode_steps`;
+//! - every episode has a non-`Running` status no later than `max_episode_steps`, and a step whose
+//!   `terminated(ag, g)` holds has the status `Terminated`;
 //! - optionally ([`CheckConfig::require_constant_goal`], on by default) the desired goal does
 //!   not change within an episode;
 //! - determinism ([`CheckConfig::check_determinism`], on by default): a second env from
@@ -393,6 +394,13 @@ fn record<E: GoalEnv>(env: &mut E, spec: &EnvSpec, seed: u64, config: &CheckConf
             }
             if config.require_constant_goal && !bits_eq(g, &goal) {
                 return Err(format!("{at}: desired_goal changed within the episode from {goal:?} to {g:?}"));
+            }
+            if env.terminated(ag, g) && step.status != EpisodeStatus::Terminated {
+                return Err(format!(
+                    "{at}: terminated(achieved_goal, desired_goal) is true but the step's status is {:?}: \
+                     relabelling would end episodes the env goes on with",
+                    step.status
+                ));
             }
             prev_ag.clone_from(ag);
             let status = step.status;

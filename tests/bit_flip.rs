@@ -1,6 +1,6 @@
 //! The bit-flip learning claim at a small size: on 6 bits, HIPPO reaches deterministic-eval success
-//! >= 0.9 within 10k steps, where plain PPO stays near 0. Fixed seeds; the same code path for both.
-//! (At 8 bits seed 2 is still at 0.78 after 32k steps: the larger sizes are issue 15's open part.)
+//! of at least 0.9 within 10k steps, where plain PPO stays near 0. Fixed seeds; the same code path
+//! for both. (With these settings 8 bits is not yet reliable: seed 2 is at 0.78 after 32k steps.)
 
 use hippo_rl::config::{Algo, HindsightConfig, HippoConfig};
 use hippo_rl::envs::BitFlip;

@@ -8,7 +8,9 @@ use hippo_rl::importance::guard;
 use hippo_rl::ppo::{
     SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss,
 };
-use hippo_rl::relabel::{SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
+use hippo_rl::relabel::{
+    SegmentEnd, final_goals, future_goals, goal_termination, relabel_rewards, segment_goals, vicarious_status,
+};
 use proptest::prelude::*;
 use rand::SeedableRng;
 
@@ -188,6 +190,33 @@ proptest! {
             let expected = if s[t] == Terminated { Terminated } else if closes[t] { end.status() } else { s[t] };
             prop_assert_eq!(out[t], expected);
         }
+    }
+
+    #[test]
+    fn goal_termination_ends_at_the_hindsight_goal_and_lifts_only_goal_terminations(
+        s in prop::collection::vec(status(), 1..40), seed: u64,
+    ) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut bools = || -> Vec<bool> { s.iter().map(|_| rand::RngExt::random::<bool>(&mut rng)).collect() };
+        let (ends_original, ends_hindsight) = (bools(), bools());
+        let mut before = vec![Running; s.len()];
+        vicarious_status(&s, &vec![false; s.len()], SegmentEnd::Bootstrap, &mut before);
+        let mut out = before.clone();
+        goal_termination(&s, &ends_original, &ends_hindsight, &mut out);
+        for t in 0..s.len() {
+            let expected = if ends_hindsight[t] {
+                Terminated
+            } else if s[t] == Terminated && ends_original[t] {
+                Truncated
+            } else {
+                before[t]
+            };
+            prop_assert_eq!(out[t], expected);
+        }
+        // An env whose goal never ends an episode changes nothing.
+        let mut same = before.clone();
+        goal_termination(&s, &vec![false; s.len()], &vec![false; s.len()], &mut same);
+        prop_assert_eq!(same, before);
     }
 
     #[test]

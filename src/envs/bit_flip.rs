@@ -225,6 +225,11 @@ impl GoalEnv for BitFlip {
     fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
         same_bits(achieved, desired)
     }
+
+    /// The episode ends when the goal is reached.
+    fn terminated(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        same_bits(achieved, desired)
+    }
 }
 
 #[cfg(test)]

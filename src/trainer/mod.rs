@@ -16,7 +16,9 @@ use crate::ppo::{
     SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, log_std_push, normalize_advantages,
     normalize_advantages_by_group, value_loss,
 };
-use crate::relabel::{GoalStrategy, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status};
+use crate::relabel::{
+    GoalStrategy, final_goals, future_goals, goal_termination, relabel_rewards, segment_goals, vicarious_status,
+};
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
 use crate::stats::{GuardCounts, IterationStats};
 use rand::seq::SliceRandom;
@@ -234,6 +236,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         relabel_rewards(&r.next_achieved, &goals, gd, |a, d| env.reward(a, d), &mut rewards);
         let mut status = vec![EpisodeStatus::Running; n];
         vicarious_status(&r.status, &closes, h.segment_end, &mut status);
+        let ends = |goals: &[f64]| -> Vec<bool> {
+            (0..n)
+                .map(|t| env.terminated(&r.next_achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd]))
+                .collect()
+        };
+        goal_termination(&r.status, &ends(&r.desired), &ends(&goals), &mut status);
         // ratio recomputation and GAE under g'
         let e = self.evaluate(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
