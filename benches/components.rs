@@ -4,6 +4,8 @@
 //!
 //! - `mlp/*`: policy and critic forward + backward (+ Adam step) on a minibatch of 64 (PPO's 2048
 //!   samples in 32 minibatches), 128 (HIPPO's 4096) and on a whole 2048-sample batch;
+//! - `infer_1_row/*`: what collection costs per step: one row through the policy (sample) and the
+//!   critic, with 64 x 64 and 3 x 256 networks on FetchPush's sizes;
 //! - `relabel_gae_2048`: segment goals (h = 10), relabelled rewards and statuses, and GAE, for
 //!   2048 steps in episodes of 50;
 //! - `update_phase`: one whole learning phase of a HIPPO iteration on PointReach, 2048 steps
@@ -55,6 +57,27 @@ fn mlp(c: &mut Criterion) {
                 let g2 = value.backward(&upstream);
                 value.apply_gradients(1.0, 1e-9);
                 black_box(g2)
+            })
+        });
+    }
+}
+
+/// Collection's inference: one row (one actor) through the policy (sample) and the critic, for the
+/// default 64 x 64 and HER's 3 x 256 networks, on FetchPush's sizes (25 + 3 inputs, 4 actions).
+fn one_row_inference(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for hidden in [&[64, 64][..], &[256, 256, 256][..]] {
+        let tag = hidden.iter().map(|w| w.to_string()).collect::<Vec<_>>().join("x");
+        let mut policy = GaussianPolicy::new(25, 3, ACT, hidden, &mut rng);
+        let mut value = ValueNet::new(25, 3, hidden, &mut rng);
+        let (obs, goals) = (uniform(&mut rng, 25), uniform(&mut rng, 3));
+        let (mut a, mut logp, mut v) = (vec![0.0; ACT], vec![0.0; 1], vec![0.0; 1]);
+        c.bench_function(&format!("infer_1_row/{tag}"), |b| {
+            b.iter(|| {
+                let inputs = Inputs::new(&obs, &goals, 25, 3);
+                policy.sample(inputs, &mut rng, &mut a, &mut logp);
+                value.value(inputs, &mut v);
+                black_box(v[0] + logp[0])
             })
         });
     }
@@ -137,5 +160,5 @@ fn env_steps(c: &mut Criterion) {
     bench_env(c, "env_step/fetch_reach", hippo_rl::envs::FetchReach::with_default_model(RewardType::Sparse).unwrap());
 }
 
-criterion_group!(benches, mlp, relabel_gae, update_phase, env_steps);
+criterion_group!(benches, mlp, one_row_inference, relabel_gae, update_phase, env_steps);
 criterion_main!(benches);

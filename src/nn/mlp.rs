@@ -100,6 +100,34 @@ struct Workspace {
     acts: Vec<Mat<f64>>,
     /// `deltas[l]`: dL/d(pre-activation of layer `l`), only for the training workspace.
     deltas: Vec<Mat<f64>>,
+    /// One input row, contiguous, for the small-batch path of the forward pass.
+    row: Vec<f64>,
+}
+
+/// Batches of at most this many rows go through dot products on the weights' contiguous columns
+/// instead of faer's matmul, which packs the whole weight matrix on every call: for the one row of
+/// a single actor's step that packing is most of the cost (`benches/components.rs`,
+/// `infer_1_row/*`).
+const SMALL_BATCH: usize = 4;
+
+/// `sum_k a_k b_k` with eight independent partial sums (so that the compiler can keep several
+/// vector lanes busy), added pairwise.
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    let mut acc = [0.0; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut t = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+    for (x, y) in ra.iter().zip(rb) {
+        t += x * y;
+    }
+    t
 }
 
 impl Workspace {
@@ -315,10 +343,22 @@ impl Mlp {
             let bias = &self.params[layer.b..layer.b + layer.fan_out];
             let (before, after) = ws.acts.split_at_mut(l + 1);
             let out = &mut after[0];
-            for (j, &b) in bias.iter().enumerate() {
-                out.col_as_slice_mut(j)[..n].fill(b);
+            if n <= SMALL_BATCH {
+                let x = &before[l];
+                for i in 0..n {
+                    ws.row.clear();
+                    ws.row.extend((0..layer.fan_in).map(|k| x[(i, k)]));
+                    let wcols = &self.params[layer.w..layer.b];
+                    for (j, &b) in bias.iter().enumerate() {
+                        out[(i, j)] = b + dot(&ws.row, &wcols[j * layer.fan_in..(j + 1) * layer.fan_in]);
+                    }
+                }
+            } else {
+                for (j, &b) in bias.iter().enumerate() {
+                    out.col_as_slice_mut(j)[..n].fill(b);
+                }
+                seq_matmul(out.as_mut().subrows_mut(0, n), Accum::Add, before[l].as_ref().subrows(0, n), w, 1.0);
             }
-            seq_matmul(out.as_mut().subrows_mut(0, n), Accum::Add, before[l].as_ref().subrows(0, n), w, 1.0);
             if l < last {
                 for j in 0..layer.fan_out {
                     for v in &mut out.col_as_slice_mut(j)[..n] {
@@ -481,6 +521,38 @@ impl Persist for Mlp {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn small_batches_give_the_rows_of_a_large_one() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for hidden in [&[5][..], &[64, 64][..], &[256, 256, 256][..]] {
+            let mut net = Mlp::new(13, hidden, 4, 0.7, &mut rng);
+            let n = 2 * SMALL_BATCH + 1;
+            let x: Vec<f64> = (0..n * 13).map(|i| ((i * 37 % 101) as f64 / 50.0) - 1.0).collect();
+            let mut all = vec![0.0; n * 4];
+            net.forward_rows(&x, &mut all); // faer's matmul
+            for rows in 1..=SMALL_BATCH {
+                for start in (0..n - rows).step_by(rows) {
+                    let mut part = vec![0.0; rows * 4];
+                    net.forward_rows(&x[start * 13..(start + rows) * 13], &mut part); // dot products
+                    for (a, b) in part.iter().zip(&all[start * 4..(start + rows) * 4]) {
+                        assert!((a - b).abs() <= 1e-12 * (1.0 + b.abs()), "{hidden:?}, rows {rows}: {a} vs {b}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn dot_sums_every_term() {
+        for len in [0, 1, 7, 8, 9, 17, 256] {
+            let a: Vec<f64> = (0..len).map(|i| i as f64 + 1.0).collect();
+            let b: Vec<f64> = (0..len).map(|i| 0.5 * i as f64 - 2.0).collect();
+            let naive: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!((dot(&a, &b) - naive).abs() <= 1e-12 * (1.0 + naive.abs()), "len {len}");
+        }
+    }
 
     #[test]
     fn fast_tanh_matches_libm() {
