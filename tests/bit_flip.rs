@@ -10,6 +10,8 @@ use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 
+mod support;
+
 const BITS: usize = 6;
 const BUDGET: u64 = 10_240;
 
@@ -37,19 +39,13 @@ fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
     t.run(n, &mut ()).unwrap()
 }
 
-/// Mean eval success over the last three iterations (each evaluates 50 fresh episodes).
-fn final_eval(stats: &[IterationStats]) -> f64 {
-    let last: Vec<f64> = stats.iter().rev().take(3).map(|s| s.eval_success_rate.unwrap()).collect();
-    last.iter().sum::<f64>() / last.len() as f64
-}
-
 #[test]
 fn hippo_learns_6_bit_flipping_where_ppo_does_not() {
     for seed in [1, 2] {
         let hippo = train(Algo::Hippo, seed);
         let ppo = train(Algo::Ppo, seed);
-        let (h, p) = (final_eval(&hippo), final_eval(&ppo));
-        let first = hippo.iter().find(|s| s.eval_success_rate.unwrap() >= 0.9).map(|s| s.timesteps);
+        let (h, p) = (support::final_eval(&hippo), support::final_eval(&ppo));
+        let first = support::first_eval_0_9(&hippo);
         eprintln!("seed {seed}: hippo eval {h:.2} (first >= 0.9 at {first:?} steps), ppo eval {p:.2}");
         assert!(first.is_some(), "seed {seed}: HIPPO never reached eval success 0.9 in {BUDGET} steps");
         assert!(h >= 0.8, "seed {seed}: HIPPO final eval success {h} < 0.8");

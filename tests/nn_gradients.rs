@@ -179,6 +179,22 @@ impl PolicyCase<GaussianPolicy> {
     }
 }
 
+impl PolicyCase<GaussianPolicy> {
+    /// Checks the gradient kept by the last `backward(c, e)` against central differences of the
+    /// surrogate over every parameter, and returns it.
+    fn kept_gradient_matches_finite_differences(&self, c: &[f64], e: &[f64], what: &str) -> Vec<f64> {
+        let analytic = self.pi.grads();
+        let p = self.pi.params();
+        let mut probe = self.pi.clone();
+        let numeric = fd_gradient(&p, |q| {
+            probe.set_params(q);
+            self.surrogate(&mut probe, c, e)
+        });
+        assert_close(&analytic, &numeric, what);
+        analytic
+    }
+}
+
 impl<P: Policy> PolicyCase<P> {
     fn inputs(&self) -> Inputs<'_> {
         Inputs::new(&self.obs, &self.goals, OBS, GOAL)
@@ -207,14 +223,7 @@ fn policy_backward_matches_finite_differences() {
     let c = uniform(&mut rng, case.n, 1.0);
     let e = uniform(&mut rng, case.n, 1.0);
     let norm = case.backward(&c, &e);
-    let analytic = case.pi.grads();
-    let p = case.pi.params();
-    let mut probe = case.pi.clone();
-    let numeric = fd_gradient(&p, |q| {
-        probe.set_params(q);
-        case.surrogate(&mut probe, &c, &e)
-    });
-    assert_close(&analytic, &numeric, "GaussianPolicy");
+    let analytic = case.kept_gradient_matches_finite_differences(&c, &e, "GaussianPolicy");
     // The log-std part specifically (the last ACT entries).
     let k = case.pi.num_params() - ACT;
     assert!(analytic[k..].iter().all(|g| g.abs() > 1e-6));
@@ -237,14 +246,7 @@ fn state_dependent_log_std_backward_matches_finite_differences_and_stops_at_the_
         let norm = case.backward(&c, &e);
         let clamped = case.pi.bound_log_std(bounds.0, bounds.1);
         assert_eq!(clamped > 0, clamps, "{clamped} outputs clamped within {bounds:?}");
-        let analytic = case.pi.grads();
-        let p = case.pi.params();
-        let mut probe = case.pi.clone();
-        let numeric = fd_gradient(&p, |q| {
-            probe.set_params(q);
-            case.surrogate(&mut probe, &c, &e)
-        });
-        assert_close(&analytic, &numeric, "GaussianPolicy, state-dependent log-std");
+        let analytic = case.kept_gradient_matches_finite_differences(&c, &e, "GaussianPolicy, state-dependent");
         assert!((norm - sq_norm(&analytic)).abs() <= 1e-12 * norm, "backward returned {norm}");
         // The log-std outputs' biases (the last ACT parameters) get a gradient unless every row clamps.
         let k = case.pi.num_params() - ACT;

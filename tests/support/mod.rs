@@ -1,9 +1,11 @@
-//! Helpers shared by the integration tests that compare runs (`mod support;` in each).
+//! Helpers shared by the integration tests (`mod support;` in each): comparing runs, and the
+//! learning tests' measures.
 
 use hippo_rl::observe::{CSV_COLUMNS, CSV_WALL_CLOCK_COLUMNS};
 use std::path::Path;
 
 /// A `metrics.csv` without its wall-clock columns: what two runs of the same seed must share.
+#[allow(dead_code)] // used by the tests that compare runs only
 pub fn arithmetic_columns(path: &Path) -> Vec<Vec<String>> {
     let keep: Vec<bool> = CSV_COLUMNS.iter().map(|c| !CSV_WALL_CLOCK_COLUMNS.contains(c)).collect();
     std::fs::read_to_string(path)
@@ -11,4 +13,17 @@ pub fn arithmetic_columns(path: &Path) -> Vec<Vec<String>> {
         .lines()
         .map(|l| l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c.to_string()).collect())
         .collect()
+}
+
+/// Mean deterministic-evaluation success over the last three iterations of a learning test's run.
+#[allow(dead_code)] // used by the learning tests only
+pub fn final_eval(stats: &[hippo_rl::stats::IterationStats]) -> f64 {
+    let last: Vec<f64> = stats.iter().rev().take(3).map(|s| s.eval_success_rate.unwrap()).collect();
+    last.iter().sum::<f64>() / last.len() as f64
+}
+
+/// The env steps at which evaluation success first reached 0.9, if it did.
+#[allow(dead_code)] // used by the learning tests only
+pub fn first_eval_0_9(stats: &[hippo_rl::stats::IterationStats]) -> Option<u64> {
+    stats.iter().find(|s| s.eval_success_rate.unwrap() >= 0.9).map(|s| s.timesteps)
 }
