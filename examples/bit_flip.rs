@@ -1,6 +1,8 @@
 //! Bit flipping (the HER paper's first benchmark): `--bits N` bits, action `i` flips bit `i`,
 //! reward -1 until the state equals the goal. A categorical policy; every other flag is the
-//! `point_reach` example's (see there), except `--reward`, which must stay `sparse`.
+//! `point_reach` example's (see there), except `--reward`, which must stay `sparse`. Without
+//! `--config` it trains with the bit-flip preset, `HippoConfig::bit_flip()`; a `--config` file
+//! replaces the preset (its missing fields take the crate's defaults).
 //!
 //! ```text
 //! cargo run --release --example bit_flip -- --bits 16 --algo hippo --steps 100000 --out runs/bits16
@@ -11,6 +13,7 @@
 mod common;
 
 use clap::Parser;
+use hippo_rl::config::HippoConfig;
 use hippo_rl::envs::{BitFlip, RewardType};
 use hippo_rl::nn::CategoricalPolicy;
 use std::process::ExitCode;
@@ -31,7 +34,8 @@ fn main() -> ExitCode {
     let args = BitFlipArgs::parse();
     let name = format!("BitFlip{}{}", args.bits, if args.fixed_start { "FixedStart" } else { "" });
     let (bits, fixed) = (args.bits, args.fixed_start);
-    common::exit(common::train_with::<_, CategoricalPolicy>(&args.common, &name, |reward| match reward {
+    let preset = HippoConfig::bit_flip();
+    common::exit(common::train_from::<_, CategoricalPolicy>(&args.common, &name, &preset, |reward| match reward {
         RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),
         RewardType::Dense => Err("BitFlip has a sparse reward only (--reward sparse)".into()),
     }))

@@ -339,6 +339,33 @@ impl HippoConfig {
         }
     }
 
+    /// The preset of the bit-flip grid (see `docs/results-bit-flip.md` and `docs/experiments.md`,
+    /// "Bit flipping"): HTRPO's batch and step sizes for bit flipping (512-step iterations, learning
+    /// rate 1e-3, `gamma = 0.98`), HER's `future` goals (`k = 4`), **no importance correction**
+    /// (weight 1: truncated weights scale down exactly the relabelled samples whose action the
+    /// policy does not yet take under `g'`, and learning stalls), **no input normalisation** (the
+    /// 0/1 bits go in as they are: the running normaliser's -1/+1 inputs learn far worse), and 50
+    /// evaluation episodes every 4 iterations; the crate's defaults otherwise (see
+    /// `docs/experiments.md`, "Bit flipping"). As JSON: `{"n_steps": 512, "learning_rate": 0.001,
+    /// "gamma": 0.98, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight":
+    /// {"strategy": {"Future": {"k": 4}}, "importance": "None"}}`.
+    pub fn bit_flip() -> Self {
+        HippoConfig {
+            n_steps: 512,
+            learning_rate: 1e-3,
+            gamma: 0.98,
+            normalize_inputs: false,
+            eval_episodes: 50,
+            eval_every: 4,
+            hindsight: HindsightConfig {
+                strategy: GoalStrategy::Future { k: 4 },
+                importance: ImportanceCorrection::None,
+                ..HindsightConfig::default()
+            },
+            ..HippoConfig::default()
+        }
+    }
+
     /// Validates every field once.
     pub fn check(&self) -> Result<CheckedConfig, ConfigError> {
         at_least("n_steps", self.n_steps, 1)?;

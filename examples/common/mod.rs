@@ -139,14 +139,15 @@ impl Args {
         }
     }
 
-    fn config(&self) -> Result<HippoConfig, Box<dyn Error>> {
+    /// The `--config` file's settings, or `base` without one.
+    fn config(&self, base: &HippoConfig) -> Result<HippoConfig, Box<dyn Error>> {
         let mut cfg = match &self.config {
             Some(p) => {
                 let text =
                     std::fs::read_to_string(p).map_err(|e| format!("cannot read config {}: {e}", p.display()))?;
                 serde_json::from_str::<HippoConfig>(&text).map_err(|e| format!("config {}: {e}", p.display()))?
             }
-            None => HippoConfig::default(),
+            None => base.clone(),
         };
         cfg.algo = match self.algo {
             AlgoArg::Ppo => Algo::Ppo,
@@ -289,10 +290,22 @@ pub fn train<E: GoalEnv + Send>(
     train_with::<E, GaussianPolicy>(args, env_name, make_env)
 }
 
-/// Trains a policy of type `P` on envs made by `make_env` and shows the result.
+/// Trains a policy of type `P` on envs made by `make_env` and shows the result, with the crate's
+/// default settings where no `--config` is given.
 pub fn train_with<E: GoalEnv + Send, P: ExamplePolicy>(
     args: &Args,
     env_name: &str,
+    make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
+) -> Result<(), Box<dyn Error>> {
+    train_from::<E, P>(args, env_name, &HippoConfig::default(), make_env)
+}
+
+/// [`train_with`], with `base` as the settings where no `--config` is given (a config file
+/// replaces it whole: its missing fields take the crate's defaults, not `base`'s).
+pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
+    args: &Args,
+    env_name: &str,
+    base: &HippoConfig,
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
     if args.checkpoint_every == Some(0) {
@@ -340,7 +353,7 @@ pub fn train_with<E: GoalEnv + Send, P: ExamplePolicy>(
             (trainer, reward, out, Some((csv, history)))
         }
         None => {
-            let cfg = args.config()?.check()?;
+            let cfg = args.config(base)?.check()?;
             if args.n_envs == 0 {
                 return Err("--n-envs must be at least 1".into());
             }

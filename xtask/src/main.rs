@@ -79,6 +79,7 @@ See docs/fetch_reach.md for details.
 
 type Result<T> = std::result::Result<T, String>;
 
+mod bit_flip;
 mod manipulation;
 mod package_check;
 mod report;

@@ -174,7 +174,7 @@ pub fn record(out: &Path, grid: &str, r: &RunSpec, d: &Run, ppo_final_reward: Op
     serde_json::json!({
         "grid": grid,
         "name": r.name,
-        "env": env_name(r.task),
+        "env": r.env(),
         "algo": r.algo,
         "reward": r.reward,
         "seed": r.seed,

@@ -1,8 +1,10 @@
 //! `cargo xtask reproduce`: the paper's comparison (PPO and HIPPO on dense and sparse FetchReach,
 //! several seeds) and the ablations, or with `--grid manipulation` PPO and HIPPO on sparse
-//! FetchPush, FetchSlide and FetchPickAndPlace, run as `fetch` example processes, then summarised
-//! by [`crate::report`] (`results.md`, `figure.svg`) or [`crate::manipulation`]
-//! (`results-manipulation.md`, `figure-manipulation.svg`), each with `results.json`.
+//! FetchPush, FetchSlide and FetchPickAndPlace, run as `fetch` example processes, or with `--grid
+//! bit-flip` PPO and HIPPO on bit flipping (`bit_flip` example processes), then summarised by
+//! [`crate::report`] (`results.md`, `figure.svg`), [`crate::manipulation`]
+//! (`results-manipulation.md`, `figure-manipulation.svg`) or [`crate::bit_flip`]
+//! (`results-bit-flip.md`, `figure-bit-flip.svg`), each with `results.json`.
 //!
 //! Every run lives in `OUT/runs/NAME/` with its `config.json`, `metrics.csv`, `summary.json`,
 //! `checkpoint.safetensors` and `log.txt`. A run whose `summary.json` exists is skipped; one with
@@ -18,8 +20,9 @@ use std::time::{Duration, Instant};
 type Result<T> = std::result::Result<T, String>;
 
 pub const HELP: &str = "\
-cargo xtask reproduce [--grid reach|manipulation] [--quick | --full] [--seeds N] [--steps N]
-                      [--tasks LIST] [--ablate KINDS] [--ablation-steps N] [--jobs N] [--out DIR]
+cargo xtask reproduce [--grid reach|manipulation|bit-flip] [--quick | --full] [--seeds N] [--steps N]
+                      [--tasks LIST] [--bits LIST] [--starts LIST] [--ablate KINDS]
+                      [--ablation-steps N] [--jobs N] [--out DIR]
                       [--docs] [--reuse-docs] [--report-only]
 
 Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's settings (the crate's
@@ -33,8 +36,16 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
                      pick-and-place (default all three)
   --task-budget LIST with --grid manipulation: seeds and steps per task instead of --seeds and
                      --steps, e.g. `slide=1x300000,pick-and-place=1x300000`
+  --grid bit-flip    instead: {ppo, hippo} x seeds on bit flipping with the bit-flip preset
+                     (`HippoConfig::bit_flip()`, see docs/results-bit-flip.md), 3 seeds, 16, 32 and
+                     50 bits with 100k, 300k and 500k steps (10k steps a bit for other sizes), from
+                     random and from all-zero starts, into runs/reproduce-bit-flip; writes
+                     results-bit-flip.md, figure-bit-flip.svg and results.json (no MuJoCo needed)
+  --bits LIST        with --grid bit-flip: the sizes, e.g. `16,32` (default 16,32,50)
+  --starts LIST      with --grid bit-flip: random, fixed or both (default both)
 
-  --quick            2 seeds x 40k steps: checks the machinery (a few minutes on 2 cores)
+  --quick            2 seeds x 40k steps: checks the machinery (a few minutes on 2 cores); with
+                     --grid bit-flip 1 seed x 20k steps
   (default)          3 seeds x 300k steps
   --full             6 seeds x 1M steps, as the paper
   --seeds N          seeds 1..=N instead of the preset's
@@ -63,7 +74,8 @@ Runs whose summary.json exists are skipped; interrupted runs resume from their c
 pub struct RunSpec {
     /// Folder name under `OUT/runs/`.
     pub name: String,
-    /// The `fetch` example's `--task` (`reach`, `push`, `slide`, `pick-and-place`).
+    /// The `fetch` example's `--task` (`reach`, `push`, `slide`, `pick-and-place`), or
+    /// `bit-flip` for the `bit_flip` example (whose `--bits` is in `extra`).
     pub task: &'static str,
     /// Extra flags of the example (network and policy settings that are not config fields).
     pub extra: Vec<String>,
@@ -75,6 +87,34 @@ pub struct RunSpec {
     pub ablation: Option<(&'static str, String)>,
     /// JSON config overrides (a `HippoConfig` subset).
     pub config: String,
+}
+
+impl RunSpec {
+    /// The example that makes the run.
+    pub fn example(&self) -> &'static str {
+        if self.task == BIT_FLIP_TASK { "bit_flip" } else { "fetch" }
+    }
+
+    /// The env's name as the example and `results.json` spell it: `FetchPush`, `BitFlip32`,
+    /// `BitFlip32FixedStart`, ...
+    pub fn env(&self) -> String {
+        if self.task != BIT_FLIP_TASK {
+            return report::env_name(self.task).to_string();
+        }
+        let fixed = self.extra.iter().any(|a| a == "--fixed-start");
+        format!("BitFlip{}{}", self.bits().unwrap_or(0), if fixed { "FixedStart" } else { "" })
+    }
+
+    /// The `--bits` of a bit-flip run.
+    pub fn bits(&self) -> Option<usize> {
+        let i = self.extra.iter().position(|a| a == "--bits")?;
+        self.extra.get(i + 1)?.parse().ok()
+    }
+
+    /// Whether a bit-flip run starts every episode from all zeros.
+    pub fn fixed_start(&self) -> bool {
+        self.extra.iter().any(|a| a == "--fixed-start")
+    }
 }
 
 /// The ablation variants of `kind`: (label, algo, config JSON). The crate's default is always
@@ -185,6 +225,21 @@ pub const MANIPULATION_CONFIG: &str = r#"{"eval_episodes": 50, "eval_every": 8, 
 pub const PAPER_HINDSIGHT: &str = r#"{"hindsight": {"segment_end": "Terminal", "importance": "None"}}"#;
 /// The example flags of the manipulation grid: the policy's initial log-std.
 pub const MANIPULATION_ARGS: [&str; 2] = ["--log-std-init", "-0.5"];
+/// The task name of the bit-flip grid's runs (the `bit_flip` example).
+pub const BIT_FLIP_TASK: &str = "bit-flip";
+/// The settings of the bit-flip grid: `HippoConfig::bit_flip()` as JSON (PPO runs the same config,
+/// whose hindsight fields it ignores).
+pub const BIT_FLIP_CONFIG: &str = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}}"#;
+/// The bit-flip sizes the issue names, each with its step budget; other sizes get 10k steps a bit.
+pub const BIT_FLIP_SIZES: [(usize, u64); 3] = [(16, 100_000), (32, 300_000), (50, 500_000)];
+/// The bit-flip starts: random states (HER's task) and all zeros (HTRPO's).
+pub const BIT_FLIP_STARTS: [&str; 2] = ["random", "fixed"];
+
+/// The step budget of `bits` bits.
+pub fn bit_flip_budget(bits: usize) -> u64 {
+    BIT_FLIP_SIZES.iter().find(|s| s.0 == bits).map_or(10_000 * bits as u64, |s| s.1)
+}
+
 /// The manipulation tasks, as the example's `--task` spells them.
 pub const MANIPULATION_TASKS: [&str; 3] = ["push", "slide", "pick-and-place"];
 
@@ -194,6 +249,11 @@ struct Options {
     tasks: Vec<&'static str>,
     /// `(task, seeds, steps)` overriding `seeds` and `steps` for that task.
     budgets: Vec<(&'static str, u64, u64)>,
+    /// Bit-flip sizes and starts (`--grid bit-flip`).
+    bits: Vec<usize>,
+    starts: Vec<&'static str>,
+    /// `--steps` as given (the bit-flip grid's budgets depend on the size otherwise).
+    steps_given: bool,
     seeds: u64,
     steps: u64,
     ablation_steps: u64,
@@ -212,6 +272,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
     let mut grid = "reach";
     let mut tasks: Vec<&'static str> = Vec::new();
     let mut budgets: Vec<(&'static str, u64, u64)> = Vec::new();
+    let (mut bits, mut starts): (Vec<usize>, Vec<&'static str>) = (Vec::new(), Vec::new());
     let (mut seeds, mut steps, mut ablation_steps, mut jobs, mut out) = (None, None, None, None, None);
     let mut ablate = Vec::new();
     let (mut docs, mut reuse_docs, mut report_only) = (false, false, false);
@@ -227,7 +288,27 @@ fn parse(args: &[OsString]) -> Result<Options> {
                 grid = match it.next().as_deref() {
                     Some("reach") => "reach",
                     Some("manipulation") => "manipulation",
-                    other => return Err(format!("--grid {other:?}: expected reach or manipulation")),
+                    Some("bit-flip") => "bit-flip",
+                    other => return Err(format!("--grid {other:?}: expected reach, manipulation or bit-flip")),
+                }
+            }
+            "--bits" => {
+                let v = it.next().ok_or("--bits needs a list")?;
+                for b in v.split(',') {
+                    let n: usize = b.trim().parse().map_err(|_| format!("--bits: `{b}` is not a whole number"))?;
+                    if n == 0 {
+                        return Err("--bits: a size must be at least 1".into());
+                    }
+                    bits.push(n);
+                }
+            }
+            "--starts" => {
+                let v = it.next().ok_or("--starts needs a list")?;
+                for t in v.split(',') {
+                    let t = t.trim();
+                    starts.push(*BIT_FLIP_STARTS.iter().find(|&&x| x == t).ok_or_else(|| {
+                        format!("--starts: unknown start `{t}` (starts: {})", BIT_FLIP_STARTS.join(", "))
+                    })?);
                 }
             }
             "--tasks" => {
@@ -281,11 +362,22 @@ fn parse(args: &[OsString]) -> Result<Options> {
     }
     ablate.dedup();
     tasks.dedup();
-    if grid == "manipulation" && !ablate.is_empty() {
-        return Err("--ablate runs on FetchReach only; leave it out with --grid manipulation".into());
+    bits.dedup();
+    starts.dedup();
+    if grid != "reach" && !ablate.is_empty() {
+        return Err(format!("--ablate runs on FetchReach only; leave it out with --grid {grid}"));
     }
-    if grid == "reach" && (!tasks.is_empty() || !budgets.is_empty()) {
+    if grid != "manipulation" && (!tasks.is_empty() || !budgets.is_empty()) {
         return Err("--tasks and --task-budget need --grid manipulation".into());
+    }
+    if grid != "bit-flip" && (!bits.is_empty() || !starts.is_empty()) {
+        return Err("--bits and --starts need --grid bit-flip".into());
+    }
+    if bits.is_empty() {
+        bits = BIT_FLIP_SIZES.iter().map(|s| s.0).collect();
+    }
+    if starts.is_empty() {
+        starts = BIT_FLIP_STARTS.to_vec();
     }
     if tasks.is_empty() {
         tasks = MANIPULATION_TASKS.to_vec();
@@ -293,6 +385,8 @@ fn parse(args: &[OsString]) -> Result<Options> {
     let (p_seeds, p_steps, p_abl, p_out) = match (grid, preset) {
         ("manipulation", "quick") => (1, 40_000, 40_000, "runs/reproduce-manipulation-quick"),
         ("manipulation", _) => (3, 2_000_000, 300_000, "runs/reproduce-manipulation"),
+        ("bit-flip", "quick") => (1, 20_000, 0, "runs/reproduce-bit-flip-quick"),
+        ("bit-flip", _) => (3, 0, 0, "runs/reproduce-bit-flip"),
         (_, "quick") => (2, 40_000, 40_000, "runs/reproduce-quick"),
         (_, "full") => (6, 1_000_000, 300_000, "runs/reproduce-full"),
         _ => (3, 300_000, 300_000, "runs/reproduce"),
@@ -301,6 +395,9 @@ fn parse(args: &[OsString]) -> Result<Options> {
         grid,
         tasks,
         budgets,
+        bits,
+        starts,
+        steps_given: steps.is_some() || preset == "quick",
         seeds: seeds.unwrap_or(p_seeds),
         steps: steps.unwrap_or(p_steps),
         ablation_steps: ablation_steps.unwrap_or(p_abl),
@@ -317,6 +414,34 @@ fn parse(args: &[OsString]) -> Result<Options> {
 /// The runs of the grid and of the chosen ablations.
 fn plan(o: &Options) -> Vec<RunSpec> {
     let mut runs = Vec::new();
+    if o.grid == "bit-flip" {
+        for &bits in &o.bits {
+            let steps = if o.steps_given { o.steps } else { bit_flip_budget(bits) };
+            for &start in &o.starts {
+                let fixed = start == "fixed";
+                for algo in ["ppo", "hippo"] {
+                    for seed in 1..=o.seeds {
+                        let mut extra = vec!["--bits".to_string(), bits.to_string()];
+                        if fixed {
+                            extra.push("--fixed-start".into());
+                        }
+                        runs.push(RunSpec {
+                            name: format!("bits{bits}{}-{algo}-s{seed}", if fixed { "-fixed" } else { "" }),
+                            task: BIT_FLIP_TASK,
+                            extra,
+                            algo,
+                            reward: "sparse",
+                            seed,
+                            steps,
+                            ablation: None,
+                            config: BIT_FLIP_CONFIG.into(),
+                        });
+                    }
+                }
+            }
+        }
+        return runs;
+    }
     if o.grid == "manipulation" {
         for &task in &o.tasks {
             let (seeds, steps) = o.budgets.iter().find(|b| b.0 == task).map_or((o.seeds, o.steps), |b| (b.1, b.2));
@@ -503,7 +628,10 @@ fn start(bin: &Path, root: &Path, out: &Path, r: &RunSpec) -> Result<Child> {
     } else {
         let cfg = dir.join("config.json");
         std::fs::write(&cfg, format!("{}\n", r.config)).map_err(|e| format!("cannot write {}: {e}", cfg.display()))?;
-        cmd.args(["--task", r.task, "--algo", r.algo, "--reward", r.reward])
+        if r.example() == "fetch" {
+            cmd.args(["--task", r.task]);
+        }
+        cmd.args(["--algo", r.algo, "--reward", r.reward])
             .args(["--steps", &r.steps.to_string(), "--seed", &r.seed.to_string()])
             .arg("--out")
             .arg(&dir)
@@ -540,16 +668,26 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
         .collect::<Vec<_>>()
         .join(" ");
     if !o.report_only {
-        crate::setup(root, false)?;
+        // bit flipping is pure Rust: no MuJoCo to fetch
+        let (example, features): (&str, &[&str]) = if o.grid == "bit-flip" {
+            ("bit_flip", &["--features", "plot"])
+        } else {
+            ("fetch", &["--features", "mujoco"])
+        };
+        if o.grid != "bit-flip" {
+            crate::setup(root, false)?;
+        }
         let status = crate::cargo()
             .current_dir(root)
-            .args(["build", "--release", "--features", "mujoco", "--example", "fetch"])
+            .args(["build", "--release"])
+            .args(features)
+            .args(["--example", example])
             .status()
             .map_err(|e| format!("cannot run cargo: {e}"))?;
         if !status.success() {
-            return Err("building the fetch example failed".into());
+            return Err(format!("building the {example} example failed"));
         }
-        let bin = root.join("target/release/examples/fetch");
+        let bin = root.join("target/release/examples").join(example);
         if o.grid == "manipulation" {
             start_solved(&bin, root, &out, &o.tasks)?;
             if o.docs {
@@ -640,6 +778,8 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
     let commit = git_commit(root);
     let rep = if o.grid == "manipulation" {
         crate::manipulation::write(&out, &runs, &command, &commit, o.report_only)?
+    } else if o.grid == "bit-flip" {
+        crate::bit_flip::write(&out, &runs, &command, &commit, o.report_only)?
     } else {
         report::write(&out, &runs, &command, &commit, o.report_only)?
     };
@@ -785,6 +925,46 @@ mod tests {
         assert_eq!(v["hindsight"]["drop_achieved_goals"], true);
         // the FetchReach grid keeps its names, on task reach
         assert!(plan(&opts(&[])).iter().all(|r| r.task == "reach" && r.extra.is_empty()));
+    }
+
+    #[test]
+    fn the_bit_flip_grid_runs_each_size_with_its_budget_from_both_starts() {
+        let runs = plan(&opts(&["--grid", "bit-flip"]));
+        assert_eq!(runs.len(), 3 * 2 * 2 * 3, "3 sizes x 2 starts x 2 algos x 3 seeds");
+        assert!(runs.iter().all(|r| r.example() == "bit_flip" && r.config == BIT_FLIP_CONFIG && r.reward == "sparse"));
+        let r = runs.iter().find(|r| r.name == "bits32-fixed-hippo-s2").unwrap();
+        assert_eq!(
+            (r.bits(), r.fixed_start(), r.steps, r.env().as_str()),
+            (Some(32), true, 300_000, "BitFlip32FixedStart")
+        );
+        let r = runs.iter().find(|r| r.name == "bits50-ppo-s3").unwrap();
+        assert_eq!((r.bits(), r.fixed_start(), r.steps, r.env().as_str()), (Some(50), false, 500_000, "BitFlip50"));
+        let few = plan(&opts(&["--grid", "bit-flip", "--bits", "8,16", "--starts", "fixed", "--seeds", "1"]));
+        assert_eq!(
+            few.iter().map(|r| (r.name.as_str(), r.steps)).collect::<Vec<_>>(),
+            [
+                ("bits8-fixed-ppo-s1", 80_000),
+                ("bits8-fixed-hippo-s1", 80_000),
+                ("bits16-fixed-ppo-s1", 100_000),
+                ("bits16-fixed-hippo-s1", 100_000)
+            ]
+        );
+        let given = plan(&opts(&["--grid", "bit-flip", "--steps", "5000"]));
+        assert!(given.iter().all(|r| r.steps == 5_000));
+        assert!(plan(&opts(&["--grid", "bit-flip", "--quick"])).iter().all(|r| r.steps == 20_000 && r.seed == 1));
+        for bad in [
+            &["--bits", "16"][..],
+            &["--grid", "bit-flip", "--bits", "0"],
+            &["--grid", "bit-flip", "--starts", "zeros"],
+            &["--grid", "bit-flip", "--ablate", "h"],
+            &["--grid", "bit-flip", "--tasks", "push"],
+        ] {
+            assert!(parse(&bad.iter().map(OsString::from).collect::<Vec<_>>()).is_err(), "{bad:?}");
+        }
+        // the Fetch runs keep their example and env names
+        assert!(plan(&opts(&[])).iter().all(|r| r.example() == "fetch" && r.env() == "FetchReach"));
+        let v: serde_json::Value = serde_json::from_str(BIT_FLIP_CONFIG).unwrap();
+        assert_eq!(v["normalize_inputs"], false);
     }
 
     #[test]
