@@ -1,33 +1,22 @@
-//! The bit-flip learning claim at a small size: on 6 bits, HIPPO reaches deterministic-eval success
-//! of at least 0.9 within 10k steps, where plain PPO stays near 0. Fixed seeds; the same code path
-//! for both. (With these settings 8 bits is not yet reliable: seed 2 is at 0.78 after 32k steps.)
+//! The bit-flip learning claim at a small size: on 8 bits, with the bit-flip preset
+//! (`HippoConfig::bit_flip()`), HIPPO reaches deterministic-eval success of at least 0.9 within 10k
+//! steps, where plain PPO stays near 0. Fixed seeds; the same code path for both.
 
-use hippo_rl::config::{Algo, HindsightConfig, HippoConfig};
+use hippo_rl::config::{Algo, HippoConfig};
 use hippo_rl::envs::BitFlip;
 use hippo_rl::nn::{CategoricalPolicy, ValueNet};
-use hippo_rl::relabel::GoalStrategy;
 use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 
 mod support;
 
-const BITS: usize = 6;
+const BITS: usize = 8;
 const BUDGET: u64 = 10_240;
 
 fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
-    // Short iterations, a higher learning rate and a shorter horizon, as HTRPO runs bit flipping.
-    let cfg = HippoConfig {
-        algo,
-        seed,
-        n_steps: 512,
-        learning_rate: 1e-3,
-        gamma: 0.98,
-        total_timesteps: BUDGET,
-        eval_episodes: 50,
-        hindsight: HindsightConfig { strategy: GoalStrategy::Future { k: 4 }, ..HindsightConfig::default() },
-        ..HippoConfig::default()
-    }
+    // evaluated every iteration (the preset evaluates every 4th)
+    let cfg = HippoConfig { algo, seed, total_timesteps: BUDGET, eval_every: 1, ..HippoConfig::bit_flip() }
     .check()
     .unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -40,7 +29,7 @@ fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
 }
 
 #[test]
-fn hippo_learns_6_bit_flipping_where_ppo_does_not() {
+fn hippo_learns_8_bit_flipping_where_ppo_does_not() {
     for seed in [1, 2] {
         let hippo = train(Algo::Hippo, seed);
         let ppo = train(Algo::Ppo, seed);
