@@ -3,9 +3,8 @@
 //! computed here; nothing is written by hand, except the published figures of other methods, which
 //! are quoted with their sources.
 
-use crate::report::{Report, Run, band, evals, mean_std, pm, steps};
+use crate::report::{self, Report, Run, mean_std, pm, steps};
 use crate::reproduce::{BIT_FLIP_CONFIG, RunSpec, bit_flip_budget};
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -31,16 +30,7 @@ const PUBLISHED: [(&str, &str, &str, &str); 2] = [
 type Cell = (usize, bool, &'static str);
 
 pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritten: bool) -> Result<Report> {
-    let mut data: BTreeMap<String, Run> = BTreeMap::new();
-    let mut missing = 0;
-    for r in plan {
-        let dir = out.join("runs").join(&r.name);
-        if dir.join("summary.json").is_file() {
-            data.insert(r.name.clone(), Run::read(&dir.join("metrics.csv"))?);
-        } else {
-            missing += 1;
-        }
-    }
+    let (data, missing) = report::read_runs(out, plan)?;
     let mut cells: Vec<Cell> = Vec::new();
     for r in plan {
         let c = (r.bits().unwrap_or(0), r.fixed_start(), r.algo);
@@ -69,13 +59,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
     );
     let _ = writeln!(w, "![PPO and HIPPO on bit flipping](figure-bit-flip.svg)\n");
-    if missing > 0 {
-        let _ = writeln!(
-            w,
-            "**{missing} of {} planned runs have not finished; the tables leave them out (marked \"not run\").**\n",
-            plan.len()
-        );
-    }
+    report::write_missing(w, missing, plan.len());
 
     let _ = writeln!(w, "## Summary per size\n");
     let _ = writeln!(w, "\"final\" is the mean of the last 5 evaluations.\n");
@@ -180,17 +164,12 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         let _ = writeln!(w, "| {bits} | {} | {} | {hippo} | {ppo} |", start_name(fixed), steps(Some(budget)));
     }
 
-    let _ = writeln!(w, "\n## Published results of other methods (quoted, not run here)\n");
-    let _ = writeln!(
+    report::write_published(
         w,
         "Other papers' figures with their own step counting and evaluation; they place the numbers above, \
-         they are not a same-machine comparison. Note which start each used.\n"
+         they are not a same-machine comparison. Note which start each used.",
+        &PUBLISHED,
     );
-    let _ = writeln!(w, "| method | task | reported | source |");
-    let _ = writeln!(w, "|---|---|---|---|");
-    for (m, t, f, s) in PUBLISHED {
-        let _ = writeln!(w, "| {m} | {t} | {f} | {s} |");
-    }
     let _ = writeln!(
         w,
         "\nEvery run's `metrics.csv`, `summary.json`, `config.json` and `log.txt` are in `{}/runs/` after the command; \
@@ -205,61 +184,17 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let mut panels: Vec<(String, Vec<&Run>, Vec<&Run>)> = Vec::new();
     for &(bits, fixed) in &seen {
         panels.push((
-            format!("{bits} bits, {} start", start_name(fixed)),
+            format!("{bits} bits, {} start: evaluation success (50 episodes)", start_name(fixed)),
             group((bits, fixed, "ppo")),
             group((bits, fixed, "hippo")),
         ));
     }
-    draw(&figure, &panels).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
+    crate::report::draw_eval_panels(&figure, &panels, 2, false)
+        .map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
     let records: Vec<serde_json::Value> = plan
         .iter()
         .filter_map(|r| data.get(&r.name).map(|d| crate::report::record(out, "bit-flip", r, d, None)))
         .collect();
     let json = crate::report::write_records(out, command, commit, records)?;
     Ok(Report { results, figure, json, missing })
-}
-
-/// One panel per size and start: evaluation success of PPO and HIPPO (seed mean, min-max band).
-fn draw(path: &Path, panels: &[(String, Vec<&Run>, Vec<&Run>)]) -> std::result::Result<(), Box<dyn std::error::Error>> {
-    use plotters::prelude::*;
-    let rows = panels.len().div_ceil(2).max(1);
-    let root = SVGBackend::new(path, (1200, 330 * rows as u32)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let areas = root.split_evenly((rows, 2));
-    for (area, (title, ppo, hippo)) in areas.iter().zip(panels) {
-        let max_x = ppo.iter().chain(hippo).filter_map(|r| r.timesteps.last().copied()).fold(1.0, f64::max);
-        let mut chart = ChartBuilder::on(area)
-            .caption(format!("{title}: evaluation success (50 episodes)"), ("sans-serif", 17))
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..max_x, 0.0..1.02)?;
-        chart
-            .configure_mesh()
-            .x_desc("env steps")
-            .y_desc("success rate")
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .draw()?;
-        for (label, runs, color) in [("PPO", ppo, RGBColor(44, 160, 44)), ("HIPPO", hippo, RGBColor(255, 127, 14))] {
-            let b = band(runs, evals);
-            if b.is_empty() {
-                continue;
-            }
-            let mut poly: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.3)).collect();
-            poly.extend(b.iter().rev().map(|p| (p.0, p.2)));
-            chart.draw_series(std::iter::once(Polygon::new(poly, color.mix(0.18).filled())))?;
-            chart
-                .draw_series(LineSeries::new(b.iter().map(|p| (p.0, p.1)), color.stroke_width(2)))?
-                .label(format!("{label} (mean, min-max of {} seeds)", runs.len()))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()?;
-    }
-    root.present()?;
-    Ok(())
 }

@@ -3,9 +3,8 @@
 //! solved starts. Everything in them is computed here; nothing is written by hand, except the
 //! published figures of other methods, which are quoted with their sources.
 
-use crate::report::{self, Report, Run, band, evals, mean_std, pm, steps, tail_mean};
+use crate::report::{self, Report, Run, mean_std, pm, steps, tail_mean};
 use crate::reproduce::{MANIPULATION_ARGS, MANIPULATION_CONFIG, RunSpec};
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -56,16 +55,7 @@ fn start_share(out: &Path, task: &str) -> Option<(f64, u64)> {
 }
 
 pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritten: bool) -> Result<Report> {
-    let mut data: BTreeMap<String, Run> = BTreeMap::new();
-    let mut missing = 0;
-    for r in plan {
-        let dir = out.join("runs").join(&r.name);
-        if dir.join("summary.json").is_file() {
-            data.insert(r.name.clone(), Run::read(&dir.join("metrics.csv"))?);
-        } else {
-            missing += 1;
-        }
-    }
+    let (data, missing) = report::read_runs(out, plan)?;
     let mut tasks: Vec<&str> = plan.iter().map(|r| r.task).collect();
     tasks.dedup();
     let group = |task: &str, algo: &str| -> Vec<&Run> {
@@ -87,13 +77,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         MANIPULATION_ARGS.join(" ")
     );
     let _ = writeln!(w, "![PPO and HIPPO on sparse Fetch manipulation](figure-manipulation.svg)\n");
-    if missing > 0 {
-        let _ = writeln!(
-            w,
-            "**{missing} of {} planned runs have not finished; the tables leave them out (marked \"not run\").**\n",
-            plan.len()
-        );
-    }
+    report::write_missing(w, missing, plan.len());
 
     let _ = writeln!(w, "## Summary per task\n");
     let _ = writeln!(
@@ -206,17 +190,12 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         }
     );
 
-    let _ = writeln!(w, "\n## Published results of other methods (quoted, not run here)\n");
-    let _ = writeln!(
+    report::write_published(
         w,
         "These are other papers' figures on the older `-v1` envs (mujoco-py), with their own step counting and \
-         evaluation; they place the numbers above, they are not a same-machine comparison.\n"
+         evaluation; they place the numbers above, they are not a same-machine comparison.",
+        &PUBLISHED,
     );
-    let _ = writeln!(w, "| method | task | reported | source |");
-    let _ = writeln!(w, "|---|---|---|---|");
-    for (m, t, f, s) in PUBLISHED {
-        let _ = writeln!(w, "| {m} | {t} | {f} | {s} |");
-    }
     let _ = writeln!(
         w,
         "\nEvery run's `metrics.csv`, `summary.json`, `config.json` and `log.txt` are in `{}/runs/` after the command; \
@@ -228,60 +207,19 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let results = out.join("results-manipulation.md");
     std::fs::write(&results, md).map_err(|e| format!("cannot write {}: {e}", results.display()))?;
     let figure = out.join("figure-manipulation.svg");
-    let panels: Vec<(&str, Vec<&Run>, Vec<&Run>)> =
-        tasks.iter().map(|&t| (report::env_name(t), group(t, "ppo"), group(t, "hippo"))).collect();
-    draw(&figure, &panels).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
+    let panels: Vec<(String, Vec<&Run>, Vec<&Run>)> = tasks
+        .iter()
+        .map(|&t| {
+            let title = format!("sparse {}: deterministic evaluation success (50 episodes)", report::env_name(t));
+            (title, group(t, "ppo"), group(t, "hippo"))
+        })
+        .collect();
+    report::draw_eval_panels(&figure, &panels, 1, true)
+        .map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
     let records: Vec<serde_json::Value> = plan
         .iter()
         .filter_map(|r| data.get(&r.name).map(|d| report::record(out, "manipulation", r, d, None)))
         .collect();
     let json = report::write_records(out, command, commit, records)?;
     Ok(Report { results, figure, json, missing })
-}
-
-type Panel<'a> = (&'a str, Vec<&'a Run>, Vec<&'a Run>);
-
-/// One panel per task: deterministic evaluation success of PPO and HIPPO (seed mean, min-max band).
-fn draw(path: &Path, panels: &[Panel<'_>]) -> std::result::Result<(), Box<dyn std::error::Error>> {
-    use plotters::prelude::*;
-    let height = 330 * panels.len().max(1) as u32;
-    let root = SVGBackend::new(path, (900, height)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let areas = root.split_evenly((panels.len().max(1), 1));
-    for (area, (env, ppo, hippo)) in areas.iter().zip(panels) {
-        let max_x = ppo.iter().chain(hippo).filter_map(|r| r.timesteps.last().copied()).fold(1.0, f64::max);
-        let mut chart = ChartBuilder::on(area)
-            .caption(format!("sparse {env}: deterministic evaluation success (50 episodes)"), ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..max_x, 0.0..1.02)?;
-        chart
-            .configure_mesh()
-            .x_desc("env steps")
-            .y_desc("success rate")
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .draw()?;
-        for (label, runs, color) in [("PPO", ppo, RGBColor(44, 160, 44)), ("HIPPO", hippo, RGBColor(255, 127, 14))] {
-            let b = band(runs, evals);
-            if b.is_empty() {
-                continue;
-            }
-            let mut poly: Vec<(f64, f64)> = b.iter().map(|p| (p.0, p.3)).collect();
-            poly.extend(b.iter().rev().map(|p| (p.0, p.2)));
-            chart.draw_series(std::iter::once(Polygon::new(poly, color.mix(0.18).filled())))?;
-            chart
-                .draw_series(LineSeries::new(b.iter().map(|p| (p.0, p.1)), color.stroke_width(2)))?
-                .label(format!("{label} (mean, min-max of {} seeds)", runs.len()))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()?;
-    }
-    root.present()?;
-    Ok(())
 }
