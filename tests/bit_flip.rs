@@ -16,9 +16,8 @@ const BUDGET: u64 = 10_240;
 
 fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
     // evaluated every iteration (the preset evaluates every 4th)
-    let cfg = HippoConfig { algo, seed, total_timesteps: BUDGET, eval_every: 1, ..HippoConfig::bit_flip() }
-    .check()
-    .unwrap();
+    let cfg =
+        HippoConfig { algo, seed, total_timesteps: BUDGET, eval_every: 1, ..HippoConfig::bit_flip() }.check().unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let policy = CategoricalPolicy::new(BITS, BITS, BITS, &[64, 64], &mut rng);
     let value = ValueNet::new(BITS, BITS, &[64, 64], &mut rng);
