@@ -266,6 +266,21 @@ struct Options {
     preset: &'static str,
 }
 
+/// Adds the items of a comma-separated `flag` list to `out`, each one of `choices`, without repeats.
+fn choose(flag: &str, list: Option<String>, choices: &[&'static str], out: &mut Vec<&'static str>) -> Result<()> {
+    let list = list.ok_or_else(|| format!("{flag} needs a list"))?;
+    for item in list.split(',').map(str::trim) {
+        let c = *choices
+            .iter()
+            .find(|&&x| x == item)
+            .ok_or_else(|| format!("{flag}: unknown value `{item}` (one of: {})", choices.join(", ")))?;
+        if !out.contains(&c) {
+            out.push(c);
+        }
+    }
+    Ok(())
+}
+
 fn parse(args: &[OsString]) -> Result<Options> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut preset = "default";
@@ -299,27 +314,13 @@ fn parse(args: &[OsString]) -> Result<Options> {
                     if n == 0 {
                         return Err("--bits: a size must be at least 1".into());
                     }
-                    bits.push(n);
+                    if !bits.contains(&n) {
+                        bits.push(n);
+                    }
                 }
             }
-            "--starts" => {
-                let v = it.next().ok_or("--starts needs a list")?;
-                for t in v.split(',') {
-                    let t = t.trim();
-                    starts.push(*BIT_FLIP_STARTS.iter().find(|&&x| x == t).ok_or_else(|| {
-                        format!("--starts: unknown start `{t}` (starts: {})", BIT_FLIP_STARTS.join(", "))
-                    })?);
-                }
-            }
-            "--tasks" => {
-                let v = it.next().ok_or("--tasks needs a list")?;
-                for t in v.split(',') {
-                    let t = t.trim();
-                    tasks.push(*MANIPULATION_TASKS.iter().find(|&&x| x == t).ok_or_else(|| {
-                        format!("--tasks: unknown task `{t}` (tasks: {})", MANIPULATION_TASKS.join(", "))
-                    })?);
-                }
-            }
+            "--starts" => choose("--starts", it.next(), &BIT_FLIP_STARTS, &mut starts)?,
+            "--tasks" => choose("--tasks", it.next(), &MANIPULATION_TASKS, &mut tasks)?,
             "--task-budget" => {
                 let v = it.next().ok_or("--task-budget needs a list")?;
                 for item in v.split(',') {
@@ -361,9 +362,6 @@ fn parse(args: &[OsString]) -> Result<Options> {
         }
     }
     ablate.dedup();
-    tasks.dedup();
-    bits.dedup();
-    starts.dedup();
     if grid != "reach" && !ablate.is_empty() {
         return Err(format!("--ablate runs on FetchReach only; leave it out with --grid {grid}"));
     }
@@ -949,6 +947,8 @@ mod tests {
                 ("bits16-fixed-hippo-s1", 100_000)
             ]
         );
+        let again = plan(&opts(&["--grid", "bit-flip", "--bits", "8,8", "--starts", "fixed,fixed", "--seeds", "1"]));
+        assert_eq!(again.len(), 2, "repeated sizes and starts plan their runs once");
         let given = plan(&opts(&["--grid", "bit-flip", "--steps", "5000"]));
         assert!(given.iter().all(|r| r.steps == 5_000));
         assert!(plan(&opts(&["--grid", "bit-flip", "--quick"])).iter().all(|r| r.steps == 20_000 && r.seed == 1));
