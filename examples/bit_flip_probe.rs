@@ -24,6 +24,7 @@ use hippo_rl::trainer::Trainer;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::io::Write;
+use std::num::NonZeroUsize;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -32,7 +33,7 @@ struct Args {
     bits: usize,
     #[arg(long)]
     fixed_start: bool,
-    #[arg(long, default_value = "hippo")]
+    #[arg(long, default_value = "hippo", value_parser = ["ppo", "hippo"])]
     algo: String,
     #[arg(long, default_value_t = 100_000)]
     steps: u64,
@@ -42,11 +43,12 @@ struct Args {
     config: Option<PathBuf>,
     #[arg(long, default_value = "64,64")]
     hidden: String,
-    #[arg(long, default_value_t = 20)]
-    probe_every: usize,
+    /// Probe every this many iterations (and after the last).
+    #[arg(long, default_value = "20")]
+    probe_every: NonZeroUsize,
     /// Pairs per distance.
-    #[arg(long, default_value_t = 100)]
-    pairs: usize,
+    #[arg(long, default_value = "100")]
+    pairs: NonZeroUsize,
     #[arg(long)]
     out: PathBuf,
 }
@@ -89,12 +91,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             st.explained_variance,
             st.samples_vicarious
         )?;
-        if it % a.probe_every != 0 && it != iters {
+        if it % a.probe_every.get() != 0 && it != iters {
             continue;
         }
         let mut line = String::new();
+        // `ValueFn::value` needs `&mut`; the trainer lends its critic only shared
+        let mut vf = tr.value_fn().clone();
         for d in 1..=n {
-            let m = a.pairs;
+            let m = a.pairs.get();
             let (mut obs, mut goals) = (Vec::with_capacity(m * n), Vec::with_capacity(m * n));
             let mut differ = Vec::with_capacity(m);
             for _ in 0..m {
@@ -124,7 +128,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 tr.policy_mut().log_prob(inputs, &acts, row, &mut ent);
             }
             let mut values = vec![0.0; m];
-            let mut vf = tr.value_fn().clone();
             vf.value(inputs, &mut values);
             let (mut p_good, mut ok) = (0.0, 0.0);
             for k in 0..m {
