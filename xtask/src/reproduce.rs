@@ -101,8 +101,7 @@ impl RunSpec {
         if self.task != BIT_FLIP_TASK {
             return report::env_name(self.task).to_string();
         }
-        let fixed = self.extra.iter().any(|a| a == "--fixed-start");
-        format!("BitFlip{}{}", self.bits().unwrap_or(0), if fixed { "FixedStart" } else { "" })
+        format!("BitFlip{}{}", self.bits().unwrap_or(0), if self.fixed_start() { "FixedStart" } else { "" })
     }
 
     /// The `--bits` of a bit-flip run.
