@@ -1,8 +1,9 @@
 //! Bit flipping (the HER paper's first benchmark): `--bits N` bits, action `i` flips bit `i`,
 //! reward -1 until the state equals the goal. A categorical policy; every other flag is the
-//! `point_reach` example's (see there), except `--reward`, which must stay `sparse`. Without
-//! `--config` it trains with the bit-flip preset, `HippoConfig::bit_flip()`; a `--config` file
-//! replaces the preset (its missing fields take the crate's defaults).
+//! `point_reach` example's (see there), except `--reward`, which must stay `sparse`, and
+//! `--hidden`, which defaults to `128,128` here. Without `--config` it trains with the bit-flip
+//! preset, `HippoConfig::bit_flip()`; a `--config` file replaces the preset (its missing fields
+//! take the crate's defaults).
 //!
 //! ```text
 //! cargo run --release --example bit_flip -- --bits 16 --algo hippo --steps 100000 --out runs/bits16
@@ -17,6 +18,11 @@ use hippo_rl::config::HippoConfig;
 use hippo_rl::envs::{BitFlip, RewardType};
 use hippo_rl::nn::CategoricalPolicy;
 use std::process::ExitCode;
+
+/// The networks' widths without `--hidden`: at 50 bits from all zeros, 128 x 128 passes 0.9
+/// evaluation success at 33k steps and holds it, where 64 x 64 creeps to about 0.9 by 500k (see
+/// `docs/experiments.md`, "Bit flipping").
+const HIDDEN: [usize; 2] = [128, 128];
 
 #[derive(Parser)]
 struct BitFlipArgs {
@@ -35,8 +41,14 @@ fn main() -> ExitCode {
     let name = format!("BitFlip{}{}", args.bits, if args.fixed_start { "FixedStart" } else { "" });
     let (bits, fixed) = (args.bits, args.fixed_start);
     let preset = HippoConfig::bit_flip();
-    common::exit(common::train_from::<_, CategoricalPolicy>(&args.common, &name, &preset, |reward| match reward {
-        RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),
-        RewardType::Dense => Err("BitFlip has a sparse reward only (--reward sparse)".into()),
-    }))
+    common::exit(common::train_from::<_, CategoricalPolicy>(
+        &args.common,
+        &name,
+        &preset,
+        &HIDDEN,
+        |reward| match reward {
+            RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),
+            RewardType::Dense => Err("BitFlip has a sparse reward only (--reward sparse)".into()),
+        },
+    ))
 }

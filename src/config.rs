@@ -393,6 +393,9 @@ impl HippoConfig {
     /// `docs/experiments.md`, "Bit flipping"). As JSON: `{"n_steps": 512, "learning_rate": 0.001,
     /// "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes":
     /// 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}}`.
+    ///
+    /// The networks are not part of a config: the `bit_flip` example and the bit-flip grid use 128 x
+    /// 128 (64 x 64 learn 50 bits from all zeros about eight times slower).
     pub fn bit_flip() -> Self {
         HippoConfig {
             n_steps: 512,

@@ -337,6 +337,11 @@ pub struct RunSummary {
     pub guards: crate::stats::GuardCounts,
     /// The config of the run, as JSON.
     pub config: serde_json::Value,
+    /// What the caller says about the run beyond its config, e.g. the network widths
+    /// (`"hidden": "128,128"`): the examples put their checkpoint's user metadata here. Empty
+    /// (and left out of the JSON) when nothing was said.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub metadata: std::collections::BTreeMap<String, String>,
 }
 
 /// Tracks the run and writes `summary.json` when it finishes.

@@ -101,9 +101,10 @@ pub struct Args {
     /// written after that checkpoint are dropped and computed again, identically.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
-    /// Hidden layer widths of the policy and value networks, e.g. `256,256,256`.
-    #[arg(long, default_value = "64,64", value_parser = parse_hidden_arg, conflicts_with = "resume")]
-    pub hidden: Hidden,
+    /// Hidden layer widths of the policy and value networks, e.g. `256,256,256` [default: 64,64;
+    /// bit_flip: 128,128].
+    #[arg(long, value_parser = parse_hidden_arg, conflicts_with = "resume")]
+    pub hidden: Option<Hidden>,
     /// Initial log standard deviation of the Gaussian policy (0: std 1).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, conflicts_with = "resume")]
     pub log_std_init: f64,
@@ -112,6 +113,9 @@ pub struct Args {
     #[arg(long, conflicts_with = "resume")]
     pub state_dependent_std: bool,
 }
+
+/// The hidden layer widths of the examples' networks where `--hidden` is not given.
+pub const DEFAULT_HIDDEN: [usize; 2] = [64, 64];
 
 /// Hidden layer widths (`--hidden 64,64`).
 #[derive(Clone, Debug)]
@@ -297,15 +301,17 @@ pub fn train_with<E: GoalEnv + Send, P: ExamplePolicy>(
     env_name: &str,
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
-    train_from::<E, P>(args, env_name, &HippoConfig::default(), make_env)
+    train_from::<E, P>(args, env_name, &HippoConfig::default(), &DEFAULT_HIDDEN, make_env)
 }
 
 /// [`train_with`], with `base` as the settings where no `--config` is given (a config file
-/// replaces it whole: its missing fields take the crate's defaults, not `base`'s).
+/// replaces it whole: its missing fields take the crate's defaults, not `base`'s) and
+/// `base_hidden` as the networks' widths where no `--hidden` is given.
 pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
     args: &Args,
     env_name: &str,
     base: &HippoConfig,
+    base_hidden: &[usize],
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
     if args.checkpoint_every == Some(0) {
@@ -313,7 +319,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
     }
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let mut checkpoint_every = args.checkpoint_every;
-    let mut hidden = args.hidden.0.clone();
+    let mut hidden = args.hidden.as_ref().map_or_else(|| base_hidden.to_vec(), |h| h.0.clone());
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
             let path = checkpoint_path(dir);
@@ -393,6 +399,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
         reward: reward.into(),
         seed: cfg.seed,
         config: serde_json::to_value(cfg.get())?,
+        metadata: user.clone(),
         ..Default::default()
     };
     let summary_path = out.join("summary.json");

@@ -114,6 +114,42 @@ impl RunSpec {
     pub fn fixed_start(&self) -> bool {
         self.extra.iter().any(|a| a == "--fixed-start")
     }
+
+    /// The networks' hidden widths the run is planned with (`--hidden`, else the examples'
+    /// `64,64`).
+    pub fn hidden(&self) -> &str {
+        let i = self.extra.iter().position(|a| a == "--hidden");
+        i.and_then(|i| self.extra.get(i + 1)).map_or(LEGACY_HIDDEN, String::as_str)
+    }
+}
+
+/// The hidden widths of a run that does not record them: every grid ran 64 x 64 networks before
+/// runs named their widths (in `summary.json`'s `metadata`, and the checkpoint's `user.hidden`).
+const LEGACY_HIDDEN: &str = "64,64";
+
+/// The hidden widths a run folder was started with: from its `summary.json` when finished, else
+/// from its checkpoint's metadata; `None` when the folder says nothing (not started, or stopped
+/// before its first checkpoint).
+fn run_hidden(dir: &Path) -> Option<String> {
+    if let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) {
+        let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+        return Some(v["metadata"]["hidden"].as_str().unwrap_or(LEGACY_HIDDEN).to_string());
+    }
+    checkpoint_metadata(&dir.join("checkpoint.safetensors"), "user.hidden")
+}
+
+/// One entry of a safetensors file's `__metadata__` (an 8-byte little-endian header length, then
+/// the JSON header), read without loading the tensors.
+fn checkpoint_metadata(path: &Path, key: &str) -> Option<String> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).ok()?;
+    let mut len = [0u8; 8];
+    f.read_exact(&mut len).ok()?;
+    let len = usize::try_from(u64::from_le_bytes(len)).ok().filter(|&n| n <= 100 << 20)?;
+    let mut header = vec![0u8; len];
+    f.read_exact(&mut header).ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&header).ok()?;
+    v["__metadata__"][key].as_str().map(str::to_string)
 }
 
 /// The ablation variants of `kind`: (label, algo, config JSON). The crate's default is always
@@ -229,6 +265,8 @@ pub const BIT_FLIP_TASK: &str = "bit-flip";
 /// The settings of the bit-flip grid: `HippoConfig::bit_flip()` as JSON (PPO runs the same config,
 /// whose hindsight fields it ignores).
 pub const BIT_FLIP_CONFIG: &str = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}}"#;
+/// The networks of the bit-flip grid (the `bit_flip` example's default, given explicitly).
+pub const BIT_FLIP_HIDDEN: &str = "128,128";
 /// The bit-flip sizes the issue names, each with its step budget; other sizes get 10k steps a bit.
 pub const BIT_FLIP_SIZES: [(usize, u64); 3] = [(16, 100_000), (32, 300_000), (50, 500_000)];
 /// The bit-flip starts: random states (HER's task) and all zeros (HTRPO's).
@@ -422,6 +460,7 @@ fn plan(o: &Options) -> Vec<RunSpec> {
                         if fixed {
                             extra.push("--fixed-start".into());
                         }
+                        extra.extend(["--hidden".to_string(), BIT_FLIP_HIDDEN.to_string()]);
                         runs.push(RunSpec {
                             name: format!("bits{bits}{}-{algo}-s{seed}", if fixed { "-fixed" } else { "" }),
                             task: BIT_FLIP_TASK,
@@ -533,13 +572,14 @@ fn done(dir: &Path) -> bool {
 /// every table, figure and record of the report (checkpoints and logs stay behind).
 const KEPT: [&str; 3] = ["config.json", "metrics.csv", "summary.json"];
 
-/// Whether the finished run in `dir` is the run `r` plans: the same config JSON and the same
+/// Whether the finished run in `dir` is the run `r` plans: the same config JSON, networks and
 /// step budget (algo, task, reward and seed are in the name).
 fn is_run_of(dir: &Path, r: &RunSpec) -> bool {
     if !done(dir) {
         return false;
     }
-    let same_config = std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() == r.config.trim());
+    let same_config = std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() == r.config.trim())
+        && run_hidden(dir).as_deref() == Some(r.hidden());
     let steps = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
@@ -547,13 +587,14 @@ fn is_run_of(dir: &Path, r: &RunSpec) -> bool {
     same_config && steps == Some(r.steps)
 }
 
-/// The planned runs whose folder in `out/runs/` was started with another config: resuming or
-/// reporting them would pass one preset's run off as another's.
+/// The planned runs whose folder in `out/runs/` was started with another config or other
+/// networks: resuming or reporting them would pass one preset's run off as another's.
 fn stale_runs(out: &Path, runs: &[&RunSpec]) -> Vec<String> {
     runs.iter()
         .filter(|r| {
-            std::fs::read_to_string(out.join("runs").join(&r.name).join("config.json"))
-                .is_ok_and(|c| c.trim() != r.config.trim())
+            let dir = out.join("runs").join(&r.name);
+            std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() != r.config.trim())
+                || run_hidden(&dir).is_some_and(|h| h != r.hidden())
         })
         .map(|r| r.name.clone())
         .collect()
@@ -626,10 +667,20 @@ fn fmt_duration(d: Duration) -> String {
 }
 
 /// The flags a resumed run needs besides `--resume`: the `bit_flip` example builds its env from
-/// `--bits` and `--fixed-start` before it reads the checkpoint; the `fetch` example takes every
-/// setting from the checkpoint and refuses the others.
-fn resume_extra(r: &RunSpec) -> &[String] {
-    if r.example() == "bit_flip" { &r.extra } else { &[] }
+/// `--bits` and `--fixed-start` before it reads the checkpoint; every other setting (the networks
+/// too) comes from the checkpoint, and the examples refuse it beside `--resume`.
+fn resume_extra(r: &RunSpec) -> Vec<String> {
+    if r.example() != "bit_flip" {
+        return Vec::new();
+    }
+    let mut extra = Vec::new();
+    if let Some(bits) = r.bits() {
+        extra.extend(["--bits".to_string(), bits.to_string()]);
+    }
+    if r.fixed_start() {
+        extra.push("--fixed-start".into());
+    }
+    extra
 }
 
 fn start(bin: &Path, root: &Path, out: &Path, r: &RunSpec) -> Result<Child> {
@@ -998,6 +1049,7 @@ mod tests {
         // a resumed bit-flip run is told its size and start again; a Fetch run is not
         let bits = plan(&opts(&["--grid", "bit-flip", "--bits", "32", "--starts", "fixed"]));
         assert_eq!(resume_extra(&bits[0]), ["--bits", "32", "--fixed-start"]);
+        assert_eq!(bits[0].hidden(), BIT_FLIP_HIDDEN);
         let fetch = plan(&opts(&["--grid", "manipulation", "--tasks", "push"]));
         assert!(resume_extra(&fetch[0]).is_empty());
     }
@@ -1040,6 +1092,26 @@ mod tests {
         assert!(stale_runs(&out, &refs).is_empty());
         write(&out.join("runs/push-ppo-sparse-s1"), "{}", 2_000_000);
         assert_eq!(stale_runs(&out, &refs), vec!["push-ppo-sparse-s1".to_string()]);
+        // so is a run with other networks than the plan's, finished or not
+        let bits = plan(&opts(&["--grid", "bit-flip", "--bits", "16", "--starts", "fixed", "--seeds", "1"]));
+        let bit_refs: Vec<&RunSpec> = bits.iter().collect();
+        let dir = out.join("runs").join(&bits[0].name);
+        write(&dir, BIT_FLIP_CONFIG, bits[0].steps);
+        assert_eq!(stale_runs(&out, &bit_refs), vec![bits[0].name.clone()], "a summary without widths is 64 x 64");
+        assert!(!is_run_of(&dir, &bits[0]));
+        let summary = |hidden: &str| {
+            format!(r#"{{"config": {{"total_timesteps": {}}}, "metadata": {{"hidden": "{hidden}"}}}}"#, bits[0].steps)
+        };
+        std::fs::write(dir.join("summary.json"), summary(BIT_FLIP_HIDDEN)).unwrap();
+        assert!(stale_runs(&out, &bit_refs).is_empty() && is_run_of(&dir, &bits[0]));
+        // an unfinished run: its checkpoint's header names the widths
+        std::fs::remove_file(dir.join("summary.json")).unwrap();
+        let header = br#"{"__metadata__": {"user.hidden": "64,64"}}"#;
+        let mut ck = (header.len() as u64).to_le_bytes().to_vec();
+        ck.extend_from_slice(header);
+        std::fs::write(dir.join("checkpoint.safetensors"), &ck).unwrap();
+        assert_eq!(run_hidden(&dir).as_deref(), Some("64,64"));
+        assert_eq!(stale_runs(&out, &bit_refs), vec![bits[0].name.clone()]);
         std::fs::remove_dir_all(&tmp).unwrap();
     }
 }
