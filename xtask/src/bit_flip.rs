@@ -102,24 +102,32 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let _ = writeln!(w, "\n## Every run\n");
     let _ = writeln!(
         w,
-        "| run | env | env steps | final eval success | best eval | first eval >= 0.9 at | lowest eval after (single / 5-mean) | final entropy | collapsed | non-finite | wall s |"
+        "\"final training success\" is the share of solved training episodes (sampled actions) over the last 5 \
+         iterations; the evaluation takes the most likely action, which can do worse than sampling. \
+         Wall times are of one run with one thread on a shared 2-core machine; a grid finished over several \
+         sessions mixes machines and loads, so they give the order of the cost, not a close comparison.\n"
     );
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(
+        w,
+        "| run | env | env steps | final eval success | best eval | first eval >= 0.9 at | lowest eval after (single / 5-mean) | final training success (sampled actions) | final entropy | collapsed | non-finite | wall s |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in plan {
         let Some(d) = data.get(&r.name) else {
-            let _ = writeln!(w, "| {} | {} | not run | | | | | | | | |", r.name, r.env());
+            let _ = writeln!(w, "| {} | {} | not run | | | | | | | | | |", r.name, r.env());
             continue;
         };
         let best = d.eval.iter().map(|e| e.1).fold(0.0, f64::max);
         let lows = d.lows_after_0_9().map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}"));
         let _ = writeln!(
             w,
-            "| {} | {} | {} | {:.2} | {best:.2} | {} | {lows} | {:.2} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {:.2} | {best:.2} | {} | {lows} | {:.2} | {:.2} | {} | {} | {:.0} |",
             r.name,
             r.env(),
             d.timesteps.last().map_or(0, |&t| t as u64),
             d.final_eval(),
             steps(d.first_eval_0_9()),
+            crate::report::tail_mean(&d.success),
             crate::report::tail_mean(&d.entropy),
             if d.collapsed() { "**yes**" } else { "no" },
             if d.non_finite { "**yes**" } else { "no" },
