@@ -388,11 +388,14 @@ impl HippoConfig {
     /// 0.2-1 and never learns, and stays near 1e-3 at 16), HER's `future` goals (`k = 4`), **no importance correction**
     /// (weight 1: truncated weights scale down exactly the relabelled samples whose action the
     /// policy does not yet take under `g'`, and learning stalls), **no input normalisation** (the
-    /// 0/1 bits go in as they are: the running normaliser's -1/+1 inputs learn far worse), and 50
-    /// evaluation episodes every 4 iterations; the crate's defaults otherwise (see
-    /// `docs/experiments.md`, "Bit flipping"). As JSON: `{"n_steps": 512, "learning_rate": 0.001,
-    /// "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes":
-    /// 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}}`.
+    /// 0/1 bits go in as they are: the running normaliser's -1/+1 inputs learn far worse), **an
+    /// entropy bonus of 0.05** (`ent_coef`; without it the policy commits to wrong bits from random
+    /// starts: 32 random-start bits end at 0.11-0.31 evaluation success in 300k steps at 128 x 128,
+    /// 0.66-0.73 with it, and pass 0.9 on 3 of 3 seeds at 256 x 256), and 50 evaluation episodes
+    /// every 4 iterations; the crate's defaults otherwise (see `docs/experiments.md`, "Bit
+    /// flipping"). As JSON: `{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr":
+    /// {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4,
+    /// "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05}`.
     ///
     /// The networks are not part of a config: the `bit_flip` example and the bit-flip grid use 128 x
     /// 128 (64 x 64 learn 50 bits from all zeros about eight times slower).
@@ -403,6 +406,7 @@ impl HippoConfig {
             gamma: 0.98,
             adaptive_lr: Some(AdaptiveLr { target_kl: 0.02, ..AdaptiveLr::default() }),
             normalize_inputs: false,
+            ent_coef: 0.05,
             eval_episodes: 50,
             eval_every: 4,
             hindsight: HindsightConfig {
