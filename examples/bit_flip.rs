@@ -1,7 +1,7 @@
 //! Bit flipping (the HER paper's first benchmark): `--bits N` bits, action `i` flips bit `i`,
 //! reward -1 until the state equals the goal. A categorical policy; every other flag is the
 //! `point_reach` example's (see there), except `--reward`, which must stay `sparse`, and
-//! `--hidden`, which defaults to `128,128` here. Without `--config` it trains with the bit-flip
+//! `--hidden`, which defaults to `256,256` here. Without `--config` it trains with the bit-flip
 //! preset, `HippoConfig::bit_flip()`; a `--config` file replaces the preset (its missing fields
 //! take the crate's defaults).
 //!
@@ -19,10 +19,13 @@ use hippo_rl::envs::{BitFlip, RewardType};
 use hippo_rl::nn::CategoricalPolicy;
 use std::process::ExitCode;
 
-/// The networks' widths without `--hidden`: at 50 bits from all zeros, 128 x 128 passes 0.9
-/// evaluation success at 33k steps and holds it, where 64 x 64 creeps to about 0.9 by 500k (see
-/// `docs/experiments.md`, "Bit flipping").
-const HIDDEN: [usize; 2] = [128, 128];
+/// The networks' widths without `--hidden`. From a random start the policy must tell, for each
+/// bit, whether state and goal differ, which takes about two hidden units per bit: with the preset
+/// (its entropy bonus included), 32 random-start bits pass 0.9 evaluation success within 300k steps
+/// on 3 of 3 seeds at 256 x 256 and end at 0.66-0.73 at 128 x 128 (see `docs/experiments.md`,
+/// "Bit flipping", seventh). A step costs about 2.8 times what it costs at 128 x 128; smaller tasks
+/// (all-zero starts, up to 16 random-start bits) learn with `--hidden 128,128` too.
+const HIDDEN: [usize; 2] = [256, 256];
 
 #[derive(Parser)]
 struct BitFlipArgs {

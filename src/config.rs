@@ -397,8 +397,9 @@ impl HippoConfig {
     /// {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4,
     /// "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05}`.
     ///
-    /// The networks are not part of a config: the `bit_flip` example and the bit-flip grid use 128 x
-    /// 128 (64 x 64 learn 50 bits from all zeros about eight times slower).
+    /// The networks are not part of a config: the `bit_flip` example and the bit-flip grid use 256 x
+    /// 256 (random starts need the width; 64 x 64 learn 50 bits from all zeros about eight times
+    /// slower than 128 x 128).
     pub fn bit_flip() -> Self {
         HippoConfig {
             n_steps: 512,

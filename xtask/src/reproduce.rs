@@ -266,7 +266,7 @@ pub const BIT_FLIP_TASK: &str = "bit-flip";
 /// whose hindsight fields it ignores).
 pub const BIT_FLIP_CONFIG: &str = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05}"#;
 /// The networks of the bit-flip grid (the `bit_flip` example's default, given explicitly).
-pub const BIT_FLIP_HIDDEN: &str = "128,128";
+pub const BIT_FLIP_HIDDEN: &str = "256,256";
 /// The bit-flip sizes the issue names, each with its step budget; other sizes get 10k steps a bit.
 pub const BIT_FLIP_SIZES: [(usize, u64); 3] = [(16, 100_000), (32, 300_000), (50, 500_000)];
 /// The bit-flip starts: random states (HER's task) and all zeros (HTRPO's).
