@@ -236,6 +236,10 @@ pub struct HippoConfig {
     pub clip_range_vf: Option<f64>,
     /// Entropy coefficient `c2`.
     pub ent_coef: f64,
+    /// Anneal the entropy coefficient linearly to 0 over `total_timesteps`, as `anneal_lr` does the
+    /// learning rate: the bonus explores early and leaves a sharp policy for the deterministic
+    /// evaluation at the end. Off by default (and without effect when `ent_coef` is 0).
+    pub anneal_ent: bool,
     /// Value-loss coefficient `c1`.
     pub vf_coef: f64,
     /// Epochs `K` over each iteration's batch.
@@ -280,6 +284,7 @@ impl Default for HippoConfig {
             clip_range: 0.2,
             clip_range_vf: Some(0.2),
             ent_coef: 0.0,
+            anneal_ent: false,
             vf_coef: 0.5,
             n_epochs: 10,
             minibatch: Minibatch::Count(32),

@@ -122,6 +122,36 @@ fn learning_rate_anneals_linearly() {
     }
 }
 
+#[test]
+fn the_entropy_bonus_anneals_linearly_with_anneal_ent() {
+    let mut cfg = small(Algo::Ppo);
+    cfg.ent_coef = 0.05;
+    let constant = run(cfg.clone(), 1, 3);
+    cfg.anneal_ent = true;
+    let annealed = run(cfg.clone(), 1, 3);
+    // the first iteration has the full bonus, so it is the constant run's; later ones are not
+    assert_eq!(annealed[0].policy_loss, constant[0].policy_loss);
+    assert_eq!(annealed[0].entropy, constant[0].entropy);
+    assert_ne!(annealed[1].policy_loss, constant[1].policy_loss);
+    // the coefficient each iteration used: 0.05 * (1 - (i - 1) / 4)
+    let (p, v) = models(cfg.seed);
+    let env = PointReach::new(RewardType::Sparse);
+    let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+    for i in 1..=4 {
+        t.train_iteration().unwrap();
+        assert!((t.ent_coef() - 0.05 * (1.0 - (i as f64 - 1.0) / 4.0)).abs() < 1e-15, "iteration {i}");
+    }
+    // without a bonus the anneal changes nothing
+    cfg.ent_coef = 0.0;
+    let zero_annealed = run(cfg.clone(), 1, 2);
+    cfg.anneal_ent = false;
+    let zero = run(cfg, 1, 2);
+    assert_eq!(
+        zero_annealed.iter().map(|s| s.policy_loss).collect::<Vec<_>>(),
+        zero.iter().map(|s| s.policy_loss).collect::<Vec<_>>()
+    );
+}
+
 /// An env that misbehaves at a chosen step.
 #[derive(Clone)]
 struct Faulty {

@@ -302,7 +302,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 
     /// `K` epochs of minibatch updates on the batch.
-    fn update(&mut self, cfg: &CheckedConfig, lr: f64, rng: &mut dyn Rng, st: &mut IterationStats) {
+    fn update(&mut self, cfg: &CheckedConfig, lr: f64, ent_coef: f64, rng: &mut dyn Rng, st: &mut IterationStats) {
         let n = self.batch.len();
         if n == 0 {
             return;
@@ -370,7 +370,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                     || {
                         policy.forward_train(inputs, m_act, lp, en);
                         let s = clipped_surrogate(lp, m_lpo, m_adv, m_w, &params, dlp);
-                        let el = entropy_loss(en, cfg.ent_coef, den);
+                        let el = entropy_loss(en, ent_coef, den);
                         let finite = s.loss.is_finite() && el.is_finite() && s.approx_kl.is_finite();
                         (s, if finite { policy.backward(dlp, den) } else { f64::NAN })
                     },
@@ -677,6 +677,15 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         crate::schedule::linear_anneal(self.lr_base, self.iteration, self.planned_iterations())
     }
 
+    /// The entropy coefficient of the current iteration: the config's `ent_coef`, annealed
+    /// linearly to 0 over the run with `anneal_ent`.
+    pub fn ent_coef(&self) -> f64 {
+        if !self.cfg.anneal_ent {
+            return self.cfg.ent_coef;
+        }
+        crate::schedule::linear_anneal(self.cfg.ent_coef, self.iteration, self.planned_iterations())
+    }
+
     /// The base learning rate before the anneal: the config's `learning_rate` unless
     /// [`crate::config::AdaptiveLr`] has moved it.
     pub fn base_learning_rate(&self) -> f64 {
@@ -803,7 +812,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         // 5. optimise
         let lr = self.learning_rate();
         st.learning_rate = lr;
-        self.learner.update(cfg, lr, &mut self.rng, st);
+        let ent_coef = self.ent_coef();
+        self.learner.update(cfg, lr, ent_coef, &mut self.rng, st);
         if let Some(a) = &cfg.adaptive_lr
             && self.learner.batch.len() > 0
         {
