@@ -60,7 +60,9 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
   --docs             also copy the report and figure into docs/ (the committed results), merge
                      this grid's records into docs/results.json and keep each finished run's
                      config.json, metrics.csv and summary.json in docs/runs/GRID/NAME/ (as soon
-                     as it finishes, so a grid that is stopped keeps what it finished)
+                     as it finishes, so a grid that is stopped keeps what it finished); with
+                     --bits, --starts or --tasks the report in docs/ still covers the whole grid,
+                     the other runs taken from docs/runs/GRID/
   --reuse-docs       take the finished runs kept in docs/runs/GRID/ (same config, same steps)
                      instead of running them again, so that a grid can be finished over several
                      sessions or machines; without it every run is made here
@@ -280,9 +282,11 @@ pub fn bit_flip_budget(bits: usize) -> u64 {
 /// The manipulation tasks, as the example's `--task` spells them.
 pub const MANIPULATION_TASKS: [&str; 3] = ["push", "slide", "pick-and-place"];
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct Options {
     grid: &'static str,
+    /// `--bits`, `--starts` or `--tasks` chose part of the grid's sizes, starts or tasks.
+    part: bool,
     tasks: Vec<&'static str>,
     /// `(task, seeds, steps)` overriding `seeds` and `steps` for that task.
     budgets: Vec<(&'static str, u64, u64)>,
@@ -408,6 +412,9 @@ fn parse(args: &[OsString]) -> Result<Options> {
     if grid != "bit-flip" && (!bits.is_empty() || !starts.is_empty()) {
         return Err("--bits and --starts need --grid bit-flip".into());
     }
+    let part = (!bits.is_empty() && BIT_FLIP_SIZES.iter().any(|s| !bits.contains(&s.0)))
+        || (!starts.is_empty() && starts.len() < BIT_FLIP_STARTS.len())
+        || (!tasks.is_empty() && tasks.len() < MANIPULATION_TASKS.len());
     if bits.is_empty() {
         bits = BIT_FLIP_SIZES.iter().map(|s| s.0).collect();
     }
@@ -428,6 +435,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
     };
     Ok(Options {
         grid,
+        part,
         tasks,
         budgets,
         bits,
@@ -855,13 +863,42 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
         }
     }
     let commit = git_commit(root);
-    let rep = if o.grid == "manipulation" {
-        crate::manipulation::write(&out, &runs, &command, &commit, o.report_only)?
-    } else if o.grid == "bit-flip" {
-        crate::bit_flip::write(&out, &runs, &command, &commit, o.report_only)?
+    // With --docs, the report and records in docs/ cover the whole grid, never a part of it: a
+    // run of some sizes, starts or tasks reports them beside the runs kept in docs/runs/GRID/.
+    let (report_runs, command) = if o.docs && o.part {
+        let whole = whole_grid(&o);
+        let whole_runs = plan(&whole);
+        let mut names = std::collections::BTreeSet::new();
+        let whole_unique: Vec<&RunSpec> = whole_runs.iter().filter(|r| names.insert(r.name.clone())).collect();
+        let n = reuse_runs(&out, &kept, &whole_unique)?;
+        let stale = stale_runs(&out, &whole_unique);
+        if !stale.is_empty() {
+            return Err(format!(
+                "the report in docs/ covers the whole grid, but {} of its run folders in {} were started \
+                 with other settings ({}{}): move them away, or pass another --out",
+                stale.len(),
+                out.join("runs").display(),
+                stale[..stale.len().min(3)].join(", "),
+                if stale.len() > 3 { ", ..." } else { "" }
+            ));
+        }
+        println!(
+            "docs: the report covers the whole {} grid ({n} more finished runs taken from docs/runs/{}/)",
+            o.grid, o.grid
+        );
+        (whole_runs, whole_command(&args))
     } else {
-        report::write(&out, &runs, &command, &commit, o.report_only)?
+        (runs.clone(), command)
     };
+    let rep = if o.grid == "manipulation" {
+        crate::manipulation::write(&out, &report_runs, &command, &commit, o.report_only)?
+    } else if o.grid == "bit-flip" {
+        crate::bit_flip::write(&out, &report_runs, &command, &commit, o.report_only)?
+    } else {
+        report::write(&out, &report_runs, &command, &commit, o.report_only)?
+    };
+    // the exit status says whether the chosen runs are all there
+    let missing_chosen = unique.iter().filter(|r| !done(&out.join("runs").join(&r.name))).count();
     println!("report: {}", rep.results.display());
     println!("figure: {}", rep.figure.display());
     println!("records: {}", rep.json.display());
@@ -878,7 +915,33 @@ pub fn run(root: &Path, args: Vec<OsString>) -> Result<ExitCode> {
             o.grid, o.grid
         );
     }
-    Ok(if rep.missing > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+    let missing = if o.docs && o.part { missing_chosen } else { rep.missing };
+    Ok(if missing > 0 { ExitCode::FAILURE } else { ExitCode::SUCCESS })
+}
+
+/// The options of the whole grid that `o` chose part of: every start and task, and the grid's
+/// sizes with any other size chosen.
+fn whole_grid(o: &Options) -> Options {
+    let mut bits: Vec<usize> = BIT_FLIP_SIZES.iter().map(|s| s.0).collect();
+    bits.extend(o.bits.iter().filter(|b| !BIT_FLIP_SIZES.iter().any(|s| s.0 == **b)));
+    Options { part: false, bits, starts: BIT_FLIP_STARTS.to_vec(), tasks: MANIPULATION_TASKS.to_vec(), ..o.clone() }
+}
+
+/// The command that makes the whole grid: `args` without the lists that chose part of it (and
+/// without `--report-only`).
+fn whole_command(args: &[OsString]) -> String {
+    let mut words = vec!["cargo xtask reproduce".to_string()];
+    let mut it = args.iter().map(|a| a.to_string_lossy().into_owned());
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--bits" | "--starts" | "--tasks" => {
+                it.next();
+            }
+            "--report-only" => {}
+            _ => words.push(a),
+        }
+    }
+    words.join(" ")
 }
 
 /// Runs the example's `--start-solved` count for each task into `OUT/start_solved-TASK.json`
@@ -1052,6 +1115,64 @@ mod tests {
         assert_eq!(bits[0].hidden(), BIT_FLIP_HIDDEN);
         let fetch = plan(&opts(&["--grid", "manipulation", "--tasks", "push"]));
         assert!(resume_extra(&fetch[0]).is_empty());
+    }
+
+    #[test]
+    fn a_part_of_a_grid_is_known_and_its_whole_grid_is_the_full_plan() {
+        assert!(!opts(&["--grid", "bit-flip"]).part);
+        assert!(!opts(&["--grid", "bit-flip", "--bits", "16,32,50", "--starts", "random,fixed"]).part);
+        assert!(opts(&["--grid", "bit-flip", "--starts", "fixed"]).part);
+        assert!(opts(&["--grid", "bit-flip", "--bits", "32"]).part);
+        assert!(opts(&["--grid", "manipulation", "--tasks", "push"]).part);
+        assert!(!opts(&["--grid", "manipulation", "--tasks", "push,slide,pick-and-place"]).part);
+        let names = |runs: Vec<RunSpec>| runs.into_iter().map(|r| r.name).collect::<Vec<_>>();
+        let part = opts(&["--grid", "bit-flip", "--bits", "32", "--starts", "fixed", "--seeds", "2"]);
+        assert_eq!(names(plan(&whole_grid(&part))), names(plan(&opts(&["--grid", "bit-flip", "--seeds", "2"]))));
+        // a size outside the grid joins it
+        let extra = whole_grid(&opts(&["--grid", "bit-flip", "--bits", "100"]));
+        assert_eq!(extra.bits, [16, 32, 50, 100]);
+        let args: Vec<OsString> = ["--grid", "manipulation", "--tasks", "push", "--docs", "--report-only"]
+            .iter()
+            .map(OsString::from)
+            .collect();
+        assert_eq!(whole_command(&args), "cargo xtask reproduce --grid manipulation --docs");
+    }
+
+    #[test]
+    fn a_part_of_the_bit_flip_grid_reports_the_whole_grid_into_docs() {
+        // the kept 16-bit runs of the committed grid, from both starts
+        let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs/bit-flip");
+        let tmp = std::env::temp_dir().join(format!("hippo-xtask-part-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        let (kept, out) = (tmp.join("docs/runs/bit-flip"), tmp.join("out"));
+        let all16 = plan(&opts(&["--grid", "bit-flip", "--bits", "16"]));
+        for r in &all16 {
+            copy_files(&committed.join(&r.name), &kept.join(&r.name), &KEPT).unwrap();
+            // the output folder has made only the all-zero starts
+            if r.fixed_start() {
+                copy_files(&committed.join(&r.name), &out.join("runs").join(&r.name), &KEPT).unwrap();
+            }
+        }
+        let args: Vec<OsString> =
+            ["--grid", "bit-flip", "--bits", "16", "--starts", "fixed", "--docs", "--report-only", "--out"]
+                .iter()
+                .map(OsString::from)
+                .chain([out.clone().into_os_string()])
+                .collect();
+        // 32 and 50 bits are missing from the whole grid, but the chosen runs are all there
+        assert_eq!(run(&tmp, args).unwrap(), ExitCode::SUCCESS);
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(tmp.join("docs/results.json")).unwrap()).unwrap();
+        let envs: std::collections::BTreeMap<String, usize> =
+            doc["records"].as_array().unwrap().iter().fold(Default::default(), |mut m, r| {
+                *m.entry(r["env"].as_str().unwrap().to_string()).or_default() += 1;
+                m
+            });
+        assert_eq!(envs.get("BitFlip16"), Some(&6), "the random starts kept in docs/ stay: {envs:?}");
+        assert_eq!(envs.get("BitFlip16FixedStart"), Some(&6), "{envs:?}");
+        let report = std::fs::read_to_string(tmp.join("docs/results-bit-flip.md")).unwrap();
+        assert!(report.contains("cargo xtask reproduce --grid bit-flip --docs"), "the whole grid's command");
+        std::fs::remove_dir_all(&tmp).unwrap();
     }
 
     #[test]
