@@ -68,6 +68,7 @@ pub const CSV_COLUMNS: &[&str] = &[
     "log_std_push_vicarious",
     "epochs",
     "learning_rate",
+    "ent_coef",
     "dropped_non_finite",
     "dropped_log_ratio",
     "dropped_achieved",
@@ -116,6 +117,7 @@ pub fn csv_row(s: &IterationStats) -> String {
         s.log_std_push_vicarious.to_string(),
         s.epochs.to_string(),
         s.learning_rate.to_string(),
+        s.ent_coef.to_string(),
         g.dropped_non_finite.to_string(),
         g.dropped_log_ratio.to_string(),
         g.dropped_achieved.to_string(),
@@ -152,14 +154,18 @@ pub fn parse_csv_row(line: &str) -> Result<IterationStats, String> {
 
 /// Like [`parse_csv_row`] for a row under `header`, a subset of [`CSV_COLUMNS`] in any order (the
 /// metrics of an older version of the crate, say): a column the header lacks reads as 0, or NaN
-/// for the `log_std_push_*` columns.
+/// for the `log_std_push_*` and `ent_coef` columns.
 pub fn parse_csv_row_with(header: &[&str], line: &str) -> Result<IterationStats, String> {
     let cells: Vec<&str> = line.trim_end_matches(['\r', '\n']).split(',').collect();
     if cells.len() != header.len() {
         return Err(format!("{} cells where the header has {}", cells.len(), header.len()));
     }
-    let mut s =
-        IterationStats { log_std_push_original: f64::NAN, log_std_push_vicarious: f64::NAN, ..Default::default() };
+    let mut s = IterationStats {
+        log_std_push_original: f64::NAN,
+        log_std_push_vicarious: f64::NAN,
+        ent_coef: f64::NAN,
+        ..Default::default()
+    };
     for (&name, &cell) in header.iter().zip(&cells) {
         let bad = |e: &dyn std::fmt::Display| format!("column `{name}`: `{cell}`: {e}");
         let f = || cell.parse::<f64>().map_err(|e| bad(&e));
@@ -187,6 +193,7 @@ pub fn parse_csv_row_with(header: &[&str], line: &str) -> Result<IterationStats,
             "log_std_push_vicarious" => s.log_std_push_vicarious = f()?,
             "epochs" => s.epochs = u()?,
             "learning_rate" => s.learning_rate = f()?,
+            "ent_coef" => s.ent_coef = f()?,
             "dropped_non_finite" => g.dropped_non_finite = u()?,
             "dropped_log_ratio" => g.dropped_log_ratio = u()?,
             "dropped_achieved" => g.dropped_achieved = u()?,

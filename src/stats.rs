@@ -87,6 +87,10 @@ pub struct IterationStats {
     pub epochs: usize,
     /// Learning rate used this iteration.
     pub learning_rate: f64,
+    /// Entropy coefficient used this iteration (`ent_coef`, annealed with `anneal_ent`); NaN in
+    /// stats recorded before it was kept.
+    #[serde(default = "unknown")]
+    pub ent_coef: f64,
     /// Guard counters.
     pub guards: GuardCounts,
     /// What each env fault reset this iteration (`env_faults = Reset`) was, with where.
@@ -106,4 +110,9 @@ pub struct IterationStats {
     pub rss_mib: Option<f64>,
     /// Env steps per second over the run so far (`time/fps`).
     pub env_steps_per_s: f64,
+}
+
+/// The serde default of a statistic that older records lack.
+fn unknown() -> f64 {
+    f64::NAN
 }

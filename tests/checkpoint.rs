@@ -333,8 +333,8 @@ fn metrics_of_an_older_version_resume_under_todays_header() {
     let mut csv = CsvObserver::create(&now).unwrap();
     fresh(&point_cfg(Algo::Hippo), &PointReach::new(RewardType::Sparse), 1, 1).run(3, &mut csv).unwrap();
     drop(csv);
-    // the same metrics as a version without the three newest columns wrote them
-    let newer = ["log_std_push_original", "log_std_push_vicarious", "skipped_succeeded"];
+    // the same metrics as a version without the four newest columns wrote them
+    let newer = ["log_std_push_original", "log_std_push_vicarious", "skipped_succeeded", "ent_coef"];
     let keep: Vec<bool> = CSV_COLUMNS.iter().map(|c| !newer.contains(c)).collect();
     let text = std::fs::read_to_string(&now).unwrap();
     let strip = |l: &str| l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c).collect::<Vec<_>>().join(",");
@@ -344,7 +344,11 @@ fn metrics_of_an_older_version_resume_under_todays_header() {
     let (csv, history) = CsvObserver::resume(&old, 2).unwrap();
     drop(csv);
     assert_eq!(history.len(), 2);
-    assert!(history.iter().all(|s| s.log_std_push_vicarious.is_nan() && s.guards.skipped_succeeded == 0));
+    assert!(
+        history
+            .iter()
+            .all(|s| s.log_std_push_vicarious.is_nan() && s.ent_coef.is_nan() && s.guards.skipped_succeeded == 0)
+    );
     let resumed = std::fs::read_to_string(&old).unwrap();
     let lines: Vec<&str> = resumed.lines().collect();
     assert_eq!(lines.len(), 3, "header and the 2 rows up to the checkpoint");

@@ -133,12 +133,18 @@ fn the_entropy_bonus_anneals_linearly_with_anneal_ent() {
     assert_eq!(annealed[0].policy_loss, constant[0].policy_loss);
     assert_eq!(annealed[0].entropy, constant[0].entropy);
     assert_ne!(annealed[1].policy_loss, constant[1].policy_loss);
+    // the stats record the coefficient each iteration used
+    assert!(constant.iter().all(|s| s.ent_coef == 0.05));
+    assert_eq!(annealed[0].ent_coef, 0.05);
+    assert!(annealed[1].ent_coef < 0.05 && annealed[2].ent_coef < annealed[1].ent_coef);
     // the coefficient each iteration used: 0.05 * (1 - (i - 1) / 4)
     let (p, v) = models(cfg.seed);
     let env = PointReach::new(RewardType::Sparse);
     let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
     for i in 1..=4 {
-        t.train_iteration().unwrap();
+        let st = t.train_iteration().unwrap();
+        // (`ent_coef()` is the coefficient of the iteration last run)
+        assert_eq!(st.ent_coef, t.ent_coef(), "iteration {i}");
         assert!((t.ent_coef() - 0.05 * (1.0 - (i as f64 - 1.0) / 4.0)).abs() < 1e-15, "iteration {i}");
     }
     // without a bonus the anneal changes nothing

@@ -813,6 +813,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let lr = self.learning_rate();
         st.learning_rate = lr;
         let ent_coef = self.ent_coef();
+        st.ent_coef = ent_coef;
         self.learner.update(cfg, lr, ent_coef, &mut self.rng, st);
         if let Some(a) = &cfg.adaptive_lr
             && self.learner.batch.len() > 0
