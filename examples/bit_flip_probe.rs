@@ -168,7 +168,7 @@ fn probe_once(
         let norm = tr.input_norm();
         let (mut no, mut ng) = (vec![0.0; obs.len()], vec![0.0; goals.len()]);
         norm.normalize_obs(&obs, &mut no);
-        norm.normalize_goal(&goals, &mut ng);
+        norm.goal_rows(&goals, &obs, &mut ng); // the achieved goal is the state
         let inputs = Inputs::new(&no, &ng, n, n);
         // log-probabilities of every action
         let mut lp = vec![vec![0.0; m]; n];
@@ -197,7 +197,7 @@ fn probe_once(
             loop {
                 let (mut on, mut gn) = (vec![0.0; n], vec![0.0; n]);
                 tr.input_norm().normalize_obs(&o.observation, &mut on);
-                tr.input_norm().normalize_goal(&o.desired_goal, &mut gn);
+                tr.input_norm().goal_rows(&o.desired_goal, &o.achieved_goal, &mut gn);
                 let mut act = [0.0];
                 tr.policy_mut().mode(Inputs::new(&on, &gn, n, n), &mut act);
                 let step = probe_env.step(&act)?;

@@ -205,6 +205,24 @@ impl Default for GuardConfig {
     }
 }
 
+/// What the policy and the critic see in the goal slot of their input `[obs, goal]`.
+///
+/// Both have the same width, so networks are built the same way for either. `Relative` carries
+/// the same information whenever the achieved goal is a function of the observation (in a
+/// goal env it always is), and spares the networks from having to learn the pairing of each goal
+/// coordinate with the observation entries it is compared to: in bit flipping, that is the XOR of
+/// each state bit with its goal bit. Hindsight goals are offset in the same way, by the achieved
+/// goal of the step they are fed with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum GoalInput {
+    /// The goal, `g` (normalised when `normalize_inputs` is on).
+    #[default]
+    Desired,
+    /// The goal's offset from the achieved goal, `g - achieved` (with `normalize_inputs`, the
+    /// difference of the two normalised with the goals' statistics: `(g - achieved) / std`).
+    Relative,
+}
+
 /// Everything a training run needs to know, with the paper's values (baselines `ppo2` mujoco
 /// defaults) as defaults.
 ///
@@ -260,6 +278,9 @@ pub struct HippoConfig {
     pub normalize_inputs: bool,
     /// Clip of normalised inputs.
     pub input_clip: f64,
+    /// What the networks get in the goal slot of their input: the desired goal (the default), or
+    /// its offset from the achieved goal.
+    pub goal_input: GoalInput,
     /// Deterministic evaluation episodes per evaluation (0 = no evaluation).
     pub eval_episodes: usize,
     /// Evaluate every this many iterations.
@@ -295,6 +316,7 @@ impl Default for HippoConfig {
             normalize_advantages: true,
             normalize_inputs: true,
             input_clip: 10.0,
+            goal_input: GoalInput::Desired,
             eval_episodes: 10,
             eval_every: 1,
             hindsight: HindsightConfig::default(),

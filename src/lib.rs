@@ -38,7 +38,7 @@ pub mod stats;
 pub mod testing;
 pub mod trainer;
 
-pub use config::{Algo, HippoConfig};
+pub use config::{Algo, GoalInput, HippoConfig};
 pub use env::{EpisodeStatus, GoalEnv};
 pub use error::TrainError;
 pub use policy::{Policy, ValueFn};

@@ -388,7 +388,7 @@ impl Sampler {
         at: Location,
     ) -> Result<(), TrainError> {
         norm.normalize_obs(&lane.actor.obs.observation, &mut self.nobs);
-        norm.normalize_goal(&lane.actor.obs.desired_goal, &mut self.ngoal);
+        norm.goal_rows(&lane.actor.obs.desired_goal, &lane.actor.obs.achieved_goal, &mut self.ngoal);
         let mut logp = [0.0];
         let inputs = Inputs::new(&self.nobs, &self.ngoal, spec.obs_dim, spec.goal_dim);
         policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp);

@@ -1,6 +1,6 @@
 //! The config: serde round trip, unknown fields rejected, errors that name the field.
 
-use hippo_rl::config::{AdaptiveLr, Algo, HippoConfig, ImportanceCorrection, Minibatch};
+use hippo_rl::config::{AdaptiveLr, Algo, GoalInput, HippoConfig, ImportanceCorrection, Minibatch};
 use hippo_rl::relabel::{GoalStrategy, SegmentEnd};
 
 #[test]
@@ -111,4 +111,10 @@ fn the_named_presets_are_what_their_docs_say() {
     assert_eq!(HippoConfig::bit_flip(), from_json);
     assert!(HippoConfig::bit_flip().check().is_ok());
     assert!(HippoConfig::default().normalize_inputs);
+    // the goal input: desired unless asked, "Relative" by name, nothing else
+    assert_eq!(HippoConfig::default().goal_input, GoalInput::Desired);
+    let rel: HippoConfig = serde_json::from_str(r#"{"goal_input": "Relative"}"#).unwrap();
+    assert_eq!(rel.goal_input, GoalInput::Relative);
+    let e = serde_json::from_str::<HippoConfig>(r#"{"goal_input": "Offset"}"#).unwrap_err().to_string();
+    assert!(e.contains("Desired") && e.contains("Relative"), "{e}");
 }

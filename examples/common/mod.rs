@@ -102,7 +102,7 @@ pub struct Args {
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
     /// Hidden layer widths of the policy and value networks, e.g. `256,256,256` [default: 64,64;
-    /// bit_flip: 128,128].
+    /// bit_flip: 256,256].
     #[arg(long, value_parser = parse_hidden_arg, conflicts_with = "resume")]
     pub hidden: Option<Hidden>,
     /// Initial log standard deviation of the Gaussian policy (0: std 1).

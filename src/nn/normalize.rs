@@ -127,9 +127,14 @@ impl RunningNorm {
         assert_eq!(x.len() % d, 0, "input length {} is not a multiple of {d}", x.len());
         for row in x.chunks_exact_mut(d) {
             for (j, v) in row.iter_mut().enumerate() {
-                *v = ((*v - self.mean[j]) / (self.var[j] + Self::VAR_EPS).sqrt()).clamp(-self.clip, self.clip);
+                *v = self.normalize_one(j, *v);
             }
         }
+    }
+
+    /// Normalises the value `v` of coordinate `j`.
+    pub(crate) fn normalize_one(&self, j: usize, v: f64) -> f64 {
+        ((v - self.mean[j]) / (self.var[j] + Self::VAR_EPS).sqrt()).clamp(-self.clip, self.clip)
     }
 }
 

@@ -319,6 +319,13 @@ where
         // tensors first: nothing is touched until everything has been read and checked
         let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs);
         norm.load_state("norm.", t)?;
+        if norm.goal_input() != cfg.goal_input {
+            return Err(CheckpointError::Corrupt(format!(
+                "the input normaliser feeds {:?} goals, the config {:?}",
+                norm.goal_input(),
+                cfg.goal_input
+            )));
+        }
         let mut replay = VecDeque::with_capacity(state.replay_slots);
         for s in 0..state.replay_slots {
             let slot = (0..state.n_envs)

@@ -115,7 +115,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     ) -> Result<Evaluated, TrainError> {
         let (od, gd, n) = (r.obs_dim, r.goal_dim, r.len());
         let mut goals = vec![0.0; goals_raw.len()];
-        self.norm.normalize_goal(goals_raw, &mut goals);
+        self.norm.goal_rows(goals_raw, &r.achieved, &mut goals);
         let inputs = Inputs::new(norm_obs, &goals, od, gd);
         let (policy, value) = (&mut self.policy, &mut self.value);
         let (logp, values) = join(
@@ -139,7 +139,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             let mut bg = vec![0.0; points.len() * gd];
             for (j, &t) in points.iter().enumerate() {
                 self.norm.normalize_obs(&r.next_obs[t * od..(t + 1) * od], &mut bo[j * od..(j + 1) * od]);
-                bg[j * gd..(j + 1) * gd].copy_from_slice(&goals[t * gd..(t + 1) * gd]);
+                let row = t * gd..(t + 1) * gd;
+                self.norm.goal_rows(&goals_raw[row.clone()], &r.next_achieved[row], &mut bg[j * gd..(j + 1) * gd]);
             }
             let mut bv = vec![0.0; points.len()];
             self.value.value(Inputs::new(&bo, &bg, od, gd), &mut bv);
@@ -248,7 +249,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             Some(l) => l.to_vec(),
             None => {
                 let mut ng = vec![0.0; r.desired.len()];
-                self.norm.normalize_goal(&r.desired, &mut ng);
+                self.norm.goal_rows(&r.desired, &r.achieved, &mut ng);
                 let mut l = vec![0.0; n];
                 let mut ent = vec![0.0; n];
                 self.policy.log_prob(Inputs::new(&norm_obs, &ng, r.obs_dim, gd), &r.actions, &mut l, &mut ent);
@@ -457,7 +458,7 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
         let mut obs = reset_actor(env, rng, at)?;
         for step in 0..spec.max_episode_steps {
             norm.normalize_obs(&obs.observation, &mut nobs);
-            norm.normalize_goal(&obs.desired_goal, &mut ngoal);
+            norm.goal_rows(&obs.desired_goal, &obs.achieved_goal, &mut ngoal);
             policy.mode(Inputs::new(&nobs, &ngoal, od, gd), &mut act);
             spec.action_space.clip_into(&act, &mut clipped);
             let at = Location { iteration, env_index: Location::EVAL_ENV, step: ep * spec.max_episode_steps + step };
@@ -556,7 +557,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 2 + i as u64));
             actors.push(ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?);
         }
-        let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs);
+        let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs)
+            .with_goal_input(cfg.goal_input);
         let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
         let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
         let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None };
