@@ -150,8 +150,8 @@ mod tests {
             assert_relative_eq!(out[j], g[j] - a[j], epsilon = 1e-12);
         }
         // the means cancel: what is left is the offset over the coordinate's std
-        let std = (g[0] - g[2]) / (GOALS[0] - GOALS[2]);
-        assert_relative_eq!(out[0], (GOALS[0] - ACHIEVED[0]) * std, epsilon = 1e-12);
+        let inv_std = (g[0] - g[2]) / (GOALS[0] - GOALS[2]);
+        assert_relative_eq!(out[0], (GOALS[0] - ACHIEVED[0]) * inv_std, epsilon = 1e-12);
     }
 
     #[test]
