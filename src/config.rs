@@ -258,6 +258,11 @@ pub struct HippoConfig {
     /// learning rate: the bonus explores early and leaves a sharp policy for the deterministic
     /// evaluation at the end. Off by default (and without effect when `ent_coef` is 0).
     pub anneal_ent: bool,
+    /// With `anneal_ent`, the fraction of the run (of its planned iterations) over which the bonus
+    /// stays at `ent_coef` before it starts to fall; it then falls linearly to 0 at the end of the
+    /// run. 0 (the default) anneals over the whole run; 0.6 keeps the full bonus for the first 60 %
+    /// and anneals over the last 40 %. In `[0, 1)`.
+    pub anneal_ent_from: f64,
     /// Value-loss coefficient `c1`.
     pub vf_coef: f64,
     /// Epochs `K` over each iteration's batch.
@@ -306,6 +311,7 @@ impl Default for HippoConfig {
             clip_range_vf: Some(0.2),
             ent_coef: 0.0,
             anneal_ent: false,
+            anneal_ent_from: 0.0,
             vf_coef: 0.5,
             n_epochs: 10,
             minibatch: Minibatch::Count(32),
@@ -463,6 +469,9 @@ impl HippoConfig {
         }
         if !(self.ent_coef.is_finite() && self.ent_coef >= 0.0) {
             return Err(err("ent_coef", format!("{} must be a non-negative finite number", self.ent_coef)));
+        }
+        if !(self.anneal_ent_from.is_finite() && (0.0..1.0).contains(&self.anneal_ent_from)) {
+            return Err(err("anneal_ent_from", format!("{} must be in [0, 1)", self.anneal_ent_from)));
         }
         if !(self.vf_coef.is_finite() && self.vf_coef >= 0.0) {
             return Err(err("vf_coef", format!("{} must be a non-negative finite number", self.vf_coef)));

@@ -52,6 +52,14 @@ fn errors_name_the_field() {
             "invalid config `learning_rate`: NaN must be a positive finite number",
         ),
         (HippoConfig { clip_range: 1.0, ..Default::default() }, "invalid config `clip_range`: 1 must be below 1"),
+        (
+            HippoConfig { anneal_ent_from: 1.0, ..Default::default() },
+            "invalid config `anneal_ent_from`: 1 must be in [0, 1)",
+        ),
+        (
+            HippoConfig { anneal_ent_from: -0.1, ..Default::default() },
+            "invalid config `anneal_ent_from`: -0.1 must be in [0, 1)",
+        ),
     ];
     for (cfg, msg) in cases {
         assert_eq!(cfg.check().unwrap_err().to_string(), msg);

@@ -147,6 +147,22 @@ fn the_entropy_bonus_anneals_linearly_with_anneal_ent() {
         assert_eq!(st.ent_coef, t.ent_coef(), "iteration {i}");
         assert!((t.ent_coef() - 0.05 * (1.0 - (i as f64 - 1.0) / 4.0)).abs() < 1e-15, "iteration {i}");
     }
+    // with anneal_ent_from 0.5 the bonus holds for the first half (iterations 1-3 of 4: progress
+    // 0, 1/4, 1/2), then falls: iteration 4 (progress 3/4) has half of it
+    let mut late = cfg.clone();
+    late.anneal_ent_from = 0.5;
+    let (p, v) = models(late.seed);
+    let env = PointReach::new(RewardType::Sparse);
+    let mut t = Trainer::new(late.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+    let used: Vec<f64> = (0..4).map(|_| t.train_iteration().unwrap().ent_coef).collect();
+    assert_eq!(&used[..3], &[0.05; 3]);
+    assert!((used[3] - 0.025).abs() < 1e-15, "{used:?}");
+    // and until it falls the run is the constant one's
+    let late_run = run(late, 1, 3);
+    assert_eq!(
+        late_run.iter().map(|s| s.policy_loss).collect::<Vec<_>>(),
+        constant.iter().map(|s| s.policy_loss).collect::<Vec<_>>()
+    );
     // without a bonus the anneal changes nothing
     cfg.ent_coef = 0.0;
     let zero_annealed = run(cfg.clone(), 1, 2);

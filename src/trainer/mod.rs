@@ -680,12 +680,13 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     }
 
     /// The entropy coefficient of the current iteration: the config's `ent_coef`, annealed
-    /// linearly to 0 over the run with `anneal_ent`.
+    /// linearly to 0 at the end of the run with `anneal_ent` (from `anneal_ent_from` of the run on).
     pub fn ent_coef(&self) -> f64 {
         if !self.cfg.anneal_ent {
             return self.cfg.ent_coef;
         }
-        crate::schedule::linear_anneal(self.cfg.ent_coef, self.iteration, self.planned_iterations())
+        let (v, planned) = (self.cfg.ent_coef, self.planned_iterations());
+        crate::schedule::delayed_anneal(v, self.iteration, planned, self.cfg.anneal_ent_from)
     }
 
     /// The base learning rate before the anneal: the config's `learning_rate` unless
