@@ -22,12 +22,7 @@ struct BadAction(usize);
 
 impl Plane {
     fn new() -> Self {
-        let spec = EnvSpec {
-            obs_dim: 2,
-            goal_dim: 2,
-            action_space: ActionSpace::uniform_box(2, -1.0, 1.0),
-            max_episode_steps: 30,
-        };
+        let spec = EnvSpec::new(2, 2, ActionSpace::uniform_box(2, -1.0, 1.0), 30);
         Plane { spec, pos: [0.0; 2], goal: [0.0; 2], t: 0 }
     }
     fn obs(&self) -> GoalObs {

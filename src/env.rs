@@ -62,13 +62,75 @@ pub struct EnvSpec {
     pub action_space: ActionSpace,
     /// Steps after which an episode is truncated.
     pub max_episode_steps: usize,
+    /// The period of each goal coordinate that lives on a circle rather than a line, `None` for
+    /// one on the real line; empty (the default) when every coordinate is real. An angle has period
+    /// `2π`; a bit, which a flip moves by one either way, has period 2 (its goal space is `Z_2`).
+    /// Only [`GoalInput::Relative`](crate::config::GoalInput::Relative) reads it: a periodic
+    /// coordinate's offset `g - achieved` is taken the short way round, by
+    /// [`periodic_offset`]. Rewards and success are the env's own and do not depend on it.
+    #[serde(default)]
+    pub goal_periods: Vec<Option<f64>>,
 }
 
 impl EnvSpec {
+    /// A spec whose goal coordinates are all real (no [`goal_periods`](EnvSpec::goal_periods)).
+    pub fn new(obs_dim: usize, goal_dim: usize, action_space: ActionSpace, max_episode_steps: usize) -> Self {
+        EnvSpec { obs_dim, goal_dim, action_space, max_episode_steps, goal_periods: Vec::new() }
+    }
+
+    /// Declares the period of each goal coordinate (builder style; see
+    /// [`goal_periods`](EnvSpec::goal_periods)).
+    pub fn with_goal_periods(mut self, periods: Vec<Option<f64>>) -> Self {
+        self.goal_periods = periods;
+        self
+    }
+
+    /// Why the spec is unusable, if it is: zero sizes, or goal periods that are not one per goal
+    /// coordinate, finite and positive.
+    pub fn problem(&self) -> Option<String> {
+        if self.max_episode_steps == 0 || self.obs_dim == 0 || self.goal_dim == 0 {
+            return Some("env spec needs obs_dim, goal_dim and max_episode_steps of at least 1".into());
+        }
+        let n = self.goal_periods.len();
+        if n != 0 && n != self.goal_dim {
+            return Some(format!(
+                "env spec has {n} goal periods for {} goal coordinates (give one each, or none)",
+                self.goal_dim
+            ));
+        }
+        if let Some((j, p)) = self
+            .goal_periods
+            .iter()
+            .enumerate()
+            .find_map(|(j, p)| p.filter(|p| !(p.is_finite() && *p > 0.0)).map(|p| (j, p)))
+        {
+            return Some(format!(
+                "env spec gives goal coordinate {j} the period {p}; a period must be finite and positive"
+            ));
+        }
+        None
+    }
     /// Length of an action slice.
     pub fn action_dim(&self) -> usize {
         self.action_space.dim()
     }
+}
+
+/// The offset `d` of a coordinate with period `period`, taken the short way round: the value in
+/// `(-period / 2, period / 2]` that differs from `d` by a whole number of periods. For bits (period
+/// 2) the offset of `g` from `s` is `g XOR s`; for angles (period `2π`) it lies in `(-π, π]`.
+///
+/// ```
+/// use hippo_rl::env::periodic_offset;
+/// assert_eq!(periodic_offset(1.0 - 0.0, 2.0), 1.0);
+/// assert_eq!(periodic_offset(0.0 - 1.0, 2.0), 1.0);
+/// assert_eq!(periodic_offset(0.0, 2.0), 0.0);
+/// let pi = std::f64::consts::PI;
+/// assert!((periodic_offset(1.5 * pi, 2.0 * pi) + 0.5 * pi).abs() < 1e-12);
+/// ```
+pub fn periodic_offset(d: f64, period: f64) -> f64 {
+    let r = d.rem_euclid(period);
+    if r > 0.5 * period { r - period } else { r }
 }
 
 /// How a step left the episode. Only termination zeroes the future; truncation (a time limit)

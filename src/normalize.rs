@@ -6,6 +6,7 @@
 
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::config::GoalInput;
+use crate::env::periodic_offset;
 use crate::nn::RunningNorm;
 
 /// Running normalisers for observations and goals (or the identity when disabled), and what the
@@ -17,6 +18,10 @@ pub struct InputNorm {
     goal: RunningNorm,
     #[serde(default)]
     goal_input: GoalInput,
+    /// The env's goal periods ([`EnvSpec::goal_periods`](crate::env::EnvSpec::goal_periods)):
+    /// empty, or one per goal coordinate.
+    #[serde(default)]
+    goal_periods: Vec<Option<f64>>,
 }
 
 impl InputNorm {
@@ -26,7 +31,7 @@ impl InputNorm {
         obs.clip = clip;
         let mut goal = RunningNorm::new(goal_dim);
         goal.clip = clip;
-        InputNorm { enabled, obs, goal, goal_input: GoalInput::Desired }
+        InputNorm { enabled, obs, goal, goal_input: GoalInput::Desired, goal_periods: Vec::new() }
     }
 
     /// Feeds the networks `goal_input` in the goal slot (builder style; the default is
@@ -34,6 +39,20 @@ impl InputNorm {
     pub fn with_goal_input(mut self, goal_input: GoalInput) -> Self {
         self.goal_input = goal_input;
         self
+    }
+
+    /// Takes the [`GoalInput::Relative`] offset of periodic goal coordinates the short way round
+    /// (builder style): `periods` is an env's
+    /// [`EnvSpec::goal_periods`](crate::env::EnvSpec::goal_periods), empty or one per goal
+    /// coordinate (checked by the trainer).
+    pub fn with_goal_periods(mut self, periods: &[Option<f64>]) -> Self {
+        self.goal_periods = periods.to_vec();
+        self
+    }
+
+    /// The goal periods the offsets are taken with (empty: every coordinate real).
+    pub fn goal_periods(&self) -> &[Option<f64>] {
+        &self.goal_periods
     }
 
     /// What the networks get in the goal slot.
@@ -67,16 +86,24 @@ impl InputNorm {
     /// The networks' goal rows for the goals `goals` at steps whose achieved goals are
     /// `achieved` (rows of the same width): the normalised goals, or with
     /// [`GoalInput::Relative`] their offsets from the achieved goals (normalised alike, so the
-    /// means cancel). Allocates nothing.
+    /// means cancel). A coordinate with a goal period `p` gets [`periodic_offset`]`(g - a, p)`
+    /// instead (normalised: divided by the goals' std of that coordinate, and clipped). Allocates nothing.
     #[track_caller]
     pub fn goal_rows(&self, goals: &[f64], achieved: &[f64], out: &mut [f64]) {
         assert_eq!(goals.len(), achieved.len(), "goal and achieved-goal rows differ in length");
         self.normalize_goal(goals, out);
         if self.goal_input == GoalInput::Relative {
             let d = self.goal.dim();
-            for (row, a) in out.chunks_exact_mut(d).zip(achieved.chunks_exact(d)) {
+            let rows = out.chunks_exact_mut(d).zip(goals.chunks_exact(d)).zip(achieved.chunks_exact(d));
+            for ((row, g), a) in rows {
                 for (j, (o, &x)) in row.iter_mut().zip(a).enumerate() {
-                    *o -= if self.enabled { self.goal.normalize_one(j, x) } else { x };
+                    match self.goal_periods.get(j).copied().flatten() {
+                        None => *o -= if self.enabled { self.goal.normalize_one(j, x) } else { x },
+                        Some(p) => {
+                            let w = periodic_offset(g[j] - x, p);
+                            *o = if self.enabled { self.goal.scale_one(j, w) } else { w };
+                        }
+                    }
                 }
             }
         }
@@ -152,6 +179,40 @@ mod tests {
         // the means cancel: what is left is the offset over the coordinate's std
         let inv_std = (g[0] - g[2]) / (GOALS[0] - GOALS[2]);
         assert_relative_eq!(out[0], (GOALS[0] - ACHIEVED[0]) * inv_std, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn periodic_coordinates_take_the_offset_the_short_way_round() {
+        // coordinate 0 is real, coordinate 1 has period 4: offsets -1 and 1 (not -3)
+        let (goals, achieved) = ([1.0, 0.0, 3.0, -1.0], [0.5, 1.0, 3.0, 2.0]);
+        let periods = [None, Some(4.0)];
+        let raw = InputNorm::new(1, 2, 10.0, false).with_goal_input(GoalInput::Relative).with_goal_periods(&periods);
+        let mut out = [0.0; 4];
+        raw.goal_rows(&goals, &achieved, &mut out);
+        assert_eq!(out, [0.5, -1.0, 0.0, 1.0]);
+
+        // normalised: the wrapped offset over the coordinate's std, the real one as before
+        let mut plain = InputNorm::new(1, 2, 10.0, true).with_goal_input(GoalInput::Relative);
+        plain.update(&[0.0, 1.0, 2.0], &[0.0, 1.0, 4.0, -1.0, 2.0, 3.0]);
+        let wrapped = plain.clone().with_goal_periods(&periods);
+        let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        plain.goal_rows(&goals, &achieved, &mut a);
+        wrapped.goal_rows(&goals, &achieved, &mut b);
+        assert_eq!((a[0], a[2]), (b[0], b[2]));
+        assert_relative_eq!(b[1], a[1], epsilon = 1e-12); // -1 is its own short way round
+        assert_relative_eq!(b[3], a[3] / -3.0, epsilon = 1e-12);
+
+        // bits, period 2: the XOR of goal and state
+        let bits =
+            InputNorm::new(3, 3, 10.0, false).with_goal_input(GoalInput::Relative).with_goal_periods(&[Some(2.0); 3]);
+        let mut x = [0.0; 3];
+        bits.goal_rows(&[1.0, 0.0, 1.0], &[0.0, 1.0, 1.0], &mut x);
+        assert_eq!(x, [1.0, 1.0, 0.0]);
+
+        // the Desired input ignores the periods
+        let desired = InputNorm::new(1, 2, 10.0, false).with_goal_periods(&periods);
+        desired.goal_rows(&GOALS, &ACHIEVED, &mut out);
+        assert_eq!(out, GOALS);
     }
 
     #[test]

@@ -254,6 +254,9 @@ fn check_spec(spec: &EnvSpec) -> Result<(), EnvCheckError> {
     if spec.max_episode_steps == 0 {
         return bad("max_episode_steps is 0".into());
     }
+    if let Some(problem) = spec.problem() {
+        return bad(problem);
+    }
     match &spec.action_space {
         ActionSpace::Box { low, high } => {
             if low.len() != high.len() {

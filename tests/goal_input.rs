@@ -1,11 +1,14 @@
 //! `GoalInput::Relative`: everywhere the trainer feeds a network (sampling, the recomputation
 //! under hindsight goals, the bootstrap values, the minibatches, the evaluation) the goal slot
-//! holds `goal - achieved goal` of that very row; `Desired` keeps the goal itself; checkpoints
-//! keep the choice and refuse a file that contradicts its config.
+//! holds `goal - achieved goal` of that very row, taken the short way round for coordinates with
+//! a goal period (`BitFlip`'s bits: `goal XOR state`); `Desired` keeps the goal itself;
+//! checkpoints keep the choice and refuse a file that contradicts its config.
 
 use hippo_rl::checkpoint::Checkpoint;
 use hippo_rl::config::{GoalInput, HippoConfig};
-use hippo_rl::envs::BitFlip;
+use hippo_rl::env::{EnvSpec, GoalEnv, GoalObs, Step};
+use hippo_rl::envs::{BitFlip, BitFlipError};
+use hippo_rl::error::TrainError;
 use hippo_rl::nn::{CategoricalPolicy, ValueNet};
 use hippo_rl::policy::{Inputs, Policy, ValueFn};
 use hippo_rl::trainer::Trainer;
@@ -14,41 +17,90 @@ use std::collections::BTreeMap;
 
 const BITS: usize = 6;
 
-/// What the rows a model was given looked like. In `BitFlip` the observation is the state, which
-/// is also the achieved goal, so a relative goal row `g - s` holds -1, 0 or 1 and `g - s + s` is
-/// a bit vector again.
+/// What a model's goal rows should be. In `BitFlip` the observation is the state, which is also
+/// the achieved goal.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Expect {
+    /// The goal: bits.
+    Desired,
+    /// `g - s` on the real line (an env without goal periods): -1, 0 or 1, and `g - s + s` is a
+    /// bit vector again.
+    Signed,
+    /// `g XOR s` (period 2): bits, 1 exactly where state and goal differ.
+    Xor,
+}
+
+/// What the rows a model was given looked like.
 #[derive(Default, Debug)]
 struct Seen {
     rows: usize,
-    /// Rows with an entry that is neither 0 nor 1 (`Desired`) or not an offset of this row's
-    /// state (`Relative`).
+    /// Rows with an entry that the expected goal input cannot hold.
     bad: usize,
-    /// Entries of -1: only an offset has them.
-    negative: usize,
+    /// Entries where the goal is 0 and the state 1: -1 in a signed offset, 1 in a wrapped one.
+    down: usize,
     calls: usize,
 }
 
 impl Seen {
-    fn look(&mut self, inputs: &Inputs<'_>, relative: bool) {
+    fn look(&mut self, inputs: &Inputs<'_>, expect: Expect) {
         self.calls += 1;
         for i in 0..inputs.len() {
             let (s, g) = (inputs.obs_row(i), inputs.goal_row(i));
             let bit = |x: f64| x == 0.0 || x == 1.0;
-            let ok = if relative {
-                g.iter().zip(s).all(|(&d, &x)| (d == -1.0 || bit(d)) && bit(d + x))
-            } else {
-                g.iter().all(|&x| bit(x))
+            let ok = match expect {
+                Expect::Desired => g.iter().all(|&x| bit(x)),
+                Expect::Signed => g.iter().zip(s).all(|(&d, &x)| (d == -1.0 || bit(d)) && bit(d + x)),
+                Expect::Xor => g.iter().zip(s).all(|(&d, &x)| bit(d) && bit(x)),
             };
             self.rows += 1;
             self.bad += usize::from(!ok);
-            self.negative += g.iter().filter(|&&d| d == -1.0).count();
+            self.down += g
+                .iter()
+                .zip(s)
+                .filter(|&(&d, &x)| match expect {
+                    Expect::Desired => false,
+                    Expect::Signed => d == -1.0,
+                    Expect::Xor => d == 1.0 && x == 1.0,
+                })
+                .count();
         }
+    }
+}
+
+/// `BitFlip` with its goal periods removed: its goal coordinates are treated as reals.
+#[derive(Clone)]
+struct LineBits(BitFlip, EnvSpec);
+
+impl LineBits {
+    fn new(n: usize) -> Self {
+        let inner = BitFlip::new(n).unwrap();
+        let spec = inner.spec().clone().with_goal_periods(Vec::new());
+        LineBits(inner, spec)
+    }
+}
+
+impl GoalEnv for LineBits {
+    type Error = BitFlipError;
+    fn spec(&self) -> &EnvSpec {
+        &self.1
+    }
+    fn reset(&mut self, rng: &mut dyn Rng) -> Result<GoalObs, BitFlipError> {
+        self.0.reset(rng)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<Step, BitFlipError> {
+        self.0.step(action)
+    }
+    fn reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
+        self.0.reward(achieved, desired)
+    }
+    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        self.0.is_success(achieved, desired)
     }
 }
 
 struct SpyPolicy {
     inner: CategoricalPolicy,
-    relative: bool,
+    expect: Expect,
     seen: Seen,
 }
 
@@ -57,19 +109,19 @@ impl Policy for SpyPolicy {
         self.inner.action_dim()
     }
     fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
-        self.seen.look(&inputs, self.relative);
+        self.seen.look(&inputs, self.expect);
         self.inner.sample(inputs, rng, actions, logp)
     }
     fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
-        self.seen.look(&inputs, self.relative);
+        self.seen.look(&inputs, self.expect);
         self.inner.mode(inputs, actions)
     }
     fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
-        self.seen.look(&inputs, self.relative);
+        self.seen.look(&inputs, self.expect);
         self.inner.log_prob(inputs, actions, logp, entropy)
     }
     fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
-        self.seen.look(&inputs, self.relative);
+        self.seen.look(&inputs, self.expect);
         self.inner.forward_train(inputs, actions, logp, entropy)
     }
     fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
@@ -82,17 +134,17 @@ impl Policy for SpyPolicy {
 
 struct SpyValue {
     inner: ValueNet,
-    relative: bool,
+    expect: Expect,
     seen: Seen,
 }
 
 impl ValueFn for SpyValue {
     fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
-        self.seen.look(&inputs, self.relative);
+        self.seen.look(&inputs, self.expect);
         self.inner.value(inputs, out)
     }
     fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
-        self.seen.look(&inputs, self.relative);
+        self.seen.look(&inputs, self.expect);
         self.inner.forward_train(inputs, out)
     }
     fn backward(&mut self, dvalue: &[f64]) -> f64 {
@@ -112,36 +164,77 @@ fn config(goal_input: GoalInput) -> HippoConfig {
     cfg
 }
 
-fn spies(relative: bool, seed: u64) -> (SpyPolicy, SpyValue) {
+fn spies(expect: Expect, seed: u64) -> (SpyPolicy, SpyValue) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let policy = CategoricalPolicy::new(BITS, BITS, BITS, &[16], &mut rng);
     let value = ValueNet::new(BITS, BITS, &[16], &mut rng);
     (
-        SpyPolicy { inner: policy, relative, seen: Seen::default() },
-        SpyValue { inner: value, relative, seen: Seen::default() },
+        SpyPolicy { inner: policy, expect, seen: Seen::default() },
+        SpyValue { inner: value, expect, seen: Seen::default() },
     )
+}
+
+fn look_at<E: GoalEnv + Clone + Send>(env: E, goal_input: GoalInput, expect: Expect) {
+    let cfg = config(goal_input).check().unwrap();
+    let (p, v) = spies(expect, 1);
+    let mut t = Trainer::new(cfg, vec![env.clone()], Some(env), p, v).unwrap();
+    let n = t.planned_iterations();
+    t.run(n, &mut ()).unwrap();
+    assert_eq!(t.input_norm().goal_input(), goal_input);
+    let (ps, vs) = (&t.policy().seen, &t.value_fn().seen);
+    eprintln!("{expect:?}: policy {ps:?}, critic {vs:?}");
+    for (who, s) in [("policy", ps), ("critic", vs)] {
+        assert!(s.rows > 1000 && s.calls > 10, "{expect:?}: the {who} saw too little: {s:?}");
+        assert_eq!(s.bad, 0, "{expect:?}: the {who} got rows that are not {expect:?} goals: {s:?}");
+        if expect != Expect::Desired {
+            assert!(
+                s.down > 0,
+                "{expect:?}: the {who} never got the offset of a bit the goal has at 0 and the state at 1: {s:?}"
+            );
+        }
+    }
 }
 
 #[test]
 fn every_row_the_networks_get_carries_the_chosen_goal_input() {
-    for goal_input in [GoalInput::Relative, GoalInput::Desired] {
-        let relative = goal_input == GoalInput::Relative;
-        let cfg = config(goal_input).check().unwrap();
-        let (p, v) = spies(relative, 1);
-        let env = BitFlip::new(BITS).unwrap();
-        let mut t = Trainer::new(cfg, vec![env.clone()], Some(env), p, v).unwrap();
-        let n = t.planned_iterations();
-        t.run(n, &mut ()).unwrap();
-        assert_eq!(t.input_norm().goal_input(), goal_input);
-        let (ps, vs) = (&t.policy().seen, &t.value_fn().seen);
-        eprintln!("{goal_input:?}: policy {ps:?}, critic {vs:?}");
-        for (who, s) in [("policy", ps), ("critic", vs)] {
-            assert!(s.rows > 1000 && s.calls > 10, "{goal_input:?}: the {who} saw too little: {s:?}");
-            assert_eq!(s.bad, 0, "{goal_input:?}: the {who} got rows that are not {goal_input:?} goals: {s:?}");
-            if relative {
-                assert!(s.negative > 0, "the {who} never got an offset of -1: {s:?}");
+    look_at(BitFlip::new(BITS).unwrap(), GoalInput::Desired, Expect::Desired);
+    look_at(LineBits::new(BITS), GoalInput::Relative, Expect::Signed);
+    // BitFlip's goal coordinates have period 2: the offset is the XOR, never -1
+    look_at(BitFlip::new(BITS).unwrap(), GoalInput::Relative, Expect::Xor);
+}
+
+#[test]
+fn the_wrapped_offset_changes_the_run_and_bad_periods_are_refused() {
+    let run = |spec_env: Option<LineBits>| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let p = CategoricalPolicy::new(BITS, BITS, BITS, &[16], &mut rng);
+        let v = ValueNet::new(BITS, BITS, &[16], &mut rng);
+        let cfg = config(GoalInput::Relative).check().unwrap();
+        match spec_env {
+            Some(env) => Trainer::new(cfg, vec![env.clone()], Some(env), p, v).unwrap().run(2, &mut ()).unwrap(),
+            None => {
+                let env = BitFlip::new(BITS).unwrap();
+                Trainer::new(cfg, vec![env.clone()], Some(env), p, v).unwrap().run(2, &mut ()).unwrap()
             }
         }
+    };
+    let (xor, signed) = (run(None), run(Some(LineBits::new(BITS))));
+    assert_ne!(xor.last().unwrap().value_loss, signed.last().unwrap().value_loss, "the goal periods changed nothing");
+
+    for (periods, says) in [
+        (vec![Some(2.0); BITS - 1], "5 goal periods for 6 goal coordinates"),
+        (vec![None, None, Some(0.0), None, None, None], "goal coordinate 2 the period 0"),
+        (vec![Some(f64::NAN); BITS], "goal coordinate 0 the period NaN"),
+    ] {
+        let mut env = LineBits::new(BITS);
+        env.1.goal_periods = periods;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let p = CategoricalPolicy::new(BITS, BITS, BITS, &[16], &mut rng);
+        let v = ValueNet::new(BITS, BITS, &[16], &mut rng);
+        let e =
+            Trainer::new(config(GoalInput::Relative).check().unwrap(), vec![env], None, p, v).err().expect("refused");
+        assert!(matches!(e, TrainError::Setup(_)), "{e}");
+        assert!(e.to_string().contains(says), "{e}");
     }
 }
 

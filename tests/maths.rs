@@ -4,6 +4,7 @@
 
 use hippo_rl::config::AdaptiveLr;
 use hippo_rl::env::EpisodeStatus::{self, *};
+use hippo_rl::env::periodic_offset;
 use hippo_rl::gae::gae;
 use hippo_rl::importance::guard;
 use hippo_rl::ppo::{
@@ -66,6 +67,22 @@ fn sparse(a: &[f64], d: &[f64]) -> f64 {
 }
 
 proptest! {
+    #[test]
+    fn a_periodic_offset_is_the_short_way_round(d in -1e3..1e3f64, period in 1e-2..1e2f64) {
+        let w = periodic_offset(d, period);
+        prop_assert!(-0.5 * period < w && w <= 0.5 * period, "{w} outside (-{period}/2, {period}/2]");
+        // it differs from d by a whole number of periods
+        let turns = (d - w) / period;
+        prop_assert!((turns - turns.round()).abs() < 1e-6, "{d} - {w} is {turns} periods");
+        // and no other value with that property is shorter
+        prop_assert!(w.abs() <= (w - period).abs() && w.abs() <= (w + period).abs());
+    }
+
+    #[test]
+    fn the_offset_of_two_bits_with_period_two_is_their_xor(g in 0u8..2, s in 0u8..2) {
+        prop_assert_eq!(periodic_offset(f64::from(g) - f64::from(s), 2.0), f64::from(g ^ s));
+    }
+
     #[test]
     fn gae_equals_naive_reference((r, v, nv, s) in rollout_data(), gamma in 0.0..1.0f64, lambda in 0.0..1.0f64) {
         let mut a = vec![0.0; r.len()];

@@ -615,8 +615,7 @@ const CHAIN_MAX: i64 = 10;
 
 impl Chain {
     fn new() -> Self {
-        let spec =
-            EnvSpec { obs_dim: 1, goal_dim: 1, action_space: ActionSpace::Discrete { n: 3 }, max_episode_steps: 20 };
+        let spec = EnvSpec::new(1, 1, ActionSpace::Discrete { n: 3 }, 20);
         Chain { spec, pos: 0, goal: 0, t: 0 }
     }
 

@@ -226,12 +226,7 @@ impl GoalEnv for Faulty {
 }
 
 fn faulty(fault: Fault) -> TrainError {
-    let spec = EnvSpec {
-        obs_dim: 2,
-        goal_dim: 1,
-        action_space: ActionSpace::uniform_box(1, -1.0, 1.0),
-        max_episode_steps: 10,
-    };
+    let spec = EnvSpec::new(2, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 10);
     let env = Faulty { spec, t: 0, fault_at: 300, fault };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let p = GaussianPolicy::new(2, 1, 1, &[8], &mut rng);
@@ -260,12 +255,7 @@ fn env_faults_are_typed_errors_that_say_where() {
 /// actor 1's, wherever the envs ran.
 #[test]
 fn an_env_error_on_threads_names_the_lowest_failing_env() {
-    let spec = EnvSpec {
-        obs_dim: 2,
-        goal_dim: 1,
-        action_space: ActionSpace::uniform_box(1, -1.0, 1.0),
-        max_episode_steps: 10,
-    };
+    let spec = EnvSpec::new(2, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 10);
     for threads in [1, 2, 3] {
         let envs: Vec<Faulty> = [usize::MAX, 40, 40]
             .into_iter()

@@ -60,7 +60,9 @@ pub enum BitFlipError {
 /// `n` bits to turn into a goal pattern, one flip at a time.
 ///
 /// - Observation, achieved goal and desired goal are `n` values, each `0.0` or `1.0`: the state,
-///   the state again, and the goal pattern.
+///   the state again, and the goal pattern. Each goal coordinate has period 2
+///   ([`EnvSpec::goal_periods`]), so with [`GoalInput::Relative`](crate::config::GoalInput::Relative)
+///   the networks get `g XOR s`, the bits still to flip.
 /// - Action: `n` discrete actions ([`ActionSpace::Discrete`]); action `i` flips bit `i`.
 /// - Reward: `0` when the state equals the goal, else `-1` (the HER paper's).
 /// - The episode *terminates* when the state equals the goal and is *truncated* after `n` steps,
@@ -100,7 +102,7 @@ impl BitFlip {
             return Err(BitFlipError::NoBits);
         }
         Ok(BitFlip {
-            spec: EnvSpec { obs_dim: n, goal_dim: n, action_space: ActionSpace::Discrete { n }, max_episode_steps: n },
+            spec: EnvSpec::new(n, n, ActionSpace::Discrete { n }, n).with_goal_periods(vec![Some(2.0); n]),
             fixed_start: false,
             state: vec![0.0; n],
             goal: vec![0.0; n],
@@ -237,6 +239,15 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn every_goal_bit_has_period_two() {
+        for n in [1, 7] {
+            let env = BitFlip::new(n).unwrap();
+            assert_eq!(env.spec().goal_periods, vec![Some(2.0); n]);
+            assert_eq!(env.spec().problem(), None);
+        }
+    }
 
     #[test]
     fn flipping_every_differing_bit_solves_it_in_at_most_n_steps() {

@@ -204,12 +204,7 @@ impl PointReach {
     /// Call [`GoalEnv::reset`] (or [`reset_with_goal`](Self::reset_with_goal)) before stepping.
     pub fn new(reward_type: RewardType) -> Self {
         PointReach {
-            spec: EnvSpec {
-                obs_dim: OBS_DIM,
-                goal_dim: DIM,
-                action_space: ActionSpace::uniform_box(DIM, -1.0, 1.0),
-                max_episode_steps: Self::DEFAULT_MAX_EPISODE_STEPS,
-            },
+            spec: EnvSpec::new(OBS_DIM, DIM, ActionSpace::uniform_box(DIM, -1.0, 1.0), Self::DEFAULT_MAX_EPISODE_STEPS),
             reward_type,
             goal_range: Self::DEFAULT_GOAL_RANGE,
             distance_threshold: Self::DEFAULT_DISTANCE_THRESHOLD,

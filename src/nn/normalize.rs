@@ -136,6 +136,12 @@ impl RunningNorm {
     pub(crate) fn normalize_one(&self, j: usize, v: f64) -> f64 {
         ((v - self.mean[j]) / (self.var[j] + Self::VAR_EPS).sqrt()).clamp(-self.clip, self.clip)
     }
+
+    /// Scales the difference `d` of two values of coordinate `j` as normalising each would (the
+    /// means cancel), clipped like a normalised value.
+    pub(crate) fn scale_one(&self, j: usize, d: f64) -> f64 {
+        (d / (self.var[j] + Self::VAR_EPS).sqrt()).clamp(-self.clip, self.clip)
+    }
 }
 
 /// Tensors `{prefix}mean`, `{prefix}var` (`[dim]`), `{prefix}count` and `{prefix}clip` (`[1]`).

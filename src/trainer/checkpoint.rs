@@ -317,7 +317,8 @@ where
         }
 
         // tensors first: nothing is touched until everything has been read and checked
-        let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs);
+        let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs)
+            .with_goal_periods(&spec.goal_periods);
         norm.load_state("norm.", t)?;
         if norm.goal_input() != cfg.goal_input {
             return Err(CheckpointError::Corrupt(format!(

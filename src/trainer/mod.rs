@@ -513,6 +513,10 @@ pub struct Trainer<E: GoalEnv, P: Policy, V: ValueFn> {
 /// Checks that the envs agree on one usable spec that fits the policy; returns the spec.
 fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: &P) -> Result<EnvSpec, TrainError> {
     let spec = envs.first().ok_or_else(|| TrainError::Setup("at least one env is needed".into()))?.spec().clone();
+    // first, so that a NaN period reads as that, not as a spec unequal to itself
+    if let Some(problem) = spec.problem() {
+        return Err(TrainError::Setup(problem));
+    }
     let names = (0..envs.len()).map(|i| format!("env {i}")).chain(eval_env.iter().map(|_| "the evaluation env".into()));
     for (name, e) in names.zip(envs.iter().chain(eval_env)) {
         if *e.spec() != spec {
@@ -525,9 +529,6 @@ fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: 
             policy.action_dim(),
             spec.action_dim()
         )));
-    }
-    if spec.max_episode_steps == 0 || spec.obs_dim == 0 || spec.goal_dim == 0 {
-        return Err(TrainError::Setup("env spec needs obs_dim, goal_dim and max_episode_steps of at least 1".into()));
     }
     Ok(spec)
 }
@@ -558,7 +559,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             actors.push(ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?);
         }
         let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs)
-            .with_goal_input(cfg.goal_input);
+            .with_goal_input(cfg.goal_input)
+            .with_goal_periods(&spec.goal_periods);
         let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
         let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
         let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None };

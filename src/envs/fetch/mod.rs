@@ -588,12 +588,12 @@ impl<T: FetchTask> Fetch<T> {
         let dt = Self::N_SUBSTEPS as f64 * model.mj.ffi().opt.timestep;
         let jac = || vec![0.0; 3 * ids.nv].into_boxed_slice();
         Ok(Fetch {
-            spec: EnvSpec {
-                obs_dim: if p.has_object() { OBJECT_OBS_DIM } else { REACH_OBS_DIM },
-                goal_dim: GOAL_DIM,
-                action_space: ActionSpace::uniform_box(ACTION_DIM, -1.0, 1.0),
-                max_episode_steps: Self::MAX_EPISODE_STEPS,
-            },
+            spec: EnvSpec::new(
+                if p.has_object() { OBJECT_OBS_DIM } else { REACH_OBS_DIM },
+                GOAL_DIM,
+                ActionSpace::uniform_box(ACTION_DIM, -1.0, 1.0),
+                Self::MAX_EPISODE_STEPS,
+            ),
             reward_type,
             dt,
             initial_time: data.time(),
