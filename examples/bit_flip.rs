@@ -10,6 +10,15 @@
 //! ```
 //!
 //! A resumed run needs the `--bits` (and `--fixed-start`) it was started with.
+//!
+//! From random starts, add `--goal-input relative`: the networks then get `g XOR s`, the bits
+//! still to flip (each bit has period 2 in `BitFlip`'s spec), and 50 random-start bits pass 0.9
+//! evaluation success in about 8k steps instead of staying below 0.6 at 500k (see
+//! `docs/experiments.md`, "Bit flipping, twelfth").
+//!
+//! ```text
+//! cargo run --release --example bit_flip -- --bits 50 --goal-input relative --steps 50000 --out runs/bits50
+//! ```
 
 mod common;
 

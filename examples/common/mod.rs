@@ -5,7 +5,7 @@
 use clap::{Parser, ValueEnum};
 use hippo_rl::checkpoint::Checkpoint;
 use hippo_rl::checkpoint::Persist;
-use hippo_rl::config::{Algo, HippoConfig};
+use hippo_rl::config::{Algo, GoalInput, HippoConfig};
 use hippo_rl::env::{EnvSpec, GoalEnv};
 use hippo_rl::envs::RewardType;
 use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, ValueNet};
@@ -60,6 +60,12 @@ pub enum AlgoArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+pub enum GoalInputArg {
+    Desired,
+    Relative,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 pub enum RewardArg {
     Sparse,
     Dense,
@@ -84,9 +90,15 @@ pub struct Args {
     /// Output folder (created). With --resume, defaults to the resumed folder.
     #[arg(long, required_unless_present = "resume")]
     pub out: Option<PathBuf>,
-    /// A JSON config (any fields of `HippoConfig`; --algo, --steps and --seed override it).
+    /// A JSON config (any fields of `HippoConfig`; --algo, --steps, --seed and --goal-input
+    /// override it).
     #[arg(long, conflicts_with = "resume")]
     pub config: Option<PathBuf>,
+    /// What the networks get in their goal slot: the goal, or its offset from the achieved goal
+    /// (`HippoConfig::goal_input`; the offset of a periodic goal coordinate, such as a bit, is taken
+    /// the short way round) [default: the preset's or the --config file's].
+    #[arg(long, value_enum, conflicts_with = "resume")]
+    pub goal_input: Option<GoalInputArg>,
     /// Number of actors (envs). Changes the run: each actor has its own generator.
     #[arg(long, default_value_t = 1, conflicts_with = "resume")]
     pub n_envs: usize,
@@ -159,6 +171,11 @@ impl Args {
         };
         cfg.total_timesteps = self.steps;
         cfg.seed = self.seed;
+        match self.goal_input {
+            Some(GoalInputArg::Desired) => cfg.goal_input = GoalInput::Desired,
+            Some(GoalInputArg::Relative) => cfg.goal_input = GoalInput::Relative,
+            None => {}
+        }
         Ok(cfg)
     }
 }
