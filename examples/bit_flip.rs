@@ -33,7 +33,8 @@ use std::process::ExitCode;
 /// (its entropy bonus included), 32 random-start bits pass 0.9 evaluation success within 300k steps
 /// on 3 of 3 seeds at 256 x 256 and end at 0.66-0.73 at 128 x 128 (see `docs/experiments.md`,
 /// "Bit flipping", seventh). A step costs about 2.8 times what it costs at 128 x 128; smaller tasks
-/// (all-zero starts, up to 16 random-start bits) learn with `--hidden 128,128` too.
+/// (all-zero starts, up to 16 random-start bits) learn with `--hidden 128,128` too, and so do 50
+/// random-start bits with `--goal-input relative`, whose input already holds the XOR (twelfth).
 const HIDDEN: [usize; 2] = [256, 256];
 
 #[derive(Parser)]

@@ -210,16 +210,19 @@ impl Default for GuardConfig {
 /// Both have the same width, so networks are built the same way for either. `Relative` carries
 /// the same information whenever the achieved goal is a function of the observation (in a
 /// goal env it always is), and spares the networks from having to learn the pairing of each goal
-/// coordinate with the observation entries it is compared to: in bit flipping, that is the XOR of
-/// each state bit with its goal bit. Hindsight goals are offset in the same way, by the achieved
-/// goal of the step they are fed with.
+/// coordinate with the observation entries it is compared to. A goal coordinate with a period
+/// ([`EnvSpec::goal_periods`](crate::env::EnvSpec::goal_periods)) gets its offset the short way
+/// round: in bit flipping (period 2) that is the XOR of each state bit with its goal bit, the bits
+/// still to flip. Hindsight goals are offset in the same way, by the achieved goal of the step they
+/// are fed with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum GoalInput {
     /// The goal, `g` (normalised when `normalize_inputs` is on).
     #[default]
     Desired,
     /// The goal's offset from the achieved goal, `g - achieved` (with `normalize_inputs`, the
-    /// difference of the two normalised with the goals' statistics: `(g - achieved) / std`).
+    /// difference of the two normalised with the goals' statistics: `(g - achieved) / std`),
+    /// taken with [`periodic_offset`](crate::env::periodic_offset) for a periodic coordinate.
     Relative,
 }
 
@@ -433,6 +436,12 @@ impl HippoConfig {
     /// The networks are not part of a config: the `bit_flip` example and the bit-flip grid use 256 x
     /// 256 (random starts need the width; 64 x 64 learn 50 bits from all zeros about eight times
     /// slower than 128 x 128).
+    ///
+    /// From random starts, set `goal_input` to [`GoalInput::Relative`] as well: `BitFlip`'s bits
+    /// have period 2, so the networks then get `g XOR s`, and 50 random-start bits pass 0.9 in
+    /// about 8k steps, where with the goal as input they stay below 0.6 after 500k
+    /// (`docs/experiments.md`, "Bit flipping, twelfth"). It is not in the preset yet: the
+    /// bit-flip grid was run without it.
     pub fn bit_flip() -> Self {
         HippoConfig {
             n_steps: 512,
