@@ -1,8 +1,11 @@
-//! The bit-flip learning claim at a small size: on 8 bits, with the bit-flip preset
+//! The bit-flip learning claims at a small size: on 8 bits, with the bit-flip preset
 //! (`HippoConfig::bit_flip()`), HIPPO reaches deterministic-eval success of at least 0.9 within 10k
-//! steps, where plain PPO stays near 0. Fixed seeds; the same code path for both.
+//! steps, where plain PPO stays near 0; and on 16 random-start bits the relative goal input, which
+//! `BitFlip`'s period-2 bits make `g XOR s`, learns within 4k steps where the goal itself and the
+//! signed offset `g - s` do not. Fixed seeds; the same code path for all.
 
-use hippo_rl::config::{Algo, HippoConfig};
+use hippo_rl::config::{Algo, GoalInput, HippoConfig};
+use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::BitFlip;
 use hippo_rl::nn::{CategoricalPolicy, ValueNet};
 use hippo_rl::stats::IterationStats;
@@ -10,6 +13,8 @@ use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 
 mod support;
+
+use support::LineBits;
 
 const BITS: usize = 8;
 const BUDGET: u64 = 10_240;
@@ -41,5 +46,32 @@ fn hippo_learns_8_bit_flipping_where_ppo_does_not() {
         for s in hippo.iter().chain(&ppo) {
             assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite());
         }
+    }
+}
+
+/// HIPPO with the preset on 16 random-start bits, 64 x 64 networks, for 4,096 steps.
+fn train_16<E: GoalEnv + Clone + Send>(env: E, goal_input: GoalInput, seed: u64) -> Vec<IterationStats> {
+    let cfg = HippoConfig { seed, total_timesteps: 4096, eval_every: 1, goal_input, ..HippoConfig::bit_flip() };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let policy = CategoricalPolicy::new(16, 16, 16, &[64, 64], &mut rng);
+    let value = ValueNet::new(16, 16, &[64, 64], &mut rng);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), policy, value).unwrap();
+    let n = t.planned_iterations();
+    t.run(n, &mut ()).unwrap()
+}
+
+#[test]
+fn the_xor_offset_learns_16_random_start_bits_where_the_goal_and_the_signed_offset_do_not() {
+    for seed in [1, 2] {
+        let xor = train_16(BitFlip::new(16).unwrap(), GoalInput::Relative, seed);
+        let signed = train_16(LineBits::new(16), GoalInput::Relative, seed);
+        let desired = train_16(BitFlip::new(16).unwrap(), GoalInput::Desired, seed);
+        let best = |s: &[IterationStats]| s.iter().filter_map(|s| s.eval_success_rate).fold(0.0, f64::max);
+        let (x, g, d) = (best(&xor), best(&signed), best(&desired));
+        let first = support::first_eval_0_9(&xor);
+        eprintln!("seed {seed}: best eval, g XOR s {x:.2} (first >= 0.9 at {first:?}), g - s {g:.2}, g {d:.2}");
+        assert!(first.is_some(), "seed {seed}: the XOR offset never reached eval success 0.9 in 4,096 steps");
+        assert!(support::final_eval(&xor) >= 0.9, "seed {seed}: the XOR offset did not stay at 0.9");
+        assert!(g <= 0.5 && d <= 0.5, "seed {seed}: the signed offset ({g}) or the goal ({d}) learnt as fast");
     }
 }

@@ -6,14 +6,18 @@
 
 use hippo_rl::checkpoint::Checkpoint;
 use hippo_rl::config::{GoalInput, HippoConfig};
-use hippo_rl::env::{EnvSpec, GoalEnv, GoalObs, Step};
-use hippo_rl::envs::{BitFlip, BitFlipError};
+use hippo_rl::env::GoalEnv;
+use hippo_rl::envs::BitFlip;
 use hippo_rl::error::TrainError;
 use hippo_rl::nn::{CategoricalPolicy, ValueNet};
 use hippo_rl::policy::{Inputs, Policy, ValueFn};
 use hippo_rl::trainer::Trainer;
 use rand::{Rng, SeedableRng};
 use std::collections::BTreeMap;
+
+mod support;
+
+use support::LineBits;
 
 const BITS: usize = 6;
 
@@ -64,37 +68,6 @@ impl Seen {
                 })
                 .count();
         }
-    }
-}
-
-/// `BitFlip` with its goal periods removed: its goal coordinates are treated as reals.
-#[derive(Clone)]
-struct LineBits(BitFlip, EnvSpec);
-
-impl LineBits {
-    fn new(n: usize) -> Self {
-        let inner = BitFlip::new(n).unwrap();
-        let spec = inner.spec().clone().with_goal_periods(Vec::new());
-        LineBits(inner, spec)
-    }
-}
-
-impl GoalEnv for LineBits {
-    type Error = BitFlipError;
-    fn spec(&self) -> &EnvSpec {
-        &self.1
-    }
-    fn reset(&mut self, rng: &mut dyn Rng) -> Result<GoalObs, BitFlipError> {
-        self.0.reset(rng)
-    }
-    fn step(&mut self, action: &[f64]) -> Result<Step, BitFlipError> {
-        self.0.step(action)
-    }
-    fn reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
-        self.0.reward(achieved, desired)
-    }
-    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
-        self.0.is_success(achieved, desired)
     }
 }
 

@@ -27,3 +27,38 @@ pub fn final_eval(stats: &[hippo_rl::stats::IterationStats]) -> f64 {
 pub fn first_eval_0_9(stats: &[hippo_rl::stats::IterationStats]) -> Option<u64> {
     stats.iter().find(|s| s.eval_success_rate.unwrap() >= 0.9).map(|s| s.timesteps)
 }
+
+/// `BitFlip` with its goal periods removed: its goal coordinates are treated as reals, so a
+/// relative goal input is `g - s` in `{-1, 0, 1}` instead of `g XOR s`.
+#[allow(dead_code)] // used by the goal-input tests only
+#[derive(Clone)]
+pub struct LineBits(pub hippo_rl::envs::BitFlip, pub hippo_rl::env::EnvSpec);
+
+#[allow(dead_code)]
+impl LineBits {
+    pub fn new(n: usize) -> Self {
+        use hippo_rl::env::GoalEnv;
+        let inner = hippo_rl::envs::BitFlip::new(n).unwrap();
+        let spec = inner.spec().clone().with_goal_periods(Vec::new());
+        LineBits(inner, spec)
+    }
+}
+
+impl hippo_rl::env::GoalEnv for LineBits {
+    type Error = hippo_rl::envs::BitFlipError;
+    fn spec(&self) -> &hippo_rl::env::EnvSpec {
+        &self.1
+    }
+    fn reset(&mut self, rng: &mut dyn rand::Rng) -> Result<hippo_rl::env::GoalObs, Self::Error> {
+        self.0.reset(rng)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<hippo_rl::env::Step, Self::Error> {
+        self.0.step(action)
+    }
+    fn reward(&self, achieved: &[f64], desired: &[f64]) -> f64 {
+        self.0.reward(achieved, desired)
+    }
+    fn is_success(&self, achieved: &[f64], desired: &[f64]) -> bool {
+        self.0.is_success(achieved, desired)
+    }
+}
