@@ -110,6 +110,7 @@ impl EnvSpec {
         }
         None
     }
+
     /// Length of an action slice.
     pub fn action_dim(&self) -> usize {
         self.action_space.dim()

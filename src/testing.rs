@@ -251,9 +251,6 @@ fn check_config(config: &CheckConfig) -> Result<(), EnvCheckError> {
 
 fn check_spec(spec: &EnvSpec) -> Result<(), EnvCheckError> {
     let bad = |m: String| Err(EnvCheckError::Spec(m));
-    if spec.max_episode_steps == 0 {
-        return bad("max_episode_steps is 0".into());
-    }
     if let Some(problem) = spec.problem() {
         return bad(problem);
     }
