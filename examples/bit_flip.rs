@@ -11,13 +11,13 @@
 //!
 //! A resumed run needs the `--bits` (and `--fixed-start`) it was started with.
 //!
-//! From random starts, add `--goal-input relative`: the networks then get `g XOR s`, the bits
-//! still to flip (each bit has period 2 in `BitFlip`'s spec), and 50 random-start bits pass 0.9
-//! evaluation success in about 8k steps instead of staying below 0.6 at 500k (see
-//! `docs/experiments.md`, "Bit flipping, twelfth").
+//! The preset's goal input is the offset (`goal_input: Relative`), which `BitFlip`'s period-2 bits
+//! make `g XOR s`, the bits still to flip: 50 random-start bits pass 0.9 evaluation success in about
+//! 8k steps. `--goal-input desired` gives the networks the goal itself instead, with which 50
+//! random-start bits stay below 0.6 at 500k (see `docs/experiments.md`, "Bit flipping, twelfth").
 //!
 //! ```text
-//! cargo run --release --example bit_flip -- --bits 50 --goal-input relative --steps 50000 --out runs/bits50
+//! cargo run --release --example bit_flip -- --bits 50 --steps 50000 --out runs/bits50
 //! ```
 
 mod common;
@@ -28,13 +28,13 @@ use hippo_rl::envs::{BitFlip, RewardType};
 use hippo_rl::nn::CategoricalPolicy;
 use std::process::ExitCode;
 
-/// The networks' widths without `--hidden`. From a random start the policy must tell, for each
-/// bit, whether state and goal differ, which takes about two hidden units per bit: with the preset
-/// (its entropy bonus included), 32 random-start bits pass 0.9 evaluation success within 300k steps
-/// on 3 of 3 seeds at 256 x 256 and end at 0.66-0.73 at 128 x 128 (see `docs/experiments.md`,
-/// "Bit flipping", seventh). A step costs about 2.8 times what it costs at 128 x 128; smaller tasks
-/// (all-zero starts, up to 16 random-start bits) learn with `--hidden 128,128` too, and so do 50
-/// random-start bits with `--goal-input relative`, whose input already holds the XOR (twelfth).
+/// The networks' widths without `--hidden`, those of the bit-flip grid. With the goal as input
+/// (`--goal-input desired`) the policy must tell, for each bit, whether state and goal differ,
+/// which takes about two hidden units per bit: 32 random-start bits passed 0.9 evaluation success
+/// within 300k steps on 3 of 3 seeds at 256 x 256 and ended at 0.66-0.73 at 128 x 128 (see
+/// `docs/experiments.md`, "Bit flipping", seventh). With the preset's XOR input the width matters
+/// far less: 128 x 128 passed 0.9 on 50 random-start bits in 10k steps (twelfth, one seed); a
+/// step at 256 x 256 costs about 2.8 times one at 128 x 128.
 const HIDDEN: [usize; 2] = [256, 256];
 
 #[derive(Parser)]

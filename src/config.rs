@@ -214,7 +214,8 @@ impl Default for GuardConfig {
 /// ([`EnvSpec::goal_periods`](crate::env::EnvSpec::goal_periods)) gets its offset the short way
 /// round: in bit flipping (period 2) that is the XOR of each state bit with its goal bit, the bits
 /// still to flip. Hindsight goals are offset in the same way, by the achieved goal of the step they
-/// are fed with.
+/// are fed with. The bit-flip preset ([`HippoConfig::bit_flip`]) uses `Relative`; the default and
+/// the other presets use `Desired`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum GoalInput {
     /// The goal, `g` (normalised when `normalize_inputs` is on).
@@ -431,17 +432,17 @@ impl HippoConfig {
     /// every 4 iterations; the crate's defaults otherwise (see `docs/experiments.md`, "Bit
     /// flipping"). As JSON: `{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr":
     /// {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4,
-    /// "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05}`.
+    /// "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05,
+    /// "goal_input": "Relative"}`.
     ///
     /// The networks are not part of a config: the `bit_flip` example and the bit-flip grid use 256 x
-    /// 256 (random starts need the width; 64 x 64 learn 50 bits from all zeros about eight times
-    /// slower than 128 x 128).
+    /// 256 (with the goal as input, random starts needed the width; with the offset, 128 x 128
+    /// passed 0.9 on 50 random-start bits in 10k steps too, on the one seed tried).
     ///
-    /// From random starts, set `goal_input` to [`GoalInput::Relative`] as well: `BitFlip`'s bits
-    /// have period 2, so the networks then get `g XOR s`, and 50 random-start bits pass 0.9 in
-    /// about 8k steps, where with the goal as input they stay below 0.6 after 500k
-    /// (`docs/experiments.md`, "Bit flipping, twelfth"). It is not in the preset yet: the
-    /// bit-flip grid was run without it.
+    /// **The offset as the goal input** (`goal_input`: [`GoalInput::Relative`]): `BitFlip`'s bits
+    /// have period 2, so the networks get `g XOR s`, which is linear in what to flip. With it 50
+    /// random-start bits pass 0.9 in about 8k steps, where with the goal as input they stayed below
+    /// 0.6 after 500k (`docs/experiments.md`, "Bit flipping, twelfth").
     pub fn bit_flip() -> Self {
         HippoConfig {
             n_steps: 512,
@@ -450,6 +451,7 @@ impl HippoConfig {
             adaptive_lr: Some(AdaptiveLr { target_kl: 0.02, ..AdaptiveLr::default() }),
             normalize_inputs: false,
             ent_coef: 0.05,
+            goal_input: GoalInput::Relative,
             eval_episodes: 50,
             eval_every: 4,
             hindsight: HindsightConfig {

@@ -1,8 +1,11 @@
-//! The bit-flip learning claims at a small size: on 8 bits, with the bit-flip preset
-//! (`HippoConfig::bit_flip()`), HIPPO reaches deterministic-eval success of at least 0.9 within 10k
-//! steps, where plain PPO stays near 0; and on 16 random-start bits the relative goal input, which
-//! `BitFlip`'s period-2 bits make `g XOR s`, learns within 4k steps where the goal itself and the
-//! signed offset `g - s` do not. Fixed seeds; the same code path for all.
+//! The bit-flip learning claims at a small size, fixed seeds, the same code path for all:
+//! - on 16 random-start bits with the bit-flip preset (`HippoConfig::bit_flip()`, whose relative
+//!   goal input `BitFlip`'s period-2 bits make `g XOR s`), HIPPO reaches deterministic-eval
+//!   success of at least 0.9 within 10k steps, where plain PPO stays near 0. (On 8 bits the XOR
+//!   input lets PPO find goals by chance and learn them within 10k steps too, so 8 bits no longer
+//!   tell the two apart.)
+//! - on 16 random-start bits the XOR offset learns within 4k steps where the goal itself and the
+//!   signed offset `g - s` do not.
 
 use hippo_rl::config::{Algo, GoalInput, HippoConfig};
 use hippo_rl::env::GoalEnv;
@@ -16,7 +19,7 @@ mod support;
 
 use support::LineBits;
 
-const BITS: usize = 8;
+const BITS: usize = 16;
 const BUDGET: u64 = 10_240;
 
 fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
@@ -33,7 +36,7 @@ fn train(algo: Algo, seed: u64) -> Vec<IterationStats> {
 }
 
 #[test]
-fn hippo_learns_8_bit_flipping_where_ppo_does_not() {
+fn hippo_learns_16_bit_flipping_where_ppo_does_not() {
     for seed in [1, 2] {
         let hippo = train(Algo::Hippo, seed);
         let ppo = train(Algo::Ppo, seed);

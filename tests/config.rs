@@ -114,7 +114,7 @@ fn the_named_presets_are_what_their_docs_say() {
     assert!(HippoConfig::fetch_manipulation().check().is_ok());
     assert!(!HippoConfig::default().hindsight.drop_achieved_goals);
     // the bit-flip preset is the JSON that `cargo xtask reproduce --grid bit-flip` runs
-    let json = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05}"#;
+    let json = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05, "goal_input": "Relative"}"#;
     let from_json: HippoConfig = serde_json::from_str(json).unwrap();
     assert_eq!(HippoConfig::bit_flip(), from_json);
     assert!(HippoConfig::bit_flip().check().is_ok());

@@ -54,7 +54,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
          the episode ends when solved or after n steps), started from a random state (HER's task) or from all \
          zeros (`--fixed-start`, HTRPO's), with a random goal. A categorical policy, {nets} networks (`--hidden {BIT_FLIP_HIDDEN}`), 1 actor. \
          Both algorithms run the bit-flip preset (`HippoConfig::bit_flip()`): `--config` `{BIT_FLIP_CONFIG}` \
-         (PPO ignores the hindsight fields). Evaluation: the most likely action, on 50 fresh episodes every \
+         (PPO ignores the hindsight fields; `goal_input` `Relative` gives both networks the goal's offset from \
+         the state, which `BitFlip`'s period-2 bits make `g XOR s`, the bits still to flip). Evaluation: the most likely action, on 50 fresh episodes every \
          4 iterations (2,048 steps).\n",
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
         nets = BIT_FLIP_HIDDEN.replace(',', " x "),

@@ -266,7 +266,7 @@ pub const MANIPULATION_ARGS: [&str; 2] = ["--log-std-init", "-0.5"];
 pub const BIT_FLIP_TASK: &str = "bit-flip";
 /// The settings of the bit-flip grid: `HippoConfig::bit_flip()` as JSON (PPO runs the same config,
 /// whose hindsight fields it ignores).
-pub const BIT_FLIP_CONFIG: &str = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05}"#;
+pub const BIT_FLIP_CONFIG: &str = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05, "goal_input": "Relative"}"#;
 /// The networks of the bit-flip grid (the `bit_flip` example's default, given explicitly).
 pub const BIT_FLIP_HIDDEN: &str = "256,256";
 /// The bit-flip sizes the issue names, each with its step budget; other sizes get 10k steps a bit.
