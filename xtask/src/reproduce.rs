@@ -1140,17 +1140,22 @@ mod tests {
 
     #[test]
     fn a_part_of_the_bit_flip_grid_reports_the_whole_grid_into_docs() {
-        // the kept 16-bit runs of the committed grid, from both starts
+        // the kept 16-bit runs of the committed grid, from both starts, as runs of the current
+        // preset (the committed ones may have been run with an earlier one)
         let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs/bit-flip");
         let tmp = std::env::temp_dir().join(format!("hippo-xtask-part-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&tmp);
         let (kept, out) = (tmp.join("docs/runs/bit-flip"), tmp.join("out"));
         let all16 = plan(&opts(&["--grid", "bit-flip", "--bits", "16"]));
         for r in &all16 {
-            copy_files(&committed.join(&r.name), &kept.join(&r.name), &KEPT).unwrap();
+            let mut dirs = vec![kept.join(&r.name)];
             // the output folder has made only the all-zero starts
             if r.fixed_start() {
-                copy_files(&committed.join(&r.name), &out.join("runs").join(&r.name), &KEPT).unwrap();
+                dirs.push(out.join("runs").join(&r.name));
+            }
+            for dir in dirs {
+                copy_files(&committed.join(&r.name), &dir, &KEPT).unwrap();
+                std::fs::write(dir.join("config.json"), format!("{}\n", r.config)).unwrap();
             }
         }
         let args: Vec<OsString> =
