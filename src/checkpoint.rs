@@ -149,9 +149,12 @@ impl CheckpointError {
 
 /// The values of one tensor.
 #[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum TensorData {
     /// 64-bit floats (`F64`).
     F64(Vec<f64>),
+    /// 32-bit floats (`F32`): the weights and optimiser moments of `f32` networks.
+    F32(Vec<f32>),
     /// 64-bit unsigned integers (`U64`).
     U64(Vec<u64>),
     /// Bytes (`U8`).
@@ -162,6 +165,7 @@ impl TensorData {
     fn dtype(&self) -> Dtype {
         match self {
             TensorData::F64(_) => Dtype::F64,
+            TensorData::F32(_) => Dtype::F32,
             TensorData::U64(_) => Dtype::U64,
             TensorData::U8(_) => Dtype::U8,
         }
@@ -170,6 +174,7 @@ impl TensorData {
     fn dtype_name(&self) -> &'static str {
         match self {
             TensorData::F64(_) => "F64",
+            TensorData::F32(_) => "F32",
             TensorData::U64(_) => "U64",
             TensorData::U8(_) => "U8",
         }
@@ -178,6 +183,7 @@ impl TensorData {
     fn len(&self) -> usize {
         match self {
             TensorData::F64(v) => v.len(),
+            TensorData::F32(v) => v.len(),
             TensorData::U64(v) => v.len(),
             TensorData::U8(v) => v.len(),
         }
@@ -186,6 +192,7 @@ impl TensorData {
     fn le_bytes(&self) -> Vec<u8> {
         match self {
             TensorData::F64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            TensorData::F32(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
             TensorData::U64(v) => v.iter().flat_map(|x| x.to_le_bytes()).collect(),
             TensorData::U8(v) => v.clone(),
         }
@@ -229,6 +236,12 @@ impl Tensors {
     #[track_caller]
     pub fn insert_f64(&mut self, name: impl Into<String>, shape: &[usize], data: &[f64]) {
         self.insert(name, shape, TensorData::F64(data.to_vec()));
+    }
+
+    /// Adds an `F32` tensor.
+    #[track_caller]
+    pub fn insert_f32(&mut self, name: impl Into<String>, shape: &[usize], data: &[f32]) {
+        self.insert(name, shape, TensorData::F32(data.to_vec()));
     }
 
     /// Adds a `U64` tensor.
@@ -285,6 +298,14 @@ impl Tensors {
         }
     }
 
+    /// The `F32` tensor `name`, which must have exactly `shape`.
+    pub fn f32(&self, name: &str, shape: &[usize]) -> Result<&[f32], CheckpointError> {
+        match &self.checked(name, shape, "F32")?.data {
+            TensorData::F32(v) => Ok(v),
+            _ => unreachable!("checked dtype"),
+        }
+    }
+
     /// The `U64` tensor `name`, which must have exactly `shape`.
     pub fn u64(&self, name: &str, shape: &[usize]) -> Result<&[u64], CheckpointError> {
         match &self.checked(name, shape, "U64")?.data {
@@ -324,7 +345,7 @@ impl Tensors {
         safetensors::serialize(views, Some(meta)).map_err(|e| CheckpointError::Format { reason: e.to_string() })
     }
 
-    /// Decodes a safetensors file: its tensors (F64, U64 and U8 only) and its metadata.
+    /// Decodes a safetensors file: its tensors (F64, F32, U64 and U8 only) and its metadata.
     pub fn from_safetensors(bytes: &[u8]) -> Result<(Self, BTreeMap<String, String>), CheckpointError> {
         let format = |e: safetensors::SafeTensorError| CheckpointError::Format { reason: e.to_string() };
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(format)?;
@@ -335,6 +356,9 @@ impl Tensors {
             let data = match view.dtype() {
                 Dtype::F64 => TensorData::F64(
                     raw.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect(),
+                ),
+                Dtype::F32 => TensorData::F32(
+                    raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect(),
                 ),
                 Dtype::U64 => TensorData::U64(
                     raw.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().expect("8 bytes"))).collect(),

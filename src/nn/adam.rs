@@ -1,5 +1,6 @@
 //! The Adam optimiser over flat parameter storage.
 
+use super::real::{AdamStep, Real, adam_update, cast_slice};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use serde::{Deserialize, Serialize};
 
@@ -12,6 +13,9 @@ use serde::{Deserialize, Serialize};
 /// together form one vector of [`Adam::len`] values: see [`Adam::step_parts`]. Gradient clipping is
 /// the caller's business: scale the gradient before the step.
 ///
+/// `T` is the type of the parameters and of the moments (`f64`, or `f32` for an `f32` network,
+/// see [`Adam::cast`]); the hyper-parameters are `f64` either way.
+///
 /// ```
 /// use hippo_rl::nn::Adam;
 /// let mut adam = Adam::new(2);
@@ -21,7 +25,8 @@ use serde::{Deserialize, Serialize};
 /// assert!((p[0] - 0.9).abs() < 1e-3 && (p[1] - 1.1).abs() < 1e-3);
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Adam {
+#[serde(bound(serialize = "T: Serialize", deserialize = "T: Deserialize<'de>"))]
+pub struct Adam<T: Real = f64> {
     /// Decay of the first-moment estimate (default 0.9).
     pub beta1: f64,
     /// Decay of the second-moment estimate (default 0.999).
@@ -29,17 +34,31 @@ pub struct Adam {
     /// Added to the denominator (default 1e-5, the PPO value; torch's default is 1e-8).
     pub eps: f64,
     t: u64,
-    m: Vec<f64>,
-    v: Vec<f64>,
+    m: Vec<T>,
+    v: Vec<T>,
 }
 
 impl Adam {
     /// The default `eps`: 1e-5, as baselines' PPO.
     pub const DEFAULT_EPS: f64 = 1e-5;
 
-    /// An optimiser for `len` parameters with betas 0.9 / 0.999 and `eps` 1e-5.
+    /// An optimiser for `len` `f64` parameters with betas 0.9 / 0.999 and `eps` 1e-5.
     pub fn new(len: usize) -> Self {
-        Adam { beta1: 0.9, beta2: 0.999, eps: Self::DEFAULT_EPS, t: 0, m: vec![0.0; len], v: vec![0.0; len] }
+        Self::zeroed(len)
+    }
+}
+
+impl<T: Real> Adam<T> {
+    /// An optimiser for `len` parameters of type `T`, betas 0.9 / 0.999, `eps` 1e-5.
+    pub fn zeroed(len: usize) -> Self {
+        let zero = T::from_f64(0.0);
+        Adam { beta1: 0.9, beta2: 0.999, eps: Adam::DEFAULT_EPS, t: 0, m: vec![zero; len], v: vec![zero; len] }
+    }
+
+    /// The same optimiser state in precision `U` (the moments rounded or widened).
+    pub fn cast<U: Real>(&self) -> Adam<U> {
+        let (m, v) = (cast_slice(&self.m), cast_slice(&self.v));
+        Adam { beta1: self.beta1, beta2: self.beta2, eps: self.eps, t: self.t, m, v }
     }
 
     /// The same with another `eps`.
@@ -66,57 +85,53 @@ impl Adam {
     /// Forgets the moment estimates and the step count.
     pub fn reset(&mut self) {
         self.t = 0;
-        self.m.fill(0.0);
-        self.v.fill(0.0);
+        self.m.fill(T::from_f64(0.0));
+        self.v.fill(T::from_f64(0.0));
     }
 
     /// One step over a single flat parameter slice and its gradient (both [`Adam::len`] long).
     #[track_caller]
-    pub fn step(&mut self, params: &mut [f64], grads: &[f64], lr: f64) {
+    pub fn step(&mut self, params: &mut [T], grads: &[T], lr: f64) {
         self.step_parts(&mut [(params, grads)], lr);
     }
 
     /// One step over a parameter vector stored in several `(params, grads)` slices, taken in order
     /// as consecutive pieces of the one vector; their lengths must add up to [`Adam::len`].
     #[track_caller]
-    pub fn step_parts(&mut self, parts: &mut [(&mut [f64], &[f64])], lr: f64) {
+    pub fn step_parts(&mut self, parts: &mut [(&mut [T], &[T])], lr: f64) {
         let total: usize = parts.iter().map(|(p, _)| p.len()).sum();
         assert_eq!(total, self.len(), "Adam was built for {} parameters, got {total}", self.len());
         self.t += 1;
         let t = i32::try_from(self.t).unwrap_or(i32::MAX);
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
-        let step_size = lr / bc1;
-        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        let c = AdamStep { b1: self.beta1, b2: self.beta2, eps: self.eps, step_size: lr / bc1, bc2_sqrt };
         let mut off = 0;
         for (p, g) in parts.iter_mut() {
             assert_eq!(p.len(), g.len(), "parameter and gradient slices differ in length");
             let m = &mut self.m[off..off + p.len()];
             let v = &mut self.v[off..off + p.len()];
-            for (((p, &g), m), v) in p.iter_mut().zip(g.iter()).zip(m.iter_mut()).zip(v.iter_mut()) {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= step_size * *m / (v.sqrt() / bc2_sqrt + eps);
-            }
+            adam_update(p, g, m, v, c);
             off += p.len();
         }
     }
 }
 
 /// Tensors `{prefix}m` and `{prefix}v` (the moments, `[len]`, in the parameter order of the
-/// model), `{prefix}step` (`U64 [1]`) and `{prefix}hyper` (`[beta1, beta2, eps]`).
-impl Persist for Adam {
+/// model, `F64` or `F32` as `T`), `{prefix}step` (`U64 [1]`) and `{prefix}hyper` (`F64`,
+/// `[beta1, beta2, eps]`).
+impl<T: Real> Persist for Adam<T> {
     fn save_state(&self, prefix: &str, out: &mut Tensors) {
-        out.insert_f64(format!("{prefix}m"), &[self.m.len()], &self.m);
-        out.insert_f64(format!("{prefix}v"), &[self.v.len()], &self.v);
+        T::insert_tensor(out, format!("{prefix}m"), &[self.m.len()], &self.m);
+        T::insert_tensor(out, format!("{prefix}v"), &[self.v.len()], &self.v);
         out.insert_u64(format!("{prefix}step"), &[1], &[self.t]);
         out.insert_f64(format!("{prefix}hyper"), &[3], &[self.beta1, self.beta2, self.eps]);
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
         let n = self.m.len();
-        let m = from.f64(&format!("{prefix}m"), &[n])?;
-        let v = from.f64(&format!("{prefix}v"), &[n])?;
+        let m = T::read_tensor(from, &format!("{prefix}m"), &[n])?;
+        let v = T::read_tensor(from, &format!("{prefix}v"), &[n])?;
         let t = from.scalar_u64(&format!("{prefix}step"))?;
         let h = from.f64(&format!("{prefix}hyper"), &[3])?;
         self.m.copy_from_slice(m);

@@ -1,6 +1,6 @@
 //! The categorical (softmax) policy over `n` discrete actions.
 
-use super::{Adam, Mlp, fill_inputs};
+use super::{Adam, Mlp, Precision, Real, fill_inputs};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, Policy};
 use rand::{Rng, RngExt};
@@ -19,7 +19,9 @@ use rand::{Rng, RngExt};
 /// - `d log pi(a) / d l_k = [k == a] - p_k`, `dH / d l_k = -p_k (log p_k + H)`
 ///
 /// One [`Adam`] (eps 1e-5 unless [`CategoricalPolicy::with_adam_eps`]) updates the MLP's
-/// parameters, which are all of [`CategoricalPolicy::params`].
+/// parameters, which are all of [`CategoricalPolicy::params`]. `T` is the network's precision
+/// (`f64` unless [`CategoricalPolicy::cast`]); the softmax and its derivatives are computed in
+/// `f64` from the network's logits.
 ///
 /// [`Policy::backward`] *overwrites* the kept gradient (it is not summed over minibatches);
 /// [`Policy::apply_gradients`] and [`Policy::discard_gradients`] clear it, and `apply_gradients`
@@ -48,12 +50,12 @@ use rand::{Rng, RngExt};
 /// assert_eq!(lp, [f64::NEG_INFINITY; 2]);
 /// ```
 #[derive(Debug, Clone)]
-pub struct CategoricalPolicy {
+pub struct CategoricalPolicy<T: Real = f64> {
     obs_dim: usize,
     goal_dim: usize,
     n_actions: usize,
-    logits: Mlp,
-    adam: Adam,
+    logits: Mlp<T>,
+    adam: Adam<T>,
     /// One row of log-probabilities, for the passes that keep nothing.
     scratch: Vec<f64>,
     /// Log-probabilities of the last `forward_train`, row-major `n x n_actions`.
@@ -110,6 +112,34 @@ impl CategoricalPolicy {
             has_grad: false,
         }
     }
+}
+
+impl<T: Real> CategoricalPolicy<T> {
+    /// The same policy in precision `U` (weights and Adam moments rounded or widened), e.g.
+    /// `CategoricalPolicy::new(..).cast::<f32>()`. Any kept gradient and training forward are
+    /// dropped.
+    pub fn cast<U: Real>(&self) -> CategoricalPolicy<U> {
+        let mut logits = self.logits.cast::<U>();
+        logits.zero_grads();
+        CategoricalPolicy {
+            obs_dim: self.obs_dim,
+            goal_dim: self.goal_dim,
+            n_actions: self.n_actions,
+            logits,
+            adam: self.adam.cast(),
+            scratch: self.scratch.clone(),
+            log_probs: Vec::new(),
+            entropy: Vec::new(),
+            actions: Vec::new(),
+            train_rows: None,
+            has_grad: false,
+        }
+    }
+
+    /// The precision the policy computes in.
+    pub fn precision(&self) -> Precision {
+        T::PRECISION
+    }
 
     /// Uses `eps` in Adam's denominator (builder style; the default is 1e-5).
     pub fn with_adam_eps(mut self, eps: f64) -> Self {
@@ -133,22 +163,22 @@ impl CategoricalPolicy {
     }
 
     /// The logits network.
-    pub fn logits_net(&self) -> &Mlp {
+    pub fn logits_net(&self) -> &Mlp<T> {
         &self.logits
     }
 
     /// The logits network, mutable.
-    pub fn logits_net_mut(&mut self) -> &mut Mlp {
+    pub fn logits_net_mut(&mut self) -> &mut Mlp<T> {
         &mut self.logits
     }
 
     /// The optimiser (its state, e.g. for a checkpoint).
-    pub fn adam(&self) -> &Adam {
+    pub fn adam(&self) -> &Adam<T> {
         &self.adam
     }
 
     /// The optimiser, mutable (e.g. to restore a checkpoint).
-    pub fn adam_mut(&mut self) -> &mut Adam {
+    pub fn adam_mut(&mut self) -> &mut Adam<T> {
         &mut self.adam
     }
 
@@ -158,18 +188,18 @@ impl CategoricalPolicy {
     }
 
     /// All parameters, flat ([`Mlp::params`] of the logits network).
-    pub fn params(&self) -> &[f64] {
+    pub fn params(&self) -> &[T] {
         self.logits.params()
     }
 
     /// Overwrites all parameters from a vector laid out as [`CategoricalPolicy::params`].
     #[track_caller]
-    pub fn set_params(&mut self, params: &[f64]) {
+    pub fn set_params(&mut self, params: &[T]) {
         self.logits.set_params(params);
     }
 
     /// The kept gradient, laid out as [`CategoricalPolicy::params`] (zeros when none is kept).
-    pub fn grads(&self) -> &[f64] {
+    pub fn grads(&self) -> &[T] {
         self.logits.grads()
     }
 
@@ -183,7 +213,7 @@ impl CategoricalPolicy {
         let z = self.logits.forward_filled(n, false, |x| fill_inputs(inputs, x));
         for (i, row) in probs.chunks_exact_mut(k).enumerate() {
             for (j, p) in row.iter_mut().enumerate() {
-                *p = z[(i, j)];
+                *p = z[(i, j)].to_f64();
             }
             log_softmax_in_place(row);
             for p in row {
@@ -216,7 +246,7 @@ impl CategoricalPolicy {
         for i in 0..n {
             let row = if train { &mut self.log_probs[i * k..(i + 1) * k] } else { &mut self.scratch[..] };
             for (j, l) in row.iter_mut().enumerate() {
-                *l = z[(i, j)];
+                *l = z[(i, j)].to_f64();
             }
             let h = log_softmax_in_place(row);
             let a = action_index(actions[i], k);
@@ -233,7 +263,7 @@ impl CategoricalPolicy {
     }
 }
 
-impl Policy for CategoricalPolicy {
+impl<T: Real> Policy for CategoricalPolicy<T> {
     fn action_dim(&self) -> usize {
         1
     }
@@ -248,7 +278,7 @@ impl Policy for CategoricalPolicy {
         let row = &mut self.scratch[..];
         for i in 0..n {
             for (j, l) in row.iter_mut().enumerate() {
-                *l = z[(i, j)];
+                *l = z[(i, j)].to_f64();
             }
             log_softmax_in_place(row);
             let u: f64 = rng.random();
@@ -300,15 +330,14 @@ impl Policy for CategoricalPolicy {
         assert_eq!(dentropy.len(), n, "dentropy must hold {n} values (the last forward_train)");
         // dL/dl_j = c ([j == a] - p_j) - e p_j (log p_j + H), with c = 0 for an invalid action.
         let (log_probs, entropy, actions) = (&self.log_probs, &self.entropy, &self.actions);
-        self.logits.zero_grads();
-        self.logits.backward_filled(|mut dz| {
+        self.logits.backward_filled_replacing(|mut dz| {
             for j in 0..k {
                 for i in 0..n {
                     let lp = log_probs[i * k + j];
                     let p = lp.exp();
                     let c = if actions[i].is_some() { dlogp[i] } else { 0.0 };
                     let hit = if actions[i] == Some(j) { c } else { 0.0 };
-                    dz[(i, j)] = hit - c * p - dentropy[i] * p * (lp + entropy[i]);
+                    dz[(i, j)] = T::from_f64(hit - c * p - dentropy[i] * p * (lp + entropy[i]));
                 }
             }
         });
@@ -332,7 +361,7 @@ impl Policy for CategoricalPolicy {
 }
 
 /// Tensors `{prefix}logits.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.
-impl Persist for CategoricalPolicy {
+impl<T: Real> Persist for CategoricalPolicy<T> {
     fn save_state(&self, prefix: &str, out: &mut Tensors) {
         self.logits.save_state(&format!("{prefix}logits."), out);
         self.adam.save_state(&format!("{prefix}adam."), out);

@@ -1,7 +1,7 @@
 //! The diagonal Gaussian policy, with a state-independent log-std (the default) or one that the
 //! network outputs per state.
 
-use super::{Adam, Mlp, fill_inputs};
+use super::{Adam, Mlp, Precision, Real, fill_inputs};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, Policy};
 use rand::Rng;
@@ -18,6 +18,10 @@ use std::f64::consts::PI;
 ///
 /// One [`Adam`] (eps 1e-5 unless [`GaussianPolicy::with_adam_eps`]) updates all parameters: the
 /// MLP's, then `log_std`, which is also the order of [`GaussianPolicy::params`].
+///
+/// `T` is the precision of the parameters (`f64` unless [`GaussianPolicy::cast`]); the
+/// log-probabilities, entropies and their derivatives are computed in `f64` from the network's
+/// outputs.
 ///
 /// With [`GaussianPolicy::with_state_dependent_std`] the network has `2 * action_dim` outputs
 /// instead: the mean, then `log sigma(s, g)`, clamped into the bounds of the last
@@ -44,14 +48,14 @@ use std::f64::consts::PI;
 /// assert!((lp[0] - logp[0]).abs() < 1e-12);
 /// ```
 #[derive(Debug, Clone)]
-pub struct GaussianPolicy {
+pub struct GaussianPolicy<T: Real = f64> {
     obs_dim: usize,
     goal_dim: usize,
     action_dim: usize,
-    mean: Mlp,
-    log_std: Vec<f64>,
-    log_std_grad: Vec<f64>,
-    adam: Adam,
+    mean: Mlp<T>,
+    log_std: Vec<T>,
+    log_std_grad: Vec<T>,
+    adam: Adam<T>,
     /// `(a - mu) / sigma` of the last `forward_train`, row-major `n x action_dim`.
     z: Vec<f64>,
     /// Rows of the last `forward_train`, while its activations are still valid.
@@ -95,15 +99,47 @@ impl GaussianPolicy {
             clamped_outputs: 0,
         }
     }
+}
+
+impl<T: Real> GaussianPolicy<T> {
+    /// The same policy in precision `U` (weights, log-std and Adam moments rounded or widened),
+    /// e.g. `GaussianPolicy::new(..).cast::<f32>()`. Any kept gradient and training forward are
+    /// dropped.
+    pub fn cast<U: Real>(&self) -> GaussianPolicy<U> {
+        let mut mean = self.mean.cast::<U>();
+        mean.zero_grads();
+        GaussianPolicy {
+            obs_dim: self.obs_dim,
+            goal_dim: self.goal_dim,
+            action_dim: self.action_dim,
+            mean,
+            log_std: super::real::cast_slice(&self.log_std),
+            log_std_grad: vec![U::from_f64(0.0); self.log_std_grad.len()],
+            adam: self.adam.cast(),
+            z: Vec::new(),
+            train_rows: None,
+            has_grad: false,
+            state_std: self.state_std,
+            std_bounds: self.std_bounds,
+            train_log_std: Vec::new(),
+            train_clamped: Vec::new(),
+            clamped_outputs: 0,
+        }
+    }
+
+    /// The precision the policy computes in.
+    pub fn precision(&self) -> Precision {
+        T::PRECISION
+    }
 
     /// Sets every log-std to `log_std` (builder style; the default is 0). With a state-dependent
     /// log-std this sets the bias of the log-std outputs, so that every state starts there.
     pub fn with_log_std_init(mut self, log_std: f64) -> Self {
         if self.state_std {
             let n = self.mean.num_params();
-            self.mean.params_mut()[n - self.action_dim..].fill(log_std);
+            self.mean.params_mut()[n - self.action_dim..].fill(T::from_f64(log_std));
         } else {
-            self.log_std.fill(log_std);
+            self.log_std.fill(T::from_f64(log_std));
         }
         self
     }
@@ -122,19 +158,21 @@ impl GaussianPolicy {
         let fan_in = sizes[sizes.len() - 2];
         // Every weight is overwritten below; the generator only fills the new net's shape.
         let mut shape_rng = <rand::rngs::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
-        let mut wide = Mlp::new(input, hidden, out + d, 0.01, &mut shape_rng);
+        let mut wide = Mlp::new(input, hidden, out + d, 0.01, &mut shape_rng).cast::<T>();
         let old = self.mean.params();
         let last_w = old.len() - out * fan_in - out;
         let mut p = Vec::with_capacity(wide.num_params());
         p.extend_from_slice(&old[..last_w + out * fan_in]);
-        p.extend(std::iter::repeat_n(0.0, d * fan_in));
+        p.extend(std::iter::repeat_n(T::from_f64(0.0), d * fan_in));
         p.extend_from_slice(&old[last_w + out * fan_in..]);
         p.extend_from_slice(&self.log_std);
         wide.set_params(&p);
         self.mean = wide;
         self.log_std.clear();
         self.log_std_grad.clear();
-        self.adam = Adam::new(self.mean.num_params()).with_eps(self.adam.eps);
+        let eps = self.adam.eps;
+        self.adam = Adam::zeroed(self.mean.num_params());
+        self.adam.eps = eps;
         self.state_std = true;
         self
     }
@@ -163,34 +201,34 @@ impl GaussianPolicy {
 
     /// The state-independent log standard deviations, one per action dimension (empty with a
     /// state-dependent log-std).
-    pub fn log_std(&self) -> &[f64] {
+    pub fn log_std(&self) -> &[T] {
         &self.log_std
     }
 
     /// Overwrites the log standard deviations (`action_dim` values; none with a state-dependent
     /// log-std).
     #[track_caller]
-    pub fn set_log_std(&mut self, log_std: &[f64]) {
+    pub fn set_log_std(&mut self, log_std: &[T]) {
         self.log_std.copy_from_slice(log_std);
     }
 
     /// The mean network.
-    pub fn mean_net(&self) -> &Mlp {
+    pub fn mean_net(&self) -> &Mlp<T> {
         &self.mean
     }
 
     /// The mean network, mutable.
-    pub fn mean_net_mut(&mut self) -> &mut Mlp {
+    pub fn mean_net_mut(&mut self) -> &mut Mlp<T> {
         &mut self.mean
     }
 
     /// The optimiser (its state, e.g. for a checkpoint).
-    pub fn adam(&self) -> &Adam {
+    pub fn adam(&self) -> &Adam<T> {
         &self.adam
     }
 
     /// The optimiser, mutable (e.g. to restore a checkpoint).
-    pub fn adam_mut(&mut self) -> &mut Adam {
+    pub fn adam_mut(&mut self) -> &mut Adam<T> {
         &mut self.adam
     }
 
@@ -201,7 +239,7 @@ impl GaussianPolicy {
     }
 
     /// All parameters as one vector: [`Mlp::params`] of the mean network, then `log_std`.
-    pub fn params(&self) -> Vec<f64> {
+    pub fn params(&self) -> Vec<T> {
         let mut p = Vec::with_capacity(self.num_params());
         p.extend_from_slice(self.mean.params());
         p.extend_from_slice(&self.log_std);
@@ -210,7 +248,7 @@ impl GaussianPolicy {
 
     /// Overwrites all parameters from a vector laid out as [`GaussianPolicy::params`].
     #[track_caller]
-    pub fn set_params(&mut self, params: &[f64]) {
+    pub fn set_params(&mut self, params: &[T]) {
         assert_eq!(params.len(), self.num_params(), "expected {} parameters", self.num_params());
         let (m, s) = params.split_at(self.mean.num_params());
         self.mean.set_params(m);
@@ -218,7 +256,7 @@ impl GaussianPolicy {
     }
 
     /// The kept gradient, laid out as [`GaussianPolicy::params`] (zeros when none is kept).
-    pub fn grads(&self) -> Vec<f64> {
+    pub fn grads(&self) -> Vec<T> {
         let mut g = Vec::with_capacity(self.num_params());
         g.extend_from_slice(self.mean.grads());
         g.extend_from_slice(&self.log_std_grad);
@@ -259,7 +297,7 @@ impl GaussianPolicy {
             let (mut sq, mut sum_ls) = (0.0, 0.0);
             for j in 0..d {
                 let (ls, clamped) = std.get(mu, i, j);
-                let z = (actions[i * d + j] - mu[(i, j)]) * (-ls).exp();
+                let z = (actions[i * d + j] - mu[(i, j)].to_f64()) * (-ls).exp();
                 if train {
                     self.z[i * d + j] = z;
                     if std.state {
@@ -282,27 +320,27 @@ impl GaussianPolicy {
 
 /// Where a row's log-std comes from: the parameter vector, or the network's last `d` outputs,
 /// clamped into the bounds.
-struct StdSource<'a> {
+struct StdSource<'a, T: Real> {
     state: bool,
-    params: &'a [f64],
+    params: &'a [T],
     bounds: (f64, f64),
     d: usize,
 }
 
-impl StdSource<'_> {
+impl<T: Real> StdSource<'_, T> {
     /// `(log sigma_ij, whether it was clamped)`.
-    fn get(&self, out: faer::MatRef<'_, f64>, i: usize, j: usize) -> (f64, bool) {
+    fn get(&self, out: faer::MatRef<'_, T>, i: usize, j: usize) -> (f64, bool) {
         if self.state {
-            let raw = out[(i, self.d + j)];
+            let raw = out[(i, self.d + j)].to_f64();
             let c = raw.clamp(self.bounds.0, self.bounds.1);
             (c, c != raw)
         } else {
-            (self.params[j], false)
+            (self.params[j].to_f64(), false)
         }
     }
 }
 
-impl Policy for GaussianPolicy {
+impl<T: Real> Policy for GaussianPolicy<T> {
     fn action_dim(&self) -> usize {
         self.action_dim
     }
@@ -320,7 +358,7 @@ impl Policy for GaussianPolicy {
             for j in 0..d {
                 let eps: f64 = StandardNormal.sample(rng);
                 let (ls, _) = std.get(mu, i, j);
-                actions[i * d + j] = mu[(i, j)] + ls.exp() * eps;
+                actions[i * d + j] = mu[(i, j)].to_f64() + ls.exp() * eps;
                 sq += eps * eps;
                 sum_ls += ls;
             }
@@ -335,7 +373,7 @@ impl Policy for GaussianPolicy {
         let mu = self.mean.forward_filled(n, false, |x| fill_inputs(inputs, x));
         for i in 0..n {
             for j in 0..d {
-                actions[i * d + j] = mu[(i, j)];
+                actions[i * d + j] = mu[(i, j)].to_f64();
             }
         }
     }
@@ -356,37 +394,40 @@ impl Policy for GaussianPolicy {
         assert_eq!(dentropy.len(), n, "dentropy must hold {n} values (the last forward_train)");
         // d logp / d mu_j = z_j / sigma_j; d logp / d log_std_j = z_j^2 - 1; dH / d log_std_j = 1.
         if !self.state_std {
+            // per dimension, summed in f64 over the rows, then stored in the network's precision
             let dent: f64 = dentropy.iter().sum();
-            self.log_std_grad.fill(dent);
-            for (zi, &c) in self.z.chunks_exact(d).zip(dlogp) {
-                for (g, &z) in self.log_std_grad.iter_mut().zip(zi) {
-                    *g += c * (z * z - 1.0);
+            for (j, g) in self.log_std_grad.iter_mut().enumerate() {
+                let mut sum = dent;
+                for (zi, &c) in self.z.chunks_exact(d).zip(dlogp) {
+                    sum += c * (zi[j] * zi[j] - 1.0);
                 }
+                *g = T::from_f64(sum);
             }
         }
         let (z, log_std, row_ls, clamped, state) =
             (&self.z, &self.log_std, &self.train_log_std, &self.train_clamped, self.state_std);
-        self.mean.zero_grads();
-        self.mean.backward_filled(|mut dmu| {
+        self.mean.backward_filled_replacing(|mut dmu| {
             for j in 0..d {
                 for i in 0..n {
                     let k = i * d + j;
-                    let ls = if state { row_ls[k] } else { log_std[j] };
-                    dmu[(i, j)] = dlogp[i] * z[k] * (-ls).exp();
+                    let ls = if state { row_ls[k] } else { log_std[j].to_f64() };
+                    dmu[(i, j)] = T::from_f64(dlogp[i] * z[k] * (-ls).exp());
                     if state {
-                        dmu[(i, d + j)] = if clamped[k] { 0.0 } else { dlogp[i] * (z[k] * z[k] - 1.0) + dentropy[i] };
+                        let g = if clamped[k] { 0.0 } else { dlogp[i] * (z[k] * z[k] - 1.0) + dentropy[i] };
+                        dmu[(i, d + j)] = T::from_f64(g);
                     }
                 }
             }
         });
         self.has_grad = true;
-        self.mean.grad_sq_norm() + self.log_std_grad.iter().map(|g| g * g).sum::<f64>()
+        self.mean.grad_sq_norm() + T::sum_sq(&self.log_std_grad)
     }
 
     fn apply_gradients(&mut self, scale: f64, lr: f64) {
         if !self.has_grad {
             return;
         }
+        let scale = T::from_f64(scale);
         for g in self.mean.grads_mut().iter_mut().chain(self.log_std_grad.iter_mut()) {
             *g *= scale;
         }
@@ -398,7 +439,7 @@ impl Policy for GaussianPolicy {
 
     fn discard_gradients(&mut self) {
         self.mean.zero_grads();
-        self.log_std_grad.fill(0.0);
+        self.log_std_grad.fill(T::from_f64(0.0));
         self.has_grad = false;
     }
 
@@ -411,9 +452,10 @@ impl Policy for GaussianPolicy {
         }
         let mut clamped = 0;
         for s in &mut self.log_std {
-            let c = s.clamp(min, max);
-            if c != *s {
-                *s = c;
+            let v = s.to_f64();
+            let c = v.clamp(min, max);
+            if c != v {
+                *s = T::from_f64(c);
                 clamped += 1;
             }
         }
@@ -426,13 +468,13 @@ impl Policy for GaussianPolicy {
 /// (`[action_dim]`, only with a state-independent log-std; with a state-dependent one
 /// `{prefix}log_std_bounds`, `[2]`) and `{prefix}adam.*` (see [`Adam`]; moments in the order of
 /// [`GaussianPolicy::params`]).
-impl Persist for GaussianPolicy {
+impl<T: Real> Persist for GaussianPolicy<T> {
     fn save_state(&self, prefix: &str, out: &mut Tensors) {
         self.mean.save_state(&format!("{prefix}mean."), out);
         if self.state_std {
             out.insert_f64(format!("{prefix}log_std_bounds"), &[2], &[self.std_bounds.0, self.std_bounds.1]);
         } else {
-            out.insert_f64(format!("{prefix}log_std"), &[self.action_dim], &self.log_std);
+            T::insert_tensor(out, format!("{prefix}log_std"), &[self.action_dim], &self.log_std);
         }
         self.adam.save_state(&format!("{prefix}adam."), out);
     }
@@ -444,10 +486,10 @@ impl Persist for GaussianPolicy {
             let b = from.f64(&format!("{prefix}log_std_bounds"), &[2])?;
             next.std_bounds = (b[0], b[1]);
         } else {
-            next.log_std.copy_from_slice(from.f64(&format!("{prefix}log_std"), &[self.action_dim])?);
+            next.log_std.copy_from_slice(T::read_tensor(from, &format!("{prefix}log_std"), &[self.action_dim])?);
         }
         next.adam.load_state(&format!("{prefix}adam."), from)?;
-        next.log_std_grad.fill(0.0);
+        next.log_std_grad.fill(T::from_f64(0.0));
         next.train_rows = None;
         next.has_grad = false;
         *self = next;

@@ -1,40 +1,10 @@
 //! A fully connected network with tanh hidden layers and a linear output, batch-major on faer.
 
+use super::real::{Real, cast_slice, tanh_backward};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
-
-/// `tanh`, about 2x faster than libm's here and within a few ulps of it (tested below): an odd
-/// Taylor polynomial near 0, where `1 - 2 / (e^{2x} + 1)` would cancel, and that formula elsewhere.
-#[inline]
-pub(crate) fn tanh(x: f64) -> f64 {
-    let a = x.abs();
-    if a < 0.1 {
-        let x2 = x * x;
-        // coefficients of x^(2k+1) in the series of tanh
-        const C: [f64; 8] = [
-            1.0,
-            -1.0 / 3.0,
-            2.0 / 15.0,
-            -17.0 / 315.0,
-            62.0 / 2835.0,
-            -1382.0 / 155_925.0,
-            21_844.0 / 6_081_075.0,
-            -929_569.0 / 638_512_875.0,
-        ];
-        let mut p = C[7];
-        for &c in C[..7].iter().rev() {
-            p = p * x2 + c;
-        }
-        x * p
-    } else if a > 20.0 {
-        x.signum()
-    } else {
-        let t = 1.0 - 2.0 / ((2.0 * a).exp() + 1.0);
-        t.copysign(x)
-    }
-}
 
 /// `dst (+)= alpha * lhs * rhs` on one thread, leaving the CPU's vector state clean.
 ///
@@ -42,8 +12,8 @@ pub(crate) fn tanh(x: f64) -> f64 {
 /// code that follows (tanh from libm, the optimiser) is then compiled as legacy SSE, and every
 /// mixed instruction pays a state-transition penalty. Measured here: a 128x64x64 product followed by
 /// 8k `tanh` calls ran 11x faster with `vzeroupper` after the product.
-fn seq_matmul(dst: MatMut<'_, f64>, accum: Accum, lhs: MatRef<'_, f64>, rhs: MatRef<'_, f64>, alpha: f64) {
-    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
+fn seq_matmul<T: Real>(dst: MatMut<'_, T>, accum: Accum, lhs: MatRef<'_, T>, rhs: MatRef<'_, T>) {
+    faer::linalg::matmul::matmul(dst, accum, lhs, rhs, T::from_f64(1.0), Par::Seq);
     clear_upper_vector_state();
 }
 
@@ -92,16 +62,22 @@ struct Layer {
 }
 
 /// Activation buffers for one kind of pass, grown to the largest batch seen and then reused.
-#[derive(Debug, Clone, Default)]
-struct Workspace {
+#[derive(Debug, Clone)]
+struct Workspace<T: Real> {
     /// Rows every buffer has room for.
     cap: usize,
     /// `acts[0]` is the input, `acts[l + 1]` the output of layer `l` (after tanh for hidden ones).
-    acts: Vec<Mat<f64>>,
+    acts: Vec<Mat<T>>,
     /// `deltas[l]`: dL/d(pre-activation of layer `l`), only for the training workspace.
-    deltas: Vec<Mat<f64>>,
+    deltas: Vec<Mat<T>>,
     /// One input row, contiguous, for the small-batch path of the forward pass.
-    row: Vec<f64>,
+    row: Vec<T>,
+}
+
+impl<T: Real> Default for Workspace<T> {
+    fn default() -> Self {
+        Workspace { cap: 0, acts: Vec::new(), deltas: Vec::new(), row: Vec::new() }
+    }
 }
 
 /// Batches of at most this many rows go through dot products on the weights' contiguous columns
@@ -113,9 +89,9 @@ const SMALL_BATCH: usize = 4;
 /// `sum_k a_k b_k` with eight independent partial sums (so that the compiler can keep several
 /// vector lanes busy), added pairwise.
 #[inline]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+fn dot<T: Real>(a: &[T], b: &[T]) -> T {
     debug_assert_eq!(a.len(), b.len());
-    let mut acc = [0.0; 8];
+    let mut acc = [T::from_f64(0.0); 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
     let (ra, rb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
@@ -130,7 +106,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     t
 }
 
-impl Workspace {
+impl<T: Real> Workspace<T> {
     fn ensure(&mut self, n: usize, sizes: &[usize], with_deltas: bool) {
         if n <= self.cap && !self.acts.is_empty() {
             return;
@@ -145,6 +121,9 @@ impl Workspace {
 }
 
 /// A multi-layer perceptron: `tanh` hidden layers and a linear output layer.
+///
+/// `T` is the precision of the weights, activations and gradients: `f64` by default, or `f32`
+/// ([`Mlp::cast`]), whose products run at about twice the rate and whose `tanh` is vectorised.
 ///
 /// Batches are matrices with one sample per row (`n x input_dim` in, `n x output_dim` out) and a
 /// layer computes `Y = X W + 1 b^T` with `W` stored `fan_in x fan_out`; all products run with
@@ -174,21 +153,22 @@ impl Workspace {
 /// assert!(y.iter().all(|v| v.is_finite()));
 /// ```
 #[derive(Debug, Clone)]
-pub struct Mlp {
+pub struct Mlp<T: Real = f64> {
     /// `[input_dim, hidden.., output_dim]`.
     sizes: Vec<usize>,
     layers: Vec<Layer>,
-    params: Vec<f64>,
-    grads: Vec<f64>,
-    infer: Workspace,
-    train: Workspace,
+    params: Vec<T>,
+    grads: Vec<T>,
+    infer: Workspace<T>,
+    train: Workspace<T>,
     /// Rows of the last `forward_train`, `None` before the first one.
     train_rows: Option<usize>,
 }
 
 impl Mlp {
-    /// A network `input_dim -> hidden[0] -> .. -> output_dim` with orthogonal weights (gain
-    /// `sqrt(2)` for hidden layers, `output_gain` for the output layer) and zero biases.
+    /// A network `input_dim -> hidden[0] -> .. -> output_dim` in `f64` with orthogonal weights
+    /// (gain `sqrt(2)` for hidden layers, `output_gain` for the output layer) and zero biases.
+    /// [`Mlp::cast`] gives the same network in `f32`.
     ///
     /// Panics if a width is zero.
     #[track_caller]
@@ -225,6 +205,27 @@ impl Mlp {
             train_rows: None,
         }
     }
+}
+
+impl<T: Real> Mlp<T> {
+    /// The same network in precision `U`: the weights and the kept gradient rounded (to `f32`)
+    /// or widened (to `f64`), fresh activation buffers.
+    pub fn cast<U: Real>(&self) -> Mlp<U> {
+        Mlp {
+            sizes: self.sizes.clone(),
+            layers: self.layers.clone(),
+            params: cast_slice(&self.params),
+            grads: cast_slice(&self.grads),
+            infer: Workspace::default(),
+            train: Workspace::default(),
+            train_rows: None,
+        }
+    }
+
+    /// The precision of this network.
+    pub fn precision(&self) -> super::Precision {
+        T::PRECISION
+    }
 
     /// Width of an input row.
     pub fn input_dim(&self) -> usize {
@@ -252,34 +253,35 @@ impl Mlp {
     }
 
     /// All parameters, flat (see the type-level docs for the layout).
-    pub fn params(&self) -> &[f64] {
+    pub fn params(&self) -> &[T] {
         &self.params
     }
 
     /// All parameters, flat and mutable.
-    pub fn params_mut(&mut self) -> &mut [f64] {
+    pub fn params_mut(&mut self) -> &mut [T] {
         &mut self.params
     }
 
     /// Overwrites all parameters from a flat vector of [`Mlp::num_params`] values.
     #[track_caller]
-    pub fn set_params(&mut self, params: &[f64]) {
+    pub fn set_params(&mut self, params: &[T]) {
         assert_eq!(params.len(), self.params.len(), "expected {} parameters", self.params.len());
         self.params.copy_from_slice(params);
     }
 
     /// The accumulated gradient, flat, in the layout of [`Mlp::params`].
-    pub fn grads(&self) -> &[f64] {
+    pub fn grads(&self) -> &[T] {
         &self.grads
     }
 
     /// The accumulated gradient, mutable (e.g. to scale it).
-    pub fn grads_mut(&mut self) -> &mut [f64] {
+    pub fn grads_mut(&mut self) -> &mut [T] {
         &mut self.grads
     }
 
     /// Multiplies the gradient by `scale` (the global-norm clip factor) and takes one `adam` step.
-    pub fn scaled_adam_step(&mut self, adam: &mut super::Adam, scale: f64, lr: f64) {
+    pub fn scaled_adam_step(&mut self, adam: &mut super::Adam<T>, scale: f64, lr: f64) {
+        let scale = T::from_f64(scale);
         for g in &mut self.grads {
             *g *= scale;
         }
@@ -287,30 +289,30 @@ impl Mlp {
     }
 
     /// Parameters and gradient at once, for an optimiser step.
-    pub fn params_and_grads_mut(&mut self) -> (&mut [f64], &[f64]) {
+    pub fn params_and_grads_mut(&mut self) -> (&mut [T], &[T]) {
         (&mut self.params, &self.grads)
     }
 
     /// Sets the accumulated gradient to zero.
     pub fn zero_grads(&mut self) {
-        self.grads.fill(0.0);
+        self.grads.fill(T::from_f64(0.0));
     }
 
-    /// Squared L2 norm of the accumulated gradient.
+    /// Squared L2 norm of the accumulated gradient (summed in `f64`).
     pub fn grad_sq_norm(&self) -> f64 {
-        self.grads.iter().map(|g| g * g).sum()
+        T::sum_sq(&self.grads)
     }
 
     /// The weight of layer `l` as a `fan_in x fan_out` view.
     #[track_caller]
-    pub fn weight(&self, l: usize) -> MatRef<'_, f64> {
+    pub fn weight(&self, l: usize) -> MatRef<'_, T> {
         let layer = self.layers[l];
         MatRef::from_column_major_slice(&self.params[layer.w..layer.b], layer.fan_in, layer.fan_out)
     }
 
     /// The bias of layer `l`.
     #[track_caller]
-    pub fn bias(&self, l: usize) -> &[f64] {
+    pub fn bias(&self, l: usize) -> &[T] {
         let layer = self.layers[l];
         &self.params[layer.b..layer.b + layer.fan_out]
     }
@@ -318,14 +320,14 @@ impl Mlp {
     /// Inference on an `n x input_dim` batch; returns the `n x output_dim` output, valid until the
     /// next call. Leaves what a backward pass needs untouched.
     #[track_caller]
-    pub fn forward(&mut self, input: MatRef<'_, f64>) -> MatRef<'_, f64> {
+    pub fn forward(&mut self, input: MatRef<'_, T>) -> MatRef<'_, T> {
         self.check_input(input);
         self.forward_filled(input.nrows(), false, |mut x| x.copy_from(input))
     }
 
     /// Like [`Mlp::forward`], keeping the activations for [`Mlp::backward`].
     #[track_caller]
-    pub fn forward_train(&mut self, input: MatRef<'_, f64>) -> MatRef<'_, f64> {
+    pub fn forward_train(&mut self, input: MatRef<'_, T>) -> MatRef<'_, T> {
         self.check_input(input);
         self.forward_filled(input.nrows(), true, |mut x| x.copy_from(input))
     }
@@ -333,7 +335,7 @@ impl Mlp {
     /// Forward pass on `n` rows that `fill` writes straight into the network's `n x input_dim`
     /// input buffer (saving a copy); `train` picks [`Mlp::forward_train`] over [`Mlp::forward`].
     /// The buffer holds stale values on entry: `fill` must write every entry.
-    pub fn forward_filled(&mut self, n: usize, train: bool, fill: impl FnOnce(MatMut<'_, f64>)) -> MatRef<'_, f64> {
+    pub fn forward_filled(&mut self, n: usize, train: bool, fill: impl FnOnce(MatMut<'_, T>)) -> MatRef<'_, T> {
         let ws = if train { &mut self.train } else { &mut self.infer };
         ws.ensure(n, &self.sizes, train);
         fill(ws.acts[0].as_mut().subrows_mut(0, n));
@@ -357,13 +359,11 @@ impl Mlp {
                 for (j, &b) in bias.iter().enumerate() {
                     out.col_as_slice_mut(j)[..n].fill(b);
                 }
-                seq_matmul(out.as_mut().subrows_mut(0, n), Accum::Add, before[l].as_ref().subrows(0, n), w, 1.0);
+                seq_matmul(out.as_mut().subrows_mut(0, n), Accum::Add, before[l].as_ref().subrows(0, n), w);
             }
             if l < last {
                 for j in 0..layer.fan_out {
-                    for v in &mut out.col_as_slice_mut(j)[..n] {
-                        *v = tanh(*v);
-                    }
+                    T::tanh_in_place(&mut out.col_as_slice_mut(j)[..n]);
                 }
             }
         }
@@ -376,7 +376,7 @@ impl Mlp {
     /// Row-major convenience for inference: `input` holds `n * input_dim` values, `out` receives
     /// `n * output_dim`.
     #[track_caller]
-    pub fn forward_rows(&mut self, input: &[f64], out: &mut [f64]) {
+    pub fn forward_rows(&mut self, input: &[T], out: &mut [T]) {
         let (din, dout) = (self.input_dim(), self.output_dim());
         assert_eq!(input.len() % din, 0, "input length {} is not a multiple of {din}", input.len());
         let n = input.len() / din;
@@ -394,28 +394,38 @@ impl Mlp {
     ///
     /// Panics if there was no training forward pass.
     #[track_caller]
-    pub fn backward(&mut self, dout: MatRef<'_, f64>) {
+    pub fn backward(&mut self, dout: MatRef<'_, T>) {
         self.backward_impl(dout, None);
     }
 
     /// Like [`Mlp::backward`], also writing `dL/dinput` (`n x input_dim`) into `dinput`.
     #[track_caller]
-    pub fn backward_with_input_grad(&mut self, dout: MatRef<'_, f64>, dinput: MatMut<'_, f64>) {
+    pub fn backward_with_input_grad(&mut self, dout: MatRef<'_, T>, dinput: MatMut<'_, T>) {
         self.backward_impl(dout, Some(dinput));
     }
 
     /// Backward pass on `dL/doutput` that `fill` writes straight into the network's
     /// `n x output_dim` buffer (every entry; it holds stale values on entry).
     #[track_caller]
-    pub fn backward_filled(&mut self, fill: impl FnOnce(MatMut<'_, f64>)) {
+    pub fn backward_filled(&mut self, fill: impl FnOnce(MatMut<'_, T>)) {
         let n = self.train_rows.expect("Mlp::backward called before any forward_train");
         let last = self.layers.len() - 1;
         fill(self.train.deltas[last].as_mut().subrows_mut(0, n));
-        self.backprop(n, None);
+        self.backprop(n, None, Accum::Add);
+    }
+
+    /// Like [`Mlp::backward_filled`], but the gradient *replaces* the kept one instead of adding
+    /// to it (what zeroing it first and adding would give, without the pass over it).
+    #[track_caller]
+    pub(crate) fn backward_filled_replacing(&mut self, fill: impl FnOnce(MatMut<'_, T>)) {
+        let n = self.train_rows.expect("Mlp::backward called before any forward_train");
+        let last = self.layers.len() - 1;
+        fill(self.train.deltas[last].as_mut().subrows_mut(0, n));
+        self.backprop(n, None, Accum::Replace);
     }
 
     #[track_caller]
-    fn backward_impl(&mut self, dout: MatRef<'_, f64>, dinput: Option<MatMut<'_, f64>>) {
+    fn backward_impl(&mut self, dout: MatRef<'_, T>, dinput: Option<MatMut<'_, T>>) {
         let n = self.train_rows.expect("Mlp::backward called before any forward_train");
         assert_eq!(
             (dout.nrows(), dout.ncols()),
@@ -428,11 +438,12 @@ impl Mlp {
         }
         let last = self.layers.len() - 1;
         self.train.deltas[last].as_mut().subrows_mut(0, n).copy_from(dout);
-        self.backprop(n, dinput);
+        self.backprop(n, dinput, Accum::Add);
     }
 
-    /// The backward recursion, with `deltas[last]` already holding dL/doutput.
-    fn backprop(&mut self, n: usize, mut dinput: Option<MatMut<'_, f64>>) {
+    /// The backward recursion, with `deltas[last]` already holding dL/doutput; `grad` says whether
+    /// the parameter gradient is added to the kept one or replaces it.
+    fn backprop(&mut self, n: usize, mut dinput: Option<MatMut<'_, T>>, grad: Accum) {
         let ws = &mut self.train;
         for (l, layer) in self.layers.iter().enumerate().rev() {
             let w = MatRef::from_column_major_slice(&self.params[layer.w..layer.b], layer.fan_in, layer.fan_out);
@@ -441,35 +452,30 @@ impl Mlp {
             // dW += X^T dZ, db += column sums of dZ.
             let (gw, gb) = self.grads[layer.w..layer.b + layer.fan_out].split_at_mut(layer.fan_in * layer.fan_out);
             let gw = MatMut::from_column_major_slice_mut(gw, layer.fan_in, layer.fan_out);
-            seq_matmul(gw, Accum::Add, ws.acts[l].as_ref().subrows(0, n).transpose(), dz.as_ref().subrows(0, n), 1.0);
+            seq_matmul(gw, grad, ws.acts[l].as_ref().subrows(0, n).transpose(), dz.as_ref().subrows(0, n));
             for (j, g) in gb.iter_mut().enumerate() {
-                *g += dz.col_as_slice(j)[..n].iter().sum::<f64>();
+                let s = T::sum(&dz.col_as_slice(j)[..n]);
+                match grad {
+                    Accum::Add => *g += s,
+                    Accum::Replace => *g = s,
+                }
             }
             if l > 0 {
                 // dA = dZ W^T, then through tanh: dZ_prev = dA * (1 - A^2).
                 let prev = &mut lower[l - 1];
-                seq_matmul(
-                    prev.as_mut().subrows_mut(0, n),
-                    Accum::Replace,
-                    dz.as_ref().subrows(0, n),
-                    w.transpose(),
-                    1.0,
-                );
+                seq_matmul(prev.as_mut().subrows_mut(0, n), Accum::Replace, dz.as_ref().subrows(0, n), w.transpose());
                 let a = &ws.acts[l];
                 for j in 0..layer.fan_in {
-                    let aj = &a.col_as_slice(j)[..n];
-                    for (d, &y) in prev.col_as_slice_mut(j)[..n].iter_mut().zip(aj) {
-                        *d *= 1.0 - y * y;
-                    }
+                    tanh_backward(&mut prev.col_as_slice_mut(j)[..n], &a.col_as_slice(j)[..n]);
                 }
             } else if let Some(dx) = dinput.take() {
-                seq_matmul(dx, Accum::Replace, dz.as_ref().subrows(0, n), w.transpose(), 1.0);
+                seq_matmul(dx, Accum::Replace, dz.as_ref().subrows(0, n), w.transpose());
             }
         }
     }
 
     #[track_caller]
-    fn check_input(&self, input: MatRef<'_, f64>) {
+    fn check_input(&self, input: MatRef<'_, T>) {
         assert_eq!(
             input.ncols(),
             self.input_dim(),
@@ -481,24 +487,26 @@ impl Mlp {
 }
 
 /// Tensors `{prefix}layers.{l}.weight` (`[fan_out, fan_in]`, as a torch `Linear`) and
-/// `{prefix}layers.{l}.bias` (`[fan_out]`) for every layer `l`.
-impl Persist for Mlp {
+/// `{prefix}layers.{l}.bias` (`[fan_out]`) for every layer `l`, `F64` or `F32` as `T`: the
+/// checkpoint records the precision, and loading one of the other precision is an error.
+impl<T: Real> Persist for Mlp<T> {
     fn save_state(&self, prefix: &str, out: &mut Tensors) {
         for (l, layer) in self.layers.iter().enumerate() {
-            out.insert_f64(
+            T::insert_tensor(
+                out,
                 format!("{prefix}layers.{l}.weight"),
                 &[layer.fan_out, layer.fan_in],
                 &self.params[layer.w..layer.b],
             );
-            out.insert_f64(format!("{prefix}layers.{l}.bias"), &[layer.fan_out], self.bias(l));
+            T::insert_tensor(out, format!("{prefix}layers.{l}.bias"), &[layer.fan_out], self.bias(l));
         }
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
         let mut parts = Vec::with_capacity(2 * self.layers.len());
         for (l, layer) in self.layers.iter().enumerate() {
-            let w = from.f64(&format!("{prefix}layers.{l}.weight"), &[layer.fan_out, layer.fan_in])?;
-            let b = from.f64(&format!("{prefix}layers.{l}.bias"), &[layer.fan_out])?;
+            let w = T::read_tensor(from, &format!("{prefix}layers.{l}.weight"), &[layer.fan_out, layer.fan_in])?;
+            let b = T::read_tensor(from, &format!("{prefix}layers.{l}.bias"), &[layer.fan_out])?;
             parts.push((layer.w, w));
             parts.push((layer.b, b));
         }
@@ -512,7 +520,7 @@ impl Persist for Mlp {
         for (off, v) in parts {
             self.params[off..off + v.len()].copy_from_slice(v);
         }
-        self.grads.fill(0.0);
+        self.grads.fill(T::from_f64(0.0));
         self.train_rows = None;
         Ok(())
     }
@@ -554,21 +562,6 @@ mod tests {
         }
     }
 
-    #[test]
-    fn fast_tanh_matches_libm() {
-        let mut worst: f64 = 0.0;
-        for i in -200_000..=200_000 {
-            let x = i as f64 * 1e-4 + 1e-7;
-            let (a, b) = (tanh(x), x.tanh());
-            worst = worst.max(((a - b) / b.abs().max(1e-300)).abs());
-        }
-        for &x in &[0.0, -0.0, 1e-300, -1e-12, 0.0999999, 0.1, 25.0, -700.0, f64::INFINITY] {
-            let (a, b) = (tanh(x), x.tanh());
-            assert!(a == b || ((a - b) / b).abs() < 1e-14, "{x}: {a} vs {b}");
-        }
-        assert!(worst < 1e-14, "worst relative error {worst}");
-        assert!(tanh(f64::NAN).is_nan());
-    }
     use rand::SeedableRng;
     use rand::rngs::ChaCha8Rng;
 

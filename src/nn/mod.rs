@@ -9,6 +9,11 @@
 //! - [`ValueNet`]: an MLP critic `V(s, g)`.
 //! - [`RunningNorm`]: running mean / variance normalisation of observations and goals.
 //!
+//! Every network computes in `f64` unless cast: `GaussianPolicy::new(..).cast::<f32>()` (and the
+//! same on [`ValueNet`], [`CategoricalPolicy`], [`Mlp`], [`Adam`]) gives the same model with `f32`
+//! weights, activations, gradients and Adam moments, about twice as fast for wide networks. The
+//! traits still speak `f64` ([`Real`] says where the precision applies).
+//!
 //! All products use `Par::Seq` (parallelise across environments instead) and every buffer is
 //! kept between calls, so a training step allocates nothing once the largest batch has been seen.
 //!
@@ -23,6 +28,7 @@ mod categorical;
 mod gaussian;
 mod mlp;
 mod normalize;
+mod real;
 mod value;
 
 pub use adam::Adam;
@@ -30,17 +36,27 @@ pub use categorical::CategoricalPolicy;
 pub use gaussian::GaussianPolicy;
 pub use mlp::{Mlp, orthogonal};
 pub use normalize::RunningNorm;
+pub use real::{Precision, Real};
 pub use value::ValueNet;
 
 use crate::policy::Inputs;
 use faer::{MatMut, MatRef};
 
-/// Writes the rows `[obs_i, goal_i]` of `inputs` into `x` (`n x (obs_dim + goal_dim)`).
-fn fill_inputs(inputs: Inputs<'_>, mut x: MatMut<'_, f64>) {
+/// Writes the rows `[obs_i, goal_i]` of `inputs` into `x` (`n x (obs_dim + goal_dim)`), rounded to
+/// the network's precision.
+fn fill_inputs<T: Real>(inputs: Inputs<'_>, mut x: MatMut<'_, T>) {
     let n = inputs.len();
     let (od, gd) = (inputs.obs_dim, inputs.goal_dim);
-    x.as_mut().subcols_mut(0, od).copy_from(MatRef::from_row_major_slice(inputs.obs, n, od));
+    let mut fill = |src: &[f64], width: usize, first_col: usize| {
+        let src = MatRef::from_row_major_slice(src, n, width);
+        for j in 0..width {
+            for i in 0..n {
+                x[(i, first_col + j)] = T::from_f64(src[(i, j)]);
+            }
+        }
+    };
+    fill(inputs.obs, od, 0);
     if gd > 0 {
-        x.subcols_mut(od, gd).copy_from(MatRef::from_row_major_slice(inputs.goals, n, gd));
+        fill(inputs.goals, gd, od);
     }
 }

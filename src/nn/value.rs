@@ -1,12 +1,15 @@
 //! The MLP critic.
 
-use super::{Adam, Mlp, fill_inputs};
+use super::{Adam, Mlp, Precision, Real, fill_inputs};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, ValueFn};
 use rand::Rng;
 
 /// `V(s, g)`: an [`Mlp`] `obs_dim + goal_dim -> hidden -> 1` (output gain 1.0) of the row
 /// `[obs, goal]`, with its own [`Adam`] (eps 1e-5 unless [`ValueNet::with_adam_eps`]).
+///
+/// `T` is the network's precision (`f64` unless [`ValueNet::cast`]); values and their
+/// derivatives cross the [`ValueFn`] trait as `f64`.
 ///
 /// [`ValueFn::backward`] *overwrites* the kept gradient; [`ValueFn::apply_gradients`] and
 /// [`ValueFn::discard_gradients`] clear it, and `apply_gradients` with no gradient kept does
@@ -24,11 +27,11 @@ use rand::Rng;
 /// assert_eq!(out[0], out[1]);
 /// ```
 #[derive(Debug, Clone)]
-pub struct ValueNet {
+pub struct ValueNet<T: Real = f64> {
     obs_dim: usize,
     goal_dim: usize,
-    net: Mlp,
-    adam: Adam,
+    net: Mlp<T>,
+    adam: Adam<T>,
     /// Rows of the last `forward_train`, while its activations are still valid.
     train_rows: Option<usize>,
     has_grad: bool,
@@ -42,6 +45,28 @@ impl ValueNet {
         let net = Mlp::new(obs_dim + goal_dim, hidden, 1, 1.0, rng);
         let adam = Adam::new(net.num_params());
         ValueNet { obs_dim, goal_dim, net, adam, train_rows: None, has_grad: false }
+    }
+}
+
+impl<T: Real> ValueNet<T> {
+    /// The same critic in precision `U` (weights and Adam moments rounded or widened), e.g.
+    /// `ValueNet::new(..).cast::<f32>()`. Any kept gradient and training forward are dropped.
+    pub fn cast<U: Real>(&self) -> ValueNet<U> {
+        let mut net = self.net.cast::<U>();
+        net.zero_grads();
+        ValueNet {
+            obs_dim: self.obs_dim,
+            goal_dim: self.goal_dim,
+            net,
+            adam: self.adam.cast(),
+            train_rows: None,
+            has_grad: false,
+        }
+    }
+
+    /// The precision the critic computes in.
+    pub fn precision(&self) -> Precision {
+        T::PRECISION
     }
 
     /// Uses `eps` in Adam's denominator (builder style; the default is 1e-5).
@@ -61,22 +86,22 @@ impl ValueNet {
     }
 
     /// The network.
-    pub fn net(&self) -> &Mlp {
+    pub fn net(&self) -> &Mlp<T> {
         &self.net
     }
 
     /// The network, mutable.
-    pub fn net_mut(&mut self) -> &mut Mlp {
+    pub fn net_mut(&mut self) -> &mut Mlp<T> {
         &mut self.net
     }
 
     /// The optimiser (its state, e.g. for a checkpoint).
-    pub fn adam(&self) -> &Adam {
+    pub fn adam(&self) -> &Adam<T> {
         &self.adam
     }
 
     /// The optimiser, mutable (e.g. to restore a checkpoint).
-    pub fn adam_mut(&mut self) -> &mut Adam {
+    pub fn adam_mut(&mut self) -> &mut Adam<T> {
         &mut self.adam
     }
 
@@ -86,18 +111,18 @@ impl ValueNet {
     }
 
     /// All parameters, flat ([`Mlp::params`]).
-    pub fn params(&self) -> &[f64] {
+    pub fn params(&self) -> &[T] {
         self.net.params()
     }
 
     /// Overwrites all parameters from a flat vector.
     #[track_caller]
-    pub fn set_params(&mut self, params: &[f64]) {
+    pub fn set_params(&mut self, params: &[T]) {
         self.net.set_params(params);
     }
 
     /// The kept gradient, laid out as [`ValueNet::params`] (zeros when none is kept).
-    pub fn grads(&self) -> &[f64] {
+    pub fn grads(&self) -> &[T] {
         self.net.grads()
     }
 
@@ -111,7 +136,7 @@ impl ValueNet {
         }
         let v = self.net.forward_filled(n, train, |x| fill_inputs(inputs, x));
         for (i, o) in out.iter_mut().enumerate() {
-            *o = v[(i, 0)];
+            *o = v[(i, 0)].to_f64();
         }
         if train {
             self.train_rows = Some(n);
@@ -119,7 +144,7 @@ impl ValueNet {
     }
 }
 
-impl ValueFn for ValueNet {
+impl<T: Real> ValueFn for ValueNet<T> {
     fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
         self.run(inputs, out, false);
     }
@@ -132,10 +157,9 @@ impl ValueFn for ValueNet {
     fn backward(&mut self, dvalue: &[f64]) -> f64 {
         let n = self.train_rows.expect("ValueNet::backward needs a forward_train since the last apply_gradients");
         assert_eq!(dvalue.len(), n, "dvalue must hold {n} values (the last forward_train)");
-        self.net.zero_grads();
-        self.net.backward_filled(|mut d| {
+        self.net.backward_filled_replacing(|mut d| {
             for (i, &g) in dvalue.iter().enumerate() {
-                d[(i, 0)] = g;
+                d[(i, 0)] = T::from_f64(g);
             }
         });
         self.has_grad = true;
@@ -158,7 +182,7 @@ impl ValueFn for ValueNet {
 }
 
 /// Tensors `{prefix}net.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.
-impl Persist for ValueNet {
+impl<T: Real> Persist for ValueNet<T> {
     fn save_state(&self, prefix: &str, out: &mut Tensors) {
         self.net.save_state(&format!("{prefix}net."), out);
         self.adam.save_state(&format!("{prefix}adam."), out);
