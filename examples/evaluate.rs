@@ -17,7 +17,7 @@ use clap::Parser;
 use hippo_rl::checkpoint::{Checkpoint, Persist};
 use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::PointReach;
-use hippo_rl::nn::GaussianPolicy;
+use hippo_rl::nn::{GaussianPolicy, Precision};
 use hippo_rl::normalize::InputNorm;
 use hippo_rl::trainer::evaluate;
 use rand::SeedableRng;
@@ -93,12 +93,22 @@ fn report<E: GoalEnv>(
     if user.get("std").map(String::as_str) == Some(common::STATE_DEPENDENT_STD) {
         policy = policy.with_state_dependent_std();
     }
-    policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
     let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, 10.0, true);
     norm.load_state("norm.", &ck.tensors).map_err(|e| e.in_file(path))?;
     let mut goals = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
-    let (success, mean_return) = evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?;
+    // the policy in the precision it was trained in
+    let (success, mean_return) = match common::checkpoint_precision(ck)? {
+        Precision::F64 => {
+            policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
+            evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
+        }
+        Precision::F32 => {
+            let mut policy = policy.cast::<f32>();
+            policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
+            evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
+        }
+    };
     println!(
         "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {success:.3} over {episodes} episodes, mean return {mean_return:.2} ({:.1} s)",
         path.display(),

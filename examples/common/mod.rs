@@ -8,7 +8,7 @@ use hippo_rl::checkpoint::Persist;
 use hippo_rl::config::{Algo, GoalInput, HippoConfig};
 use hippo_rl::env::{EnvSpec, GoalEnv};
 use hippo_rl::envs::RewardType;
-use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, ValueNet};
+use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, Precision, Real, ValueNet};
 use hippo_rl::observe::{CsvObserver, CurveObserver, Observer, ProgressObserver, RunSummary, SummaryObserver};
 use hippo_rl::policy::Policy;
 use hippo_rl::trainer::Trainer;
@@ -66,6 +66,12 @@ pub enum GoalInputArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+pub enum PrecisionArg {
+    F32,
+    F64,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 pub enum RewardArg {
     Sparse,
     Dense,
@@ -117,6 +123,10 @@ pub struct Args {
     /// bit_flip: 256,256].
     #[arg(long, value_parser = parse_hidden_arg, conflicts_with = "resume")]
     pub hidden: Option<Hidden>,
+    /// The networks' precision: f64, or f32 for about twice the learning speed with wide networks
+    /// (the same initial weights, rounded). A resumed run keeps its checkpoint's.
+    #[arg(long, value_enum, default_value = "f64", conflicts_with = "resume")]
+    pub precision: PrecisionArg,
     /// Initial log standard deviation of the Gaussian policy (0: std 1).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, conflicts_with = "resume")]
     pub log_std_init: f64,
@@ -234,6 +244,10 @@ pub fn exit(result: Result<(), Box<dyn Error>>) -> ExitCode {
 
 /// The policy network an example trains, built from the command line or for a checkpoint.
 pub trait ExamplePolicy: Policy + Persist + Send + Sized {
+    /// The precision of its network.
+    type Scalar: Real;
+    /// The same kind of policy in precision `U`.
+    type Cast<U: Real>: ExamplePolicy<Scalar = U>;
     /// A fresh policy for `spec` with hidden layers `hidden`, from the command line's options.
     fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>>;
     /// An untrained policy of the shape that a checkpoint's metadata describes (its weights are
@@ -248,7 +262,10 @@ pub trait ExamplePolicy: Policy + Persist + Send + Sized {
     fn describe(&self, user: &mut BTreeMap<String, String>);
 }
 
-impl ExamplePolicy for GaussianPolicy {
+impl<T: Real> ExamplePolicy for GaussianPolicy<T> {
+    type Scalar = T;
+    type Cast<U: Real> = GaussianPolicy<U>;
+
     fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>> {
         if !args.log_std_init.is_finite() {
             return Err("--log-std-init must be a finite number".into());
@@ -257,7 +274,7 @@ impl ExamplePolicy for GaussianPolicy {
         if args.state_dependent_std {
             policy = policy.with_state_dependent_std();
         }
-        Ok(policy.with_log_std_init(args.log_std_init))
+        Ok(policy.with_log_std_init(args.log_std_init).cast::<T>())
     }
 
     fn for_checkpoint(
@@ -268,8 +285,8 @@ impl ExamplePolicy for GaussianPolicy {
     ) -> Self {
         let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), hidden, rng);
         match user.get("std").map(String::as_str) {
-            Some(STATE_DEPENDENT_STD) => policy.with_state_dependent_std(),
-            _ => policy,
+            Some(STATE_DEPENDENT_STD) => policy.with_state_dependent_std().cast::<T>(),
+            _ => policy.cast::<T>(),
         }
     }
 
@@ -280,7 +297,10 @@ impl ExamplePolicy for GaussianPolicy {
     }
 }
 
-impl ExamplePolicy for CategoricalPolicy {
+impl<T: Real> ExamplePolicy for CategoricalPolicy<T> {
+    type Scalar = T;
+    type Cast<U: Real> = CategoricalPolicy<U>;
+
     fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>> {
         if args.log_std_init != 0.0 || args.state_dependent_std {
             return Err(
@@ -296,7 +316,7 @@ impl ExamplePolicy for CategoricalPolicy {
             hippo_rl::env::ActionSpace::Discrete { n } => n,
             hippo_rl::env::ActionSpace::Box { .. } => spec.action_dim(),
         };
-        CategoricalPolicy::new(spec.obs_dim, spec.goal_dim, n, hidden, rng)
+        CategoricalPolicy::new(spec.obs_dim, spec.goal_dim, n, hidden, rng).cast::<T>()
     }
 
     fn describe(&self, _: &mut BTreeMap<String, String>) {}
@@ -321,10 +341,44 @@ pub fn train_with<E: GoalEnv + Send, P: ExamplePolicy>(
     train_from::<E, P>(args, env_name, &HippoConfig::default(), &DEFAULT_HIDDEN, make_env)
 }
 
+/// The precision a run uses: `--precision`, or the checkpoint's when resuming (`f64` for a
+/// checkpoint that does not say, written before `f32` networks existed).
+pub fn run_precision(args: &Args) -> Result<Precision, Box<dyn Error>> {
+    match &args.resume {
+        Some(dir) => checkpoint_precision(&Checkpoint::read(checkpoint_path(dir))?),
+        None => Ok(match args.precision {
+            PrecisionArg::F32 => Precision::F32,
+            PrecisionArg::F64 => Precision::F64,
+        }),
+    }
+}
+
+/// The `user.precision` entry of a checkpoint (`f64` when there is none).
+pub fn checkpoint_precision(ck: &Checkpoint) -> Result<Precision, Box<dyn Error>> {
+    match ck.user_metadata().get("precision") {
+        None => Ok(Precision::F64),
+        Some(p) => Ok(p.parse::<Precision>()?),
+    }
+}
+
 /// [`train_with`], with `base` as the settings where no `--config` is given (a config file
 /// replaces it whole: its missing fields take the crate's defaults, not `base`'s) and
-/// `base_hidden` as the networks' widths where no `--hidden` is given.
+/// `base_hidden` as the networks' widths where no `--hidden` is given. The networks are in the
+/// precision of [`run_precision`].
 pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
+    args: &Args,
+    env_name: &str,
+    base: &HippoConfig,
+    base_hidden: &[usize],
+    make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
+) -> Result<(), Box<dyn Error>> {
+    match run_precision(args)? {
+        Precision::F32 => train_in::<E, P::Cast<f32>>(args, env_name, base, base_hidden, make_env),
+        Precision::F64 => train_in::<E, P::Cast<f64>>(args, env_name, base, base_hidden, make_env),
+    }
+}
+
+fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     args: &Args,
     env_name: &str,
     base: &HippoConfig,
@@ -359,7 +413,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
             let spec = eval_env.spec().clone();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0); // overwritten by the checkpoint
             let policy = P::for_checkpoint(&spec, &hidden, &user, &mut rng);
-            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut rng);
+            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut rng).cast::<P::Scalar>();
             let trainer = Trainer::from_checkpoint(&ck, envs, Some(eval_env), policy, value)
                 .map_err(|e| e.in_file(&path))?
                 .with_threads(threads)?;
@@ -388,7 +442,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
             let spec = eval_env.spec().clone();
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
             let policy = P::build(&spec, &hidden, args, &mut init_rng)?;
-            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng);
+            let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng).cast::<P::Scalar>();
             let trainer = Trainer::new(cfg, envs, Some(eval_env), policy, value)?.with_threads(threads)?;
             (trainer, reward, out, None)
         }
@@ -403,6 +457,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
         ("n_envs".to_string(), n_envs.to_string()),
         ("algo".to_string(), cfg.algo.to_string()),
         ("seed".to_string(), cfg.seed.to_string()),
+        ("precision".to_string(), <P::Scalar as Real>::PRECISION.to_string()),
     ]);
     if let Some(k) = checkpoint_every {
         user.insert("checkpoint_every".to_string(), k.to_string());
