@@ -22,8 +22,8 @@ type Result<T> = std::result::Result<T, String>;
 pub const HELP: &str = "\
 cargo xtask reproduce [--grid reach|manipulation|bit-flip] [--quick | --full] [--seeds N] [--steps N]
                       [--tasks LIST] [--bits LIST] [--starts LIST] [--ablate KINDS]
-                      [--ablation-steps N] [--jobs N] [--out DIR]
-                      [--docs] [--reuse-docs] [--report-only]
+                      [--ablation-steps N] [--algos LIST] [--precision f32|f64] [--jobs N]
+                      [--out DIR] [--docs] [--reuse-docs] [--report-only]
 
 Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's settings (the crate's
 defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one record per run).
@@ -54,6 +54,10 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
                      correction, segment-end, minibatch, guards, controls (sparse reward),
                      precision (dense reward: what makes HIPPO end precise), or all
   --ablation-steps N env steps per ablation run (default 300k; 40k with --quick)
+  --algos LIST       a comma-separated subset of ppo, hippo (default both)
+  --precision P      the networks' precision, f32 or f64 (default: the examples' default, f64);
+                     --precision f32 runs are a comparison, not the published grids: it needs
+                     --out and refuses --docs and --reuse-docs
   --jobs N           runs at once (default: the number of cores); each run uses one thread
   --out DIR          where runs and the report go (default runs/reproduce, runs/reproduce-quick
                      with --quick, runs/reproduce-full with --full)
@@ -123,6 +127,12 @@ impl RunSpec {
         let i = self.extra.iter().position(|a| a == "--hidden");
         i.and_then(|i| self.extra.get(i + 1)).map_or(LEGACY_HIDDEN, String::as_str)
     }
+
+    /// The networks' precision the run asks for (`f64`, the examples' default, unless `--precision`).
+    pub fn precision(&self) -> &str {
+        let i = self.extra.iter().position(|a| a == "--precision");
+        i.and_then(|i| self.extra.get(i + 1)).map_or("f64", String::as_str)
+    }
 }
 
 /// The hidden widths of a run that does not record them: every grid ran 64 x 64 networks before
@@ -133,11 +143,24 @@ const LEGACY_HIDDEN: &str = "64,64";
 /// from its checkpoint's metadata; `None` when the folder says nothing (not started, or stopped
 /// before its first checkpoint).
 fn run_hidden(dir: &Path) -> Option<String> {
+    run_metadata(dir, "hidden", LEGACY_HIDDEN)
+}
+
+/// The precision a run folder was started with, as [`run_hidden`] (`f64` for runs and checkpoints
+/// from before the examples recorded it).
+fn run_precision(dir: &Path) -> Option<String> {
+    let ck = dir.join("checkpoint.safetensors");
+    run_metadata(dir, "precision", "f64").or_else(|| ck.is_file().then(|| "f64".to_string()))
+}
+
+/// One of the examples' metadata entries of a run folder: `summary.json`'s when finished (`legacy`
+/// when it has none), else the checkpoint's `user.KEY`.
+fn run_metadata(dir: &Path, key: &str, legacy: &str) -> Option<String> {
     if let Ok(text) = std::fs::read_to_string(dir.join("summary.json")) {
         let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-        return Some(v["metadata"]["hidden"].as_str().unwrap_or(LEGACY_HIDDEN).to_string());
+        return Some(v["metadata"][key].as_str().unwrap_or(legacy).to_string());
     }
-    checkpoint_metadata(&dir.join("checkpoint.safetensors"), "user.hidden")
+    checkpoint_metadata(&dir.join("checkpoint.safetensors"), &format!("user.{key}"))
 }
 
 /// One entry of a safetensors file's `__metadata__` (an 8-byte little-endian header length, then
@@ -305,7 +328,14 @@ struct Options {
     reuse_docs: bool,
     report_only: bool,
     preset: &'static str,
+    /// `--algos`: the algorithms to run (default both).
+    algos: Vec<&'static str>,
+    /// `--precision f32`: every run's networks in `f32` (`None`: the examples' default).
+    precision: Option<&'static str>,
 }
+
+/// The algorithms of every grid.
+pub const ALGOS: [&str; 2] = ["ppo", "hippo"];
 
 /// Adds the items of a comma-separated `flag` list to `out`, each one of `choices`, without repeats.
 fn choose(flag: &str, list: Option<String>, choices: &[&'static str], out: &mut Vec<&'static str>) -> Result<()> {
@@ -332,6 +362,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
     let (mut seeds, mut steps, mut ablation_steps, mut jobs, mut out) = (None, None, None, None, None);
     let mut ablate = Vec::new();
     let (mut docs, mut reuse_docs, mut report_only) = (false, false, false);
+    let (mut algos, mut precision) = (Vec::new(), None);
     let mut it = args.iter().map(|a| a.to_string_lossy().into_owned());
     let num = |flag: &str, v: Option<String>| -> Result<u64> {
         let v = v.ok_or_else(|| format!("{flag} needs a value"))?;
@@ -387,6 +418,14 @@ fn parse(args: &[OsString]) -> Result<Options> {
             "--docs" => docs = true,
             "--reuse-docs" => reuse_docs = true,
             "--report-only" => report_only = true,
+            "--algos" => choose("--algos", it.next(), &ALGOS, &mut algos)?,
+            "--precision" => {
+                precision = match it.next().as_deref() {
+                    Some("f32") => Some("f32"),
+                    Some("f64") => None,
+                    other => return Err(format!("--precision {other:?}: expected f32 or f64")),
+                }
+            }
             "--ablate" => {
                 let v = it.next().ok_or("--ablate needs a list of kinds")?;
                 for k in v.split(',') {
@@ -403,6 +442,16 @@ fn parse(args: &[OsString]) -> Result<Options> {
         }
     }
     ablate.dedup();
+    if precision.is_some() && (docs || reuse_docs || out.is_none()) {
+        return Err("--precision f32 makes a comparison, not a published grid: give --out DIR, and leave out \
+                    --docs and --reuse-docs"
+            .into());
+    }
+    if algos.is_empty() {
+        algos = ALGOS.to_vec();
+    }
+    // a run's algorithms in the grids' order, whatever order the list gave
+    algos.sort_by_key(|a| ALGOS.iter().position(|x| x == a));
     if grid != "reach" && !ablate.is_empty() {
         return Err(format!("--ablate runs on FetchReach only; leave it out with --grid {grid}"));
     }
@@ -451,11 +500,24 @@ fn parse(args: &[OsString]) -> Result<Options> {
         reuse_docs,
         report_only,
         preset,
+        algos,
+        precision,
     })
 }
 
-/// The runs of the grid and of the chosen ablations.
+/// The runs of the grid and of the chosen ablations, with `--algos` and `--precision` applied.
 fn plan(o: &Options) -> Vec<RunSpec> {
+    let mut runs = grid_plan(o);
+    runs.retain(|r| o.algos.contains(&r.algo));
+    if let Some(p) = o.precision {
+        for r in &mut runs {
+            r.extra.extend(["--precision".to_string(), p.to_string()]);
+        }
+    }
+    runs
+}
+
+fn grid_plan(o: &Options) -> Vec<RunSpec> {
     let mut runs = Vec::new();
     if o.grid == "bit-flip" {
         for &bits in &o.bits {
@@ -587,7 +649,8 @@ fn is_run_of(dir: &Path, r: &RunSpec) -> bool {
         return false;
     }
     let same_config = std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() == r.config.trim())
-        && run_hidden(dir).as_deref() == Some(r.hidden());
+        && run_hidden(dir).as_deref() == Some(r.hidden())
+        && run_precision(dir).as_deref() == Some(r.precision());
     let steps = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
@@ -603,6 +666,7 @@ fn stale_runs(out: &Path, runs: &[&RunSpec]) -> Vec<String> {
             let dir = out.join("runs").join(&r.name);
             std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() != r.config.trim())
                 || run_hidden(&dir).is_some_and(|h| h != r.hidden())
+                || run_precision(&dir).is_some_and(|p| p != r.precision())
         })
         .map(|r| r.name.clone())
         .collect()
@@ -1238,6 +1302,48 @@ mod tests {
         std::fs::write(dir.join("checkpoint.safetensors"), &ck).unwrap();
         assert_eq!(run_hidden(&dir).as_deref(), Some("64,64"));
         assert_eq!(stale_runs(&out, &bit_refs), vec![bits[0].name.clone()]);
+        std::fs::remove_dir_all(&tmp).unwrap();
+    }
+
+    #[test]
+    fn algos_and_precision_pick_and_mark_the_runs() {
+        let runs = plan(&opts(&[
+            "--grid",
+            "manipulation",
+            "--tasks",
+            "push",
+            "--algos",
+            "hippo",
+            "--precision",
+            "f32",
+            "--out",
+            "x",
+        ]));
+        assert_eq!(runs.len(), 3, "HIPPO on 3 seeds");
+        assert!(runs.iter().all(|r| r.algo == "hippo" && r.precision() == "f32"));
+        assert!(runs[0].extra.ends_with(&["--precision".to_string(), "f32".to_string()]));
+        let both = plan(&opts(&["--algos", "hippo,ppo"]));
+        let names = |runs: &[RunSpec]| runs.iter().map(|r| r.name.clone()).collect::<Vec<_>>();
+        assert_eq!(names(&both), names(&plan(&opts(&[]))), "the grid's order, both algorithms");
+        assert!(both.iter().all(|r| r.precision() == "f64"));
+        // an f32 comparison is not a published grid
+        for bad in [&["--precision", "f32"][..], &["--precision", "f32", "--out", "x", "--docs"], &["--algos", "sac"]] {
+            assert!(parse(&bad.iter().map(OsString::from).collect::<Vec<_>>()).is_err(), "{bad:?}");
+        }
+        // a run folder made in another precision is not this run
+        let tmp = std::env::temp_dir().join(format!("hippo-xtask-precision-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&tmp);
+        let dir = tmp.join("runs").join(&runs[0].name);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("config.json"), format!("{}\n", runs[0].config)).unwrap();
+        let summary = |p: &str| {
+            format!(r#"{{"config": {{"total_timesteps": {}}}, "metadata": {{"precision": "{p}"}}}}"#, runs[0].steps)
+        };
+        std::fs::write(dir.join("summary.json"), summary("f64")).unwrap();
+        let refs: Vec<&RunSpec> = runs.iter().collect();
+        assert_eq!(stale_runs(&tmp, &refs), vec![runs[0].name.clone()]);
+        std::fs::write(dir.join("summary.json"), summary("f32")).unwrap();
+        assert!(stale_runs(&tmp, &refs).is_empty() && is_run_of(&dir, &runs[0]));
         std::fs::remove_dir_all(&tmp).unwrap();
     }
 }
