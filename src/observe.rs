@@ -46,98 +46,136 @@ fn io_err(path: &Path, source: std::io::Error) -> TrainError {
     TrainError::Io { path: path.display().to_string(), source }
 }
 
-/// The CSV columns, in order.
-pub const CSV_COLUMNS: &[&str] = &[
-    "iteration",
-    "timesteps",
-    "episodes",
-    "mean_return",
-    "success_rate",
-    "eval_success_rate",
-    "eval_mean_return",
-    "policy_loss",
-    "value_loss",
-    "entropy",
-    "approx_kl",
-    "clip_fraction",
-    "explained_variance",
-    "samples_original",
-    "samples_vicarious",
-    "mean_vicarious_weight",
-    "log_std_push_original",
-    "log_std_push_vicarious",
-    "epochs",
-    "learning_rate",
-    "ent_coef",
-    "dropped_non_finite",
-    "dropped_log_ratio",
-    "dropped_achieved",
-    "skipped_succeeded",
-    "spared_log_ratio",
-    "log_ratio_clamped",
-    "dual_clipped",
-    "log_std_clamped",
-    "skipped_updates",
-    "kl_early_stop",
-    "env_resets",
-    "wall_s",
-    "iteration_s",
-    "collect_s",
-    "learn_s",
-    "eval_s",
-    "env_steps_per_s",
-    "rss_mib",
-];
+/// How one kind of statistic is written to and read from a CSV cell.
+trait Cell<T> {
+    fn write(v: &T) -> String;
+    fn read(cell: &str) -> Result<T, String>;
+}
 
-fn opt(v: Option<f64>) -> String {
-    v.map(|x| x.to_string()).unwrap_or_default()
+/// A number as Rust prints it (`f64` round-trips exactly).
+struct Plain;
+impl<T: std::fmt::Display + std::str::FromStr> Cell<T> for Plain
+where
+    T::Err: std::fmt::Display,
+{
+    fn write(v: &T) -> String {
+        v.to_string()
+    }
+    fn read(cell: &str) -> Result<T, String> {
+        cell.parse().map_err(|e: T::Err| e.to_string())
+    }
+}
+
+/// An optional number: an empty cell when absent.
+struct Optional;
+impl Cell<Option<f64>> for Optional {
+    fn write(v: &Option<f64>) -> String {
+        v.map(|x| x.to_string()).unwrap_or_default()
+    }
+    fn read(cell: &str) -> Result<Option<f64>, String> {
+        if cell.is_empty() { Ok(None) } else { Plain::read(cell).map(Some) }
+    }
+}
+
+/// Seconds, to the millisecond.
+struct Secs;
+impl Cell<f64> for Secs {
+    fn write(v: &f64) -> String {
+        format!("{v:.3}")
+    }
+    fn read(cell: &str) -> Result<f64, String> {
+        Plain::read(cell)
+    }
+}
+
+/// A rate or a size, to one decimal; empty when absent.
+struct Tenths;
+impl Cell<f64> for Tenths {
+    fn write(v: &f64) -> String {
+        format!("{v:.1}")
+    }
+    fn read(cell: &str) -> Result<f64, String> {
+        Plain::read(cell)
+    }
+}
+impl Cell<Option<f64>> for Tenths {
+    fn write(v: &Option<f64>) -> String {
+        v.map(|m| format!("{m:.1}")).unwrap_or_default()
+    }
+    fn read(cell: &str) -> Result<Option<f64>, String> {
+        Optional::read(cell)
+    }
+}
+
+/// One CSV column: its name, and how it is written from and read into the stats.
+struct Column {
+    name: &'static str,
+    write: fn(&IterationStats) -> String,
+    read: fn(&mut IterationStats, &str) -> Result<(), String>,
+}
+
+/// The one list of the CSV columns: each a name, the stats field it holds and how its cell is
+/// written. [`CSV_COLUMNS`], [`csv_row`] and [`parse_csv_row_with`] all come from it.
+macro_rules! columns {
+    ($($name:literal => $($field:ident).+ as $cell:ident),* $(,)?) => {
+        /// The CSV columns, in order.
+        pub const CSV_COLUMNS: &[&str] = &[$($name),*];
+        const COLUMNS: &[Column] = &[$(Column {
+            name: $name,
+            write: |s| $cell::write(&s.$($field).+),
+            read: |s, cell| {
+                s.$($field).+ = $cell::read(cell)?;
+                Ok(())
+            },
+        }),*];
+    };
+}
+
+columns! {
+    "iteration" => iteration as Plain,
+    "timesteps" => timesteps as Plain,
+    "episodes" => episodes as Plain,
+    "mean_return" => mean_return as Plain,
+    "success_rate" => success_rate as Plain,
+    "eval_success_rate" => eval_success_rate as Optional,
+    "eval_mean_return" => eval_mean_return as Optional,
+    "policy_loss" => policy_loss as Plain,
+    "value_loss" => value_loss as Plain,
+    "entropy" => entropy as Plain,
+    "approx_kl" => approx_kl as Plain,
+    "clip_fraction" => clip_fraction as Plain,
+    "explained_variance" => explained_variance as Plain,
+    "samples_original" => samples_original as Plain,
+    "samples_vicarious" => samples_vicarious as Plain,
+    "mean_vicarious_weight" => mean_vicarious_weight as Plain,
+    "log_std_push_original" => log_std_push_original as Plain,
+    "log_std_push_vicarious" => log_std_push_vicarious as Plain,
+    "epochs" => epochs as Plain,
+    "learning_rate" => learning_rate as Plain,
+    "ent_coef" => ent_coef as Plain,
+    "dropped_non_finite" => guards.dropped_non_finite as Plain,
+    "dropped_log_ratio" => guards.dropped_log_ratio as Plain,
+    "dropped_achieved" => guards.dropped_achieved as Plain,
+    "skipped_succeeded" => guards.skipped_succeeded as Plain,
+    "spared_log_ratio" => guards.spared_log_ratio as Plain,
+    "log_ratio_clamped" => guards.log_ratio_clamped as Plain,
+    "dual_clipped" => guards.dual_clipped as Plain,
+    "log_std_clamped" => guards.log_std_clamped as Plain,
+    "skipped_updates" => guards.skipped_updates as Plain,
+    "kl_early_stop" => guards.kl_early_stop as Plain,
+    "env_resets" => guards.env_resets as Plain,
+    "wall_s" => wall_s as Secs,
+    "iteration_s" => iteration_s as Secs,
+    "collect_s" => collect_s as Secs,
+    "learn_s" => learn_s as Secs,
+    "eval_s" => eval_s as Secs,
+    "env_steps_per_s" => env_steps_per_s as Tenths,
+    "rss_mib" => rss_mib as Tenths,
 }
 
 /// One CSV row of `s`, in [`CSV_COLUMNS`] order.
 pub fn csv_row(s: &IterationStats) -> String {
-    let g = &s.guards;
-    [
-        s.iteration.to_string(),
-        s.timesteps.to_string(),
-        s.episodes.to_string(),
-        s.mean_return.to_string(),
-        s.success_rate.to_string(),
-        opt(s.eval_success_rate),
-        opt(s.eval_mean_return),
-        s.policy_loss.to_string(),
-        s.value_loss.to_string(),
-        s.entropy.to_string(),
-        s.approx_kl.to_string(),
-        s.clip_fraction.to_string(),
-        s.explained_variance.to_string(),
-        s.samples_original.to_string(),
-        s.samples_vicarious.to_string(),
-        s.mean_vicarious_weight.to_string(),
-        s.log_std_push_original.to_string(),
-        s.log_std_push_vicarious.to_string(),
-        s.epochs.to_string(),
-        s.learning_rate.to_string(),
-        s.ent_coef.to_string(),
-        g.dropped_non_finite.to_string(),
-        g.dropped_log_ratio.to_string(),
-        g.dropped_achieved.to_string(),
-        g.skipped_succeeded.to_string(),
-        g.spared_log_ratio.to_string(),
-        g.log_ratio_clamped.to_string(),
-        g.dual_clipped.to_string(),
-        g.log_std_clamped.to_string(),
-        g.skipped_updates.to_string(),
-        g.kl_early_stop.to_string(),
-        g.env_resets.to_string(),
-        format!("{:.3}", s.wall_s),
-        format!("{:.3}", s.iteration_s),
-        format!("{:.3}", s.collect_s),
-        format!("{:.3}", s.learn_s),
-        format!("{:.3}", s.eval_s),
-        format!("{:.1}", s.env_steps_per_s),
-        s.rss_mib.map(|m| format!("{m:.1}")).unwrap_or_default(),
-    ]
-    .join(",")
+    COLUMNS.iter().map(|c| (c.write)(s)).collect::<Vec<_>>().join(",")
 }
 
 /// The CSV columns that depend on the machine and the moment rather than on the run's
@@ -167,53 +205,8 @@ pub fn parse_csv_row_with(header: &[&str], line: &str) -> Result<IterationStats,
         ..Default::default()
     };
     for (&name, &cell) in header.iter().zip(&cells) {
-        let bad = |e: &dyn std::fmt::Display| format!("column `{name}`: `{cell}`: {e}");
-        let f = || cell.parse::<f64>().map_err(|e| bad(&e));
-        let u = || cell.parse::<usize>().map_err(|e| bad(&e));
-        let of = || if cell.is_empty() { Ok(None) } else { f().map(Some) };
-        let g = &mut s.guards;
-        match name {
-            "iteration" => s.iteration = u()?,
-            "timesteps" => s.timesteps = cell.parse().map_err(|e| bad(&e))?,
-            "episodes" => s.episodes = cell.parse().map_err(|e| bad(&e))?,
-            "mean_return" => s.mean_return = f()?,
-            "success_rate" => s.success_rate = f()?,
-            "eval_success_rate" => s.eval_success_rate = of()?,
-            "eval_mean_return" => s.eval_mean_return = of()?,
-            "policy_loss" => s.policy_loss = f()?,
-            "value_loss" => s.value_loss = f()?,
-            "entropy" => s.entropy = f()?,
-            "approx_kl" => s.approx_kl = f()?,
-            "clip_fraction" => s.clip_fraction = f()?,
-            "explained_variance" => s.explained_variance = f()?,
-            "samples_original" => s.samples_original = u()?,
-            "samples_vicarious" => s.samples_vicarious = u()?,
-            "mean_vicarious_weight" => s.mean_vicarious_weight = f()?,
-            "log_std_push_original" => s.log_std_push_original = f()?,
-            "log_std_push_vicarious" => s.log_std_push_vicarious = f()?,
-            "epochs" => s.epochs = u()?,
-            "learning_rate" => s.learning_rate = f()?,
-            "ent_coef" => s.ent_coef = f()?,
-            "dropped_non_finite" => g.dropped_non_finite = u()?,
-            "dropped_log_ratio" => g.dropped_log_ratio = u()?,
-            "dropped_achieved" => g.dropped_achieved = u()?,
-            "skipped_succeeded" => g.skipped_succeeded = u()?,
-            "spared_log_ratio" => g.spared_log_ratio = u()?,
-            "log_ratio_clamped" => g.log_ratio_clamped = u()?,
-            "dual_clipped" => g.dual_clipped = u()?,
-            "log_std_clamped" => g.log_std_clamped = u()?,
-            "skipped_updates" => g.skipped_updates = u()?,
-            "kl_early_stop" => g.kl_early_stop = u()?,
-            "env_resets" => g.env_resets = u()?,
-            "wall_s" => s.wall_s = f()?,
-            "iteration_s" => s.iteration_s = f()?,
-            "collect_s" => s.collect_s = f()?,
-            "learn_s" => s.learn_s = f()?,
-            "eval_s" => s.eval_s = f()?,
-            "env_steps_per_s" => s.env_steps_per_s = f()?,
-            "rss_mib" => s.rss_mib = of()?,
-            other => return Err(format!("unknown column `{other}`")),
-        }
+        let column = COLUMNS.iter().find(|c| c.name == name).ok_or_else(|| format!("unknown column `{name}`"))?;
+        (column.read)(&mut s, cell).map_err(|e| format!("column `{name}`: `{cell}`: {e}"))?;
     }
     Ok(s)
 }
@@ -388,18 +381,7 @@ impl Observer for SummaryObserver {
         }
         let finite = [s.policy_loss, s.value_loss, s.entropy, s.approx_kl].iter().all(|x| x.is_finite());
         m.any_non_finite |= !finite;
-        let (a, g) = (&mut m.guards, &s.guards);
-        a.dropped_non_finite += g.dropped_non_finite;
-        a.dropped_log_ratio += g.dropped_log_ratio;
-        a.dropped_achieved += g.dropped_achieved;
-        a.skipped_succeeded += g.skipped_succeeded;
-        a.spared_log_ratio += g.spared_log_ratio;
-        a.log_ratio_clamped += g.log_ratio_clamped;
-        a.dual_clipped += g.dual_clipped;
-        a.log_std_clamped += g.log_std_clamped;
-        a.skipped_updates += g.skipped_updates;
-        a.kl_early_stop += g.kl_early_stop;
-        a.env_resets += g.env_resets;
+        m.guards.add(&s.guards);
         Ok(())
     }
 
@@ -526,4 +508,115 @@ pub fn write_learning_curve(path: &Path, title: &str, stats: &[IterationStats]) 
         Ok(())
     };
     draw().map_err(|e| io_err(path, std::io::Error::other(e.to_string())))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stats::GuardCounts;
+    use serde_json::{Map, Value};
+
+    /// Every statistic's name as serde sees it, the guard counters' without their prefix.
+    fn serde_names(s: &IterationStats) -> Vec<String> {
+        let Value::Object(m) = serde_json::to_value(s).unwrap() else { panic!("stats are an object") };
+        let mut names = Vec::new();
+        for (k, v) in m {
+            match v {
+                Value::Object(g) => names.extend(g.keys().cloned()),
+                _ => names.push(k),
+            }
+        }
+        names
+    }
+
+    /// Stats whose every field holds a value of its own (halves, so that the rounded wall-clock
+    /// columns still read back exactly).
+    fn distinct_stats() -> IterationStats {
+        let Value::Object(m) = serde_json::to_value(IterationStats::default()).unwrap() else { unreachable!() };
+        let mut next = 0.0;
+        let mut fill = |m: Map<String, Value>, ints: bool| -> Map<String, Value> {
+            m.into_iter()
+                .map(|(k, v)| {
+                    next += 1.0;
+                    let v = match v {
+                        Value::Array(_) => v,
+                        _ if ints
+                            || k == "iteration"
+                            || k == "timesteps"
+                            || k == "episodes"
+                            || k.starts_with("samples")
+                            || k == "epochs" =>
+                        {
+                            Value::from(next as u64)
+                        }
+                        _ => Value::from(next + 0.5),
+                    };
+                    (k, v)
+                })
+                .collect()
+        };
+        let mut out = Map::new();
+        for (k, v) in m {
+            match v {
+                Value::Object(g) => {
+                    let g = fill(g, true);
+                    out.insert(k, Value::Object(g));
+                }
+                v => {
+                    let one = fill(Map::from_iter([(k.clone(), v)]), false);
+                    out.extend(one);
+                }
+            }
+        }
+        serde_json::from_value(Value::Object(out)).unwrap()
+    }
+
+    #[test]
+    fn the_csv_holds_every_statistic_and_reads_it_back() {
+        let s = distinct_stats();
+        let mut names = serde_names(&s);
+        names.retain(|n| n != "env_faults"); // not in the CSV, as documented
+        let mut cols: Vec<String> = CSV_COLUMNS.iter().map(|c| c.to_string()).collect();
+        names.sort();
+        cols.sort();
+        assert_eq!(cols, names, "a statistic without its CSV column, or a column without its statistic");
+        let back = parse_csv_row(&csv_row(&s)).unwrap();
+        assert_eq!(back, s, "each column reads back into its own field");
+        // absent optional values are empty cells and read back as absent
+        let none = IterationStats { eval_success_rate: None, eval_mean_return: None, rss_mib: None, ..s };
+        assert_eq!(parse_csv_row(&csv_row(&none)).unwrap(), none);
+    }
+
+    #[test]
+    fn older_headers_and_bad_cells_are_read_or_named() {
+        let s = distinct_stats();
+        let row = csv_row(&s);
+        // a subset of the columns in another order
+        let header = ["timesteps", "iteration", "dropped_achieved"];
+        let cells = format!("{},{},{}", s.timesteps, s.iteration, s.guards.dropped_achieved);
+        let old = parse_csv_row_with(&header, &cells).unwrap();
+        assert_eq!(
+            (old.timesteps, old.iteration, old.guards.dropped_achieved),
+            (s.timesteps, s.iteration, s.guards.dropped_achieved)
+        );
+        assert!(old.ent_coef.is_nan() && old.log_std_push_original.is_nan() && old.policy_loss == 0.0);
+        let e = parse_csv_row_with(&["iteration", "nonsense"], "1,2").unwrap_err();
+        assert!(e.contains("unknown column `nonsense`"), "{e}");
+        let e = parse_csv_row_with(&["epochs"], "1.5").unwrap_err();
+        assert!(e.starts_with("column `epochs`: `1.5`:"), "{e}");
+        assert!(parse_csv_row(&row[..row.rfind(',').unwrap()]).is_err(), "a short row");
+    }
+
+    #[test]
+    fn the_totals_sum_every_counter() {
+        let s = distinct_stats();
+        let mut total = GuardCounts::default();
+        total.add(&s.guards);
+        total.add(&s.guards);
+        let (t, g) = (serde_json::to_value(total).unwrap(), serde_json::to_value(s.guards).unwrap());
+        for (k, v) in g.as_object().unwrap() {
+            assert_eq!(t[k].as_u64(), Some(2 * v.as_u64().unwrap()), "{k}");
+            assert_ne!(v.as_u64(), Some(0), "{k} has a value of its own");
+        }
+    }
 }

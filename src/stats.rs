@@ -2,6 +2,25 @@
 
 use serde::{Deserialize, Serialize};
 
+/// A struct of counters (every field a `usize`), with [`GuardCounts::add`] summing them field by
+/// field: the fields are listed once, in the struct.
+macro_rules! counters {
+    ($(#[$meta:meta])* pub struct $name:ident { $($(#[$fmeta:meta])* pub $field:ident: usize,)* }) => {
+        $(#[$meta])*
+        pub struct $name {
+            $($(#[$fmeta])* pub $field: usize,)*
+        }
+
+        impl $name {
+            /// Adds `other`'s counts to these (a run's totals from its iterations').
+            pub fn add(&mut self, other: &$name) {
+                $(self.$field += other.$field;)*
+            }
+        }
+    };
+}
+
+counters! {
 /// How often each stability guard fired during one iteration.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct GuardCounts {
@@ -34,6 +53,7 @@ pub struct GuardCounts {
     /// Envs reset after a failed or non-finite step (`env_faults = Reset`).
     #[serde(default)]
     pub env_resets: usize,
+}
 }
 
 /// Per-iteration statistics (Stable-Baselines3's names in comments).
