@@ -63,6 +63,23 @@ impl Batch {
     fn len(&self) -> usize {
         self.logp_old.len()
     }
+
+    /// Makes this batch the rows `rows` of `from` (a minibatch), for observation, goal and action
+    /// widths `dims`.
+    fn gather(&mut self, from: &Batch, rows: &[usize], (od, gd, ad): (usize, usize, usize)) {
+        self.clear();
+        for &i in rows {
+            self.obs.extend_from_slice(&from.obs[i * od..(i + 1) * od]);
+            self.goals.extend_from_slice(&from.goals[i * gd..(i + 1) * gd]);
+            self.actions.extend_from_slice(&from.actions[i * ad..(i + 1) * ad]);
+            self.logp_old.push(from.logp_old[i]);
+            self.values_old.push(from.values_old[i]);
+            self.adv.push(from.adv[i]);
+            self.returns.push(from.returns[i]);
+            self.weight.push(from.weight[i]);
+            self.vicarious.push(from.vicarious[i]);
+        }
+    }
 }
 
 /// One goal assignment of a rollout evaluated under the pre-update models: the ratio
@@ -316,9 +333,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             max_log_ratio: cfg.guards.max_log_ratio,
         };
         let mut order: Vec<usize> = (0..n).collect();
-        let (mut m_obs, mut m_goals, mut m_act) = (Vec::new(), Vec::new(), Vec::new());
-        let (mut m_lpo, mut m_vo, mut m_adv, mut m_ret, mut m_w, mut m_vic) =
-            (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut m = Batch::default();
         // the spread push of each group (see `IterationStats::log_std_push_original`)
         let gaussian = matches!(self.spec.action_space, crate::env::ActionSpace::Box { .. });
         let (mut push, mut push_seen, mut updates) = ([0.0f64; 2], [false; 2], 0usize);
@@ -331,41 +346,22 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             order.shuffle(rng);
             let (mut epoch_kl, mut epoch_mbs) = (0.0, 0usize);
             for chunk in order.chunks(mb) {
-                let b = &self.batch;
                 let k = chunk.len();
-                m_obs.clear();
-                m_goals.clear();
-                m_act.clear();
-                m_lpo.clear();
-                m_vo.clear();
-                m_adv.clear();
-                m_ret.clear();
-                m_w.clear();
-                m_vic.clear();
-                for &i in chunk {
-                    m_obs.extend_from_slice(&b.obs[i * od..(i + 1) * od]);
-                    m_goals.extend_from_slice(&b.goals[i * gd..(i + 1) * gd]);
-                    m_act.extend_from_slice(&b.actions[i * ad..(i + 1) * ad]);
-                    m_lpo.push(b.logp_old[i]);
-                    m_vo.push(b.values_old[i]);
-                    m_adv.push(b.adv[i]);
-                    m_ret.push(b.returns[i]);
-                    m_w.push(b.weight[i]);
-                    m_vic.push(b.vicarious[i]);
-                }
+                m.gather(&self.batch, chunk, (od, gd, ad));
                 if cfg.normalize_advantages {
                     if cfg.hindsight.normalize_vicarious_apart {
-                        normalize_advantages_by_group(&mut m_adv, &m_vic);
+                        normalize_advantages_by_group(&mut m.adv, &m.vicarious);
                     } else {
-                        normalize_advantages(&mut m_adv);
+                        normalize_advantages(&mut m.adv);
                     }
                 }
-                let inputs = Inputs::new(&m_obs, &m_goals, od, gd);
+                let inputs = Inputs::new(&m.obs, &m.goals, od, gd);
                 let (lp, en, vv) = (&mut logp[..k], &mut ent[..k], &mut v[..k]);
                 let (dlp, den, dvv) = (&mut dlogp[..k], &mut dent[..k], &mut dv[..k]);
                 // the policy's and the critic's halves are independent up to the gradient norm
                 let (policy, value) = (&mut self.policy, &mut self.value);
-                let (m_act, m_lpo, m_adv, m_w, m_vo, m_ret) = (&m_act, &m_lpo, &m_adv, &m_w, &m_vo, &m_ret);
+                let (m_act, m_lpo, m_adv, m_w, m_vo, m_ret) =
+                    (&m.actions, &m.logp_old, &m.adv, &m.weight, &m.values_old, &m.returns);
                 let ((s, gp), (vl, gv)) = join(
                     self.pool.as_deref(),
                     || {
@@ -404,7 +400,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 );
                 st.guards.log_std_clamped += clamped;
                 if gaussian {
-                    for (i, &vic) in m_vic.iter().enumerate() {
+                    for (i, &vic) in m.vicarious.iter().enumerate() {
                         push[vic as usize] += log_std_push(&dlp[i..=i], &lp[i..=i], &en[i..=i]);
                         push_seen[vic as usize] = true;
                     }
