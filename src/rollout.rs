@@ -42,6 +42,33 @@ pub struct Rollout {
     pub episode_step: Vec<usize>,
 }
 
+/// Which width a per-step field has: one row of `obs_dim`, `goal_dim` or `action_dim` values per
+/// step, or one value.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Width {
+    Obs,
+    Goal,
+    Action,
+    One,
+}
+
+/// The per-step `f64` fields of a rollout `$r`, borrowed with `$($b)*` (`&` or `&mut`), each with
+/// its name (the checkpoint's) and its [`Width`]: the one list of them.
+macro_rules! float_fields {
+    ($r:expr, $($b:tt)*) => {
+        [
+            ("obs", $($b)* $r.obs, Width::Obs),
+            ("next_obs", $($b)* $r.next_obs, Width::Obs),
+            ("desired", $($b)* $r.desired, Width::Goal),
+            ("achieved", $($b)* $r.achieved, Width::Goal),
+            ("next_achieved", $($b)* $r.next_achieved, Width::Goal),
+            ("actions", $($b)* $r.actions, Width::Action),
+            ("logp_behaviour", $($b)* $r.logp_behaviour, Width::One),
+            ("rewards", $($b)* $r.rewards, Width::One),
+        ]
+    };
+}
+
 impl Rollout {
     /// An empty rollout for these sizes.
     pub fn new(obs_dim: usize, goal_dim: usize, action_dim: usize) -> Self {
@@ -60,20 +87,31 @@ impl Rollout {
 
     /// Removes all steps, keeping the buffers.
     pub fn clear(&mut self) {
-        for v in [
-            &mut self.obs,
-            &mut self.next_obs,
-            &mut self.desired,
-            &mut self.achieved,
-            &mut self.next_achieved,
-            &mut self.actions,
-            &mut self.logp_behaviour,
-            &mut self.rewards,
-        ] {
+        for (_, v, _) in float_fields!(self, &mut) {
             v.clear();
         }
         self.status.clear();
         self.episode_step.clear();
+    }
+
+    /// The per-step `f64` fields with their names and widths.
+    pub(crate) fn float_fields(&self) -> [(&'static str, &Vec<f64>, Width); 8] {
+        float_fields!(self, &)
+    }
+
+    /// The same, to fill.
+    pub(crate) fn float_fields_mut(&mut self) -> [(&'static str, &mut Vec<f64>, Width); 8] {
+        float_fields!(self, &mut)
+    }
+
+    /// The shape of a field of width `w` over `n` steps (`[n]` for one value a step).
+    pub(crate) fn shape(&self, w: Width, n: usize) -> Vec<usize> {
+        match w {
+            Width::Obs => vec![n, self.obs_dim],
+            Width::Goal => vec![n, self.goal_dim],
+            Width::Action => vec![n, self.action_dim],
+            Width::One => vec![n],
+        }
     }
 
     /// The episode pieces: maximal runs of steps of one episode, split after every done step.

@@ -70,15 +70,9 @@ fn status_from(code: u8) -> Option<EpisodeStatus> {
 
 fn save_rollout(r: &Rollout, prefix: &str, out: &mut Tensors) {
     let n = r.len();
-    let (od, gd, ad) = (r.obs_dim, r.goal_dim, r.action_dim);
-    out.insert_f64(format!("{prefix}obs"), &[n, od], &r.obs);
-    out.insert_f64(format!("{prefix}next_obs"), &[n, od], &r.next_obs);
-    out.insert_f64(format!("{prefix}desired"), &[n, gd], &r.desired);
-    out.insert_f64(format!("{prefix}achieved"), &[n, gd], &r.achieved);
-    out.insert_f64(format!("{prefix}next_achieved"), &[n, gd], &r.next_achieved);
-    out.insert_f64(format!("{prefix}actions"), &[n, ad], &r.actions);
-    out.insert_f64(format!("{prefix}logp_behaviour"), &[n], &r.logp_behaviour);
-    out.insert_f64(format!("{prefix}rewards"), &[n], &r.rewards);
+    for (name, v, w) in r.float_fields() {
+        out.insert_f64(format!("{prefix}{name}"), &r.shape(w, n), v);
+    }
     let status: Vec<u8> = r.status.iter().map(|&s| status_code(s)).collect();
     out.insert_u8(format!("{prefix}status"), &[n], &status);
     let steps: Vec<u64> = r.episode_step.iter().map(|&s| s as u64).collect();
@@ -93,22 +87,19 @@ fn load_rollout(prefix: &str, spec: &EnvSpec, from: &Tensors) -> Result<Rollout,
         &[n] => n,
         other => return Err(CheckpointError::Corrupt(format!("`{rewards_name}` has shape {other:?}"))),
     };
-    let f = |name: &str, shape: &[usize]| from.f64(&format!("{prefix}{name}"), shape).map(<[f64]>::to_vec);
     let mut r = Rollout::new(od, gd, ad);
-    r.obs = f("obs", &[n, od])?;
-    r.next_obs = f("next_obs", &[n, od])?;
-    r.desired = f("desired", &[n, gd])?;
-    r.next_achieved = f("next_achieved", &[n, gd])?;
     // Files written before `Rollout::achieved` lack it; their runs cannot have
     // `drop_achieved_goals` (the only reader) on, so the step's next achieved goal stands in.
-    r.achieved = if from.get(&format!("{prefix}achieved")).is_some() {
-        f("achieved", &[n, gd])?
-    } else {
-        r.next_achieved.clone()
-    };
-    r.actions = f("actions", &[n, ad])?;
-    r.logp_behaviour = f("logp_behaviour", &[n])?;
-    r.rewards = f("rewards", &[n])?;
+    let legacy = from.get(&format!("{prefix}achieved")).is_none();
+    let shapes = r.float_fields().map(|(_, _, w)| r.shape(w, n));
+    for ((name, v, _), shape) in r.float_fields_mut().into_iter().zip(&shapes) {
+        if !(legacy && name == "achieved") {
+            *v = from.f64(&format!("{prefix}{name}"), shape)?.to_vec();
+        }
+    }
+    if legacy {
+        r.achieved = r.next_achieved.clone();
+    }
     let status = from.u8(&format!("{prefix}status"), &[n])?;
     r.status = status
         .iter()
@@ -128,10 +119,7 @@ fn load_rollout(prefix: &str, spec: &EnvSpec, from: &Tensors) -> Result<Rollout,
         }
         r.episode_step.push(s as usize);
     }
-    let finite =
-        [&r.obs, &r.next_obs, &r.desired, &r.achieved, &r.next_achieved, &r.actions, &r.logp_behaviour, &r.rewards]
-            .iter()
-            .all(|v| v.iter().all(|x| x.is_finite()));
+    let finite = r.float_fields().iter().all(|(_, v, _)| v.iter().all(|x| x.is_finite()));
     if !finite {
         return Err(CheckpointError::Corrupt(format!("rollout `{prefix}` holds a non-finite value")));
     }
@@ -376,5 +364,70 @@ where
         let path = path.as_ref();
         let ck = Checkpoint::read(path)?;
         Self::from_checkpoint(&ck, envs, eval_env, policy, value).map_err(|e| e.in_file(path))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::ActionSpace;
+
+    /// Two episodes' worth of steps, every value distinct.
+    fn rollout() -> Rollout {
+        let (od, gd, ad, n) = (3, 2, 1, 5);
+        let mut r = Rollout::new(od, gd, ad);
+        let mut x = 0.0;
+        let mut next = |k: usize| -> Vec<f64> {
+            (0..k)
+                .map(|_| {
+                    x += 0.25;
+                    x
+                })
+                .collect()
+        };
+        (r.obs, r.next_obs) = (next(n * od), next(n * od));
+        (r.desired, r.achieved, r.next_achieved) = (next(n * gd), next(n * gd), next(n * gd));
+        (r.actions, r.logp_behaviour, r.rewards) = (next(n * ad), next(n), next(n));
+        r.status = vec![
+            EpisodeStatus::Running,
+            EpisodeStatus::Terminated,
+            EpisodeStatus::Running,
+            EpisodeStatus::Running,
+            EpisodeStatus::Truncated,
+        ];
+        r.episode_step = vec![3, 4, 0, 1, 2];
+        r
+    }
+
+    fn spec() -> EnvSpec {
+        EnvSpec::new(3, 2, ActionSpace::Box { low: vec![-1.0], high: vec![1.0] }, 10)
+    }
+
+    #[test]
+    fn a_rollout_reads_back_as_saved() {
+        let r = rollout();
+        let mut t = Tensors::new();
+        save_rollout(&r, "r.", &mut t);
+        assert_eq!(t.len(), 10, "8 value fields, statuses and episode steps");
+        assert_eq!(t.shape("r.obs").unwrap(), &[5, 3]);
+        assert_eq!(t.shape("r.rewards").unwrap(), &[5]);
+        assert_eq!(load_rollout("r.", &spec(), &t).unwrap(), r);
+        // a checkpoint from before `achieved` was kept: the next achieved goal stands in
+        let mut old = Tensors::new();
+        for name in t.names().filter(|n| *n != "r.achieved") {
+            let x = t.get(name).unwrap();
+            old.insert(name, &x.shape.clone(), x.data.clone());
+        }
+        let back = load_rollout("r.", &spec(), &old).unwrap();
+        assert_eq!(back.achieved, r.next_achieved);
+        assert_eq!(Rollout { achieved: r.next_achieved.clone(), ..r.clone() }, back);
+        // a non-finite value is refused, in any field
+        for field in 0..8 {
+            let mut bad = r.clone();
+            bad.float_fields_mut()[field].1[0] = f64::NAN;
+            let mut t = Tensors::new();
+            save_rollout(&bad, "r.", &mut t);
+            assert!(load_rollout("r.", &spec(), &t).is_err(), "field {field}");
+        }
     }
 }
