@@ -187,6 +187,32 @@ proptest! {
     }
 
     #[test]
+    fn future_goals_come_from_the_same_step_or_later_and_reach_every_later_one(len in 1usize..40, seed: u64) {
+        let gd = 2;
+        // every step's achieved goal is its own index, so a goal names the step it came from
+        let next: Vec<f64> = (0..len).flat_map(|t| [t as f64, -(t as f64)]).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut seen = vec![vec![false; len]; len];
+        for _ in 0..200 {
+            let (mut g, mut c) = (vec![f64::NAN; len * gd], vec![false; len]);
+            future_goals(&next, gd, &mut rng, &mut g, &mut c);
+            prop_assert!(c.iter().all(|&x| x), "every step closes its one-step segment");
+            for t in 0..len {
+                let u = g[t * gd];
+                prop_assert!(u.fract() == 0.0 && g[t * gd + 1] == -u, "step {t} got {:?}, not an achieved goal", &g[t * gd..(t + 1) * gd]);
+                let u = u as usize;
+                prop_assert!(u >= t && u < len, "step {t} got the goal of step {u}");
+                seen[t][u] = true;
+            }
+        }
+        // with 200 draws from at most 8 choices, each later step turns up (a miss has odds below 1e-8 over all cases)
+        for t in 0..len {
+            let missing: Vec<usize> = (t..len).filter(|&u| !seen[t][u]).collect();
+            prop_assert!(len - t > 8 || missing.is_empty(), "step {t} never drew {missing:?}");
+        }
+    }
+
+    #[test]
     fn relabelling_with_the_original_goal_is_the_identity(len in 1usize..60, seed: u64) {
         let gd = 3;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -254,6 +280,54 @@ proptest! {
         }
         let mean: f64 = adv.iter().sum::<f64>() / b as f64;
         prop_assert!((st.loss + mean).abs() < 1e-9);
+    }
+
+    #[test]
+    fn importance_weights_scale_each_samples_term_and_gradient(
+        rows in prop::collection::vec((-1.0..1.0f64, -1.0..1.0f64, -5.0..5.0f64, 0.0..3.0f64), 1..40),
+        eps in 0.05..0.4f64, dual in prop::option::of(1.5..4.0f64),
+    ) {
+        let b = rows.len();
+        let logp: Vec<f64> = rows.iter().map(|r| r.0).collect();
+        let logp_old: Vec<f64> = rows.iter().map(|r| r.1).collect();
+        let adv: Vec<f64> = rows.iter().map(|r| r.2).collect();
+        let w: Vec<f64> = rows.iter().map(|r| r.3).collect();
+        let p = SurrogateParams { clip_range: eps, dual_clip: dual, max_log_ratio: 20.0 };
+        // the objective of one sample, written out from the spec's formula
+        let obj = |lp: f64, lo: f64, a: f64| {
+            let rho = (lp - lo).exp();
+            let o = (rho * a).min(rho.clamp(1.0 - eps, 1.0 + eps) * a);
+            match dual { Some(c) if a < 0.0 => o.max(c * a), _ => o }
+        };
+        let mut d = vec![0.0; b];
+        let st = clipped_surrogate(&logp, &logp_old, &adv, &w, &p, &mut d);
+        let reference: f64 = -(0..b).map(|i| w[i] * obj(logp[i], logp_old[i], adv[i])).sum::<f64>() / b as f64;
+        prop_assert!((st.loss - reference).abs() <= 1e-12 * (1.0 + reference.abs()), "{} vs {reference}", st.loss);
+        // each gradient is its weight times the unweighted one, and matches finite differences
+        let mut d1 = vec![0.0; b];
+        clipped_surrogate(&logp, &logp_old, &adv, &vec![1.0; b], &p, &mut d1);
+        let h = 1e-6;
+        for i in 0..b {
+            prop_assert!((d[i] - w[i] * d1[i]).abs() <= 1e-15 * (1.0 + d1[i].abs()));
+            let f = |x: f64| -w[i] * obj(x, logp_old[i], adv[i]) / b as f64;
+            let (lo, hi) = (f(logp[i] - h), f(logp[i] + h));
+            let rho = (logp[i] - logp_old[i]).exp();
+            // away from the kinks (the clip bounds, the dual-clip bound), where the derivative jumps
+            let near_kink = (rho - (1.0 - eps)).abs() < 1e-4 || (rho - (1.0 + eps)).abs() < 1e-4
+                || dual.is_some_and(|c| (rho - c).abs() < 1e-4);
+            if !near_kink {
+                prop_assert!((d[i] - (hi - lo) / (2.0 * h)).abs() <= 1e-6 * (1.0 + d[i].abs()), "sample {i}: {} vs {}", d[i], (hi - lo) / (2.0 * h));
+            }
+        }
+        // a zero weight takes the sample out of the loss: the same as leaving it out, rescaled
+        if b > 1 {
+            let mut w0 = w.clone();
+            w0[0] = 0.0;
+            let st0 = clipped_surrogate(&logp, &logp_old, &adv, &w0, &p, &mut d);
+            prop_assert_eq!(d[0], 0.0);
+            let rest = clipped_surrogate(&logp[1..], &logp_old[1..], &adv[1..], &w[1..], &p, &mut d[1..]);
+            prop_assert!((st0.loss - rest.loss * (b - 1) as f64 / b as f64).abs() <= 1e-12 * (1.0 + st0.loss.abs()));
+        }
     }
 
     #[test]
