@@ -166,10 +166,13 @@ proptest! {
     }
 
     #[test]
-    fn relabelled_rewards_are_the_reward_of_next_achieved_under_the_new_goal(len in 1usize..60, horizon in 1usize..15, seed: u64, future: bool) {
+    fn relabelled_rewards_are_zero_exactly_where_the_step_achieved_its_new_goal(len in 1usize..60, horizon in 1usize..15, seed: u64, future: bool) {
         let gd = 3;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let next: Vec<f64> = (0..len * gd).map(|_| 0.1 * rand::RngExt::random::<f64>(&mut rng)).collect();
+        // step t's next achieved goal sits near (0.1 t, 0, 0), within 0.02: two steps' goals are
+        // more than 0.05 (the reward's threshold) apart, and a goal names the step it came from
+        let mut jitter = || 0.02 / 3f64.sqrt() * (2.0 * rand::RngExt::random::<f64>(&mut rng) - 1.0);
+        let next: Vec<f64> = (0..len).flat_map(|t| [0.1 * t as f64 + jitter(), jitter(), jitter()]).collect();
         let mut g = vec![0.0; len * gd];
         let mut c = vec![false; len];
         if future {
@@ -180,7 +183,8 @@ proptest! {
         let mut r = vec![0.0; len];
         relabel_rewards(&next, &g, gd, sparse, &mut r);
         for t in 0..len {
-            prop_assert_eq!(r[t], sparse(&next[t * gd..(t + 1) * gd], &g[t * gd..(t + 1) * gd]));
+            let source = (g[t * gd] / 0.1).round() as usize;
+            prop_assert_eq!(r[t], if source == t { 0.0 } else { -1.0 }, "step {} with the goal of step {}", t, source);
             // a segment's last step achieves its goal by construction
             if !future && c[t] { prop_assert_eq!(r[t], 0.0); }
         }
