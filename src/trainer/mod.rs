@@ -82,9 +82,9 @@ impl Batch {
     }
 }
 
-/// One goal assignment of a rollout evaluated under the pre-update models: the ratio
+/// One goal assignment of a rollout recomputed under the pre-update models: the ratio
 /// recomputation and the advantages.
-struct Evaluated {
+struct Recomputed {
     goals: Vec<f64>,
     logp: Vec<f64>,
     values: Vec<f64>,
@@ -120,7 +120,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     /// Recomputes `log pi_old(a|s,g')` and `V(s,g')` for every step of `r` under `goals` (raw),
     /// then runs GAE with the given rewards and statuses.
     #[allow(clippy::too_many_arguments)]
-    fn evaluate(
+    fn recompute(
         &mut self,
         r: &Rollout,
         norm_obs: &[f64],
@@ -129,7 +129,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         status: &[EpisodeStatus],
         cfg: &CheckedConfig,
         iteration: usize,
-    ) -> Result<Evaluated, TrainError> {
+    ) -> Result<Recomputed, TrainError> {
         let (od, gd, n) = (r.obs_dim, r.goal_dim, r.len());
         let mut goals = vec![0.0; goals_raw.len()];
         self.norm.goal_rows(goals_raw, &r.achieved, &mut goals);
@@ -172,7 +172,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         gae(rewards, &values, &next_values, status, cfg.gamma, cfg.gae_lambda, &mut adv);
         let mut returns = vec![0.0; n];
         returns_from(&adv, &values, &mut returns);
-        Ok(Evaluated { goals, logp, values, adv, returns })
+        Ok(Recomputed { goals, logp, values, adv, returns })
     }
 
     fn normalized_obs(&self, r: &Rollout) -> Vec<f64> {
@@ -181,8 +181,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         out
     }
 
-    /// Appends step `t` of `r` with its evaluation to the batch.
-    fn push(&mut self, r: &Rollout, norm_obs: &[f64], e: &Evaluated, t: usize, weight: f64, vicarious: bool) {
+    /// Appends step `t` of `r` with its recomputed values to the batch.
+    fn push(&mut self, r: &Rollout, norm_obs: &[f64], e: &Recomputed, t: usize, weight: f64, vicarious: bool) {
         let (od, gd, ad) = (r.obs_dim, r.goal_dim, r.action_dim);
         let b = &mut self.batch;
         b.obs.extend_from_slice(&norm_obs[t * od..(t + 1) * od]);
@@ -205,7 +205,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         counts: &mut GuardCounts,
     ) -> Result<Vec<f64>, TrainError> {
         let norm_obs = self.normalized_obs(r);
-        let e = self.evaluate(r, &norm_obs, &r.desired, &r.rewards, &r.status, cfg, it)?;
+        let e = self.recompute(r, &norm_obs, &r.desired, &r.rewards, &r.status, cfg, it)?;
         for t in 0..r.len() {
             if e.logp[t].is_finite() {
                 self.push(r, &norm_obs, &e, t, 1.0, false);
@@ -261,7 +261,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         };
         goal_termination(&r.status, &ends(&r.desired), &ends(&goals), &mut status);
         // ratio recomputation and GAE under g'
-        let e = self.evaluate(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
+        let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
             Some(l) => l.to_vec(),
             None => {
