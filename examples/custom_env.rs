@@ -1,9 +1,11 @@
 //! Your own goal env, trained with HIPPO: a point on a plane that must reach a target.
 //!
-//! `cargo run --release --example custom_env`
+//! `cargo run --release --example custom_env` (Ctrl-C stops it with a checkpoint; run it again
+//! to go on from there)
 use hippo_rl::env::{ActionSpace, EnvSpec, EpisodeStatus, GoalEnv, GoalObs, Step};
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::observe::FnObserver;
+use hippo_rl::trainer::{Checkpointing, RunEnd, RunOptions, StopFlag};
 use hippo_rl::{HippoConfig, Trainer};
 use rand::{Rng, RngExt, SeedableRng};
 
@@ -68,8 +70,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let policy = GaussianPolicy::new(2, 2, 2, &[64, 64], &mut rng);
     let value = ValueNet::new(2, 2, &[64, 64], &mut rng);
-    let mut trainer = Trainer::new(cfg, vec![Plane::new()], Some(Plane::new()), policy, value)?;
-    let iterations = trainer.planned_iterations();
+    // a run stopped with Ctrl-C goes on from its checkpoint when started again
+    let ck = std::env::temp_dir().join("hippo-rl-custom-env.safetensors");
+    let mut trainer = if ck.is_file() {
+        println!("resuming from {}", ck.display());
+        Trainer::load_checkpoint(&ck, vec![Plane::new()], Some(Plane::new()), policy, value)?
+    } else {
+        Trainer::new(cfg, vec![Plane::new()], Some(Plane::new()), policy, value)?
+    };
     let mut print = FnObserver(|s: &hippo_rl::stats::IterationStats| {
         println!(
             "{:>6} steps  success {:.2}  eval {:.2}",
@@ -78,6 +86,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             s.eval_success_rate.unwrap_or(f64::NAN)
         );
     });
-    trainer.run(iterations, &mut print)?;
+    // checkpoints every 5 iterations, at the end and at a stop; Ctrl-C stops after the iteration
+    let opts = RunOptions::default().checkpoint(Checkpointing::new(&ck, 5)).stop_on(StopFlag::on_ctrl_c()?);
+    match trainer.run_to_end(&opts, &mut print)? {
+        RunEnd::Stopped { iteration, .. } => println!("stopped after iteration {iteration}: run again to resume"),
+        _ => std::fs::remove_file(&ck)?, // finished: the next start is a new run
+    }
     Ok(())
 }

@@ -1,15 +1,24 @@
 //! Observers: what happens to each iteration's stats (progress bar, CSV, JSON summary). They are
-//! handed to [`crate::trainer::Trainer::run`]; the training loop knows nothing about files.
+//! handed to [`crate::trainer::Trainer::run_to_end`] (or [`crate::trainer::Trainer::run`]); the
+//! training loop knows nothing about files.
 
 use crate::error::TrainError;
 use crate::stats::IterationStats;
 use std::io::{IsTerminal, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 /// Receives every iteration's stats.
 pub trait Observer {
     /// Called after each iteration.
     fn observe(&mut self, stats: &IterationStats) -> Result<(), TrainError>;
+    /// Called after each iteration by [`crate::trainer::Trainer::run_to_end`], in place of
+    /// [`Observer::observe`]: `ControlFlow::Break` asks the run to stop (after checkpointing, if
+    /// it checkpoints). The default observes and goes on.
+    fn control(&mut self, stats: &IterationStats) -> Result<ControlFlow<()>, TrainError> {
+        self.observe(stats)?;
+        Ok(ControlFlow::Continue(()))
+    }
     /// Called once when the run ends, with the last iteration's stats.
     fn finish(&mut self, last: Option<&IterationStats>) -> Result<(), TrainError> {
         let _ = last;
@@ -23,12 +32,36 @@ impl Observer for () {
     }
 }
 
-impl Observer for Vec<Box<dyn Observer>> {
+/// Observers that borrow (`Box<dyn Observer + 'a>`) as well as owned ones.
+impl Observer for Vec<Box<dyn Observer + '_>> {
     fn observe(&mut self, stats: &IterationStats) -> Result<(), TrainError> {
         self.iter_mut().try_for_each(|o| o.observe(stats))
     }
+    /// Every observer sees the stats; the run stops if any of them asks.
+    fn control(&mut self, stats: &IterationStats) -> Result<ControlFlow<()>, TrainError> {
+        let mut flow = ControlFlow::Continue(());
+        for o in self.iter_mut() {
+            if o.control(stats)?.is_break() {
+                flow = ControlFlow::Break(());
+            }
+        }
+        Ok(flow)
+    }
     fn finish(&mut self, last: Option<&IterationStats>) -> Result<(), TrainError> {
         self.iter_mut().try_for_each(|o| o.finish(last))
+    }
+}
+
+/// A borrowed observer: keep it, lend it to a run, and read it afterwards.
+impl<O: Observer + ?Sized> Observer for &mut O {
+    fn observe(&mut self, stats: &IterationStats) -> Result<(), TrainError> {
+        (**self).observe(stats)
+    }
+    fn control(&mut self, stats: &IterationStats) -> Result<ControlFlow<()>, TrainError> {
+        (**self).control(stats)
+    }
+    fn finish(&mut self, last: Option<&IterationStats>) -> Result<(), TrainError> {
+        (**self).finish(last)
     }
 }
 

@@ -9,19 +9,17 @@ use hippo_rl::config::{Algo, GoalInput, HippoConfig};
 use hippo_rl::env::{EnvSpec, GoalEnv};
 use hippo_rl::envs::RewardType;
 use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, Precision, Real, ValueNet};
-use hippo_rl::observe::{CsvObserver, CurveObserver, Observer, ProgressObserver, RunSummary, SummaryObserver};
+use hippo_rl::observe::{
+    CsvObserver, CurveObserver, FnObserver, Observer, ProgressObserver, RunSummary, SummaryObserver,
+};
 use hippo_rl::policy::Policy;
-use hippo_rl::trainer::Trainer;
+use hippo_rl::stats::IterationStats;
+use hippo_rl::trainer::{Checkpointing, RunEnd, RunOptions, StopFlag, Trainer};
 use rand::SeedableRng;
 use std::collections::BTreeMap;
 use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
-
-/// Set by the first SIGINT (Ctrl-C), SIGTERM or SIGHUP: the run stops after the iteration in
-/// progress, with a checkpoint when checkpointing is on.
-static STOP: AtomicBool = AtomicBool::new(false);
 
 /// The exit status of a run stopped by a signal (128 + SIGINT's number, as shells report it).
 pub const INTERRUPTED_EXIT: u8 = 130;
@@ -38,19 +36,13 @@ impl std::fmt::Display for Interrupted {
 
 impl Error for Interrupted {}
 
-/// Catches SIGINT, SIGTERM and SIGHUP: the first asks the run to stop after the iteration in
-/// progress, a second one quits at once.
-fn install_stop_handler() {
-    let result = ctrlc::set_handler(|| {
-        if STOP.swap(true, Ordering::SeqCst) {
-            eprintln!("\nsecond interrupt: quitting now, without finishing the iteration");
-            std::process::exit(i32::from(INTERRUPTED_EXIT));
-        }
-        eprintln!("\ninterrupted: finishing the iteration in progress, then stopping (interrupt again to quit now)");
-    });
-    if let Err(e) = result {
-        eprintln!("warning: cannot catch Ctrl-C ({e}); an interrupt will stop the run without a checkpoint");
-    }
+/// Catches SIGINT, SIGTERM and SIGHUP ([`StopFlag::on_ctrl_c`]): the first asks the run to stop
+/// after the iteration in progress, a second one quits at once.
+fn stop_flag() -> StopFlag {
+    StopFlag::on_ctrl_c().unwrap_or_else(|e| {
+        eprintln!("warning: {e}; an interrupt will stop the run without a checkpoint");
+        StopFlag::new()
+    })
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -491,41 +483,28 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     observers.push(Box::new(csv));
     observers.push(Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * n_envs) as u64)));
     let ck_path = out.join(CHECKPOINT_FILE);
-    let mut last = None;
-    install_stop_handler();
-    while trainer.iteration() < iterations {
-        let st = trainer.train_iteration()?;
-        observers.observe(&st)?;
+    let mut opts = RunOptions::default().stop_on(stop_flag());
+    if let Some(k) = checkpoint_every {
+        opts = opts.checkpoint(Checkpointing::new(&ck_path, k).with_metadata(user.clone()));
+    }
+    observers.push(Box::new(FnObserver(|st: &IterationStats| {
         for f in &st.env_faults {
             eprintln!("env fault, env reset: {f}");
         }
-        let stop = STOP.load(Ordering::SeqCst) && st.iteration < iterations;
-        if let Some(k) = checkpoint_every
-            && (st.iteration.is_multiple_of(k) || st.iteration == iterations || stop)
-        {
-            let mut user = user.clone();
-            user.insert("timesteps".to_string(), trainer.timesteps().to_string());
-            trainer.save_checkpoint(&ck_path, &user)?;
-        }
-        if stop {
-            drop(observers); // flushes the CSV; the summary and curve are written by the finished run
-            let resume = match checkpoint_every {
-                Some(_) => {
-                    format!("checkpoint written to {}; resume with `--resume {}`", ck_path.display(), out.display())
-                }
-                None => "no checkpoint was written (run with --checkpoint-every K to be able to resume); \
-                         metrics.csv holds the iterations done"
-                    .to_string(),
-            };
-            return Err(Box::new(Interrupted(format!(
-                "stopped by a signal after iteration {} of {iterations} ({} env steps): {resume}",
-                st.iteration,
-                trainer.timesteps()
-            ))));
-        }
-        last = Some(st);
+    })));
+    if let RunEnd::Stopped { iteration, checkpoint } = trainer.run_to_end(&opts, &mut observers)? {
+        drop(observers); // flushes the CSV; the summary and curve are written by the finished run
+        let resume = match checkpoint {
+            Some(path) => format!("checkpoint written to {}; resume with `--resume {}`", path.display(), out.display()),
+            None => "no checkpoint was written (run with --checkpoint-every K to be able to resume); \
+                     metrics.csv holds the iterations done"
+                .to_string(),
+        };
+        return Err(Box::new(Interrupted(format!(
+            "stopped by a signal after iteration {iteration} of {iterations} ({} env steps): {resume}",
+            trainer.timesteps()
+        ))));
     }
-    observers.finish(last.as_ref())?;
     drop(observers); // flushes the CSV
     let args_out = out;
 

@@ -27,6 +27,8 @@ use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 
 mod checkpoint;
+mod run;
+pub use run::{Checkpointing, RunEnd, RunOptions, StopFlag, StopWhen};
 use std::time::Instant;
 
 /// The samples of one update, row-major, inputs already normalised.
