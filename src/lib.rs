@@ -8,9 +8,9 @@
 //! - [`mod@env`]: the [`env::GoalEnv`] contract; [`envs`]: ready-made envs ([`envs::PointReach`]).
 //! - [`policy`]: the [`policy::Policy`] / [`policy::ValueFn`] contract and its gradient protocol;
 //!   [`nn`]: reference networks on faer.
-//! - [`rollout`]: collection; [`relabel`]: hindsight goals and rewards; [`gae`]: advantages;
+//! - [`relabel`]: hindsight goals and rewards; [`gae`]: advantages;
 //!   [`importance`]: weights and the log-ratio guard; [`ppo`]: the losses and their gradients.
-//! - [`config`]: the validated configuration; [`schedule`]: the learning rate's; [`trainer`]: the iteration; [`stats`] and
+//! - [`config`]: the validated configuration; [`schedule`]: the learning rate's; [`trainer`]: collection, the iteration and the loop; [`stats`] and
 //!   [`observe`]: what a run reports; [`memory`]: the process's resident set for them.
 //! - [`checkpoint`]: the whole training state as a safetensors file, and resuming from it
 //!   ([`trainer::Trainer::save_checkpoint`], [`trainer::Trainer::load_checkpoint`]); [`error`]:
@@ -31,7 +31,7 @@ pub mod observe;
 pub mod policy;
 pub mod ppo;
 pub mod relabel;
-pub mod rollout;
+pub(crate) mod rollout;
 pub mod schedule;
 pub mod stats;
 #[cfg(feature = "testing")]
