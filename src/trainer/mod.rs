@@ -8,16 +8,13 @@ use crate::config::{Algo, CheckedConfig};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
-use crate::importance::{Drop, guard, importance_weights};
+use crate::importance::importance_weights;
 use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
 use crate::ppo::{
     SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, log_std_push, normalize_advantages,
     normalize_advantages_by_group, value_loss,
-};
-use crate::relabel::{
-    GoalStrategy, final_goals, future_goals, goal_termination, relabel_rewards, segment_goals, vicarious_status,
 };
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
 use crate::stats::{GuardCounts, IterationStats};
@@ -27,6 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
 
 mod checkpoint;
+mod hindsight;
 mod run;
 pub use run::{Checkpointing, RunEnd, RunOptions, StopFlag, StopWhen};
 use std::time::Instant;
@@ -233,35 +231,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let (gd, n) = (r.goal_dim, r.len());
         let h = &cfg.hindsight;
         let norm_obs = self.normalized_obs(r);
-        // hindsight goals, piece by piece
         let pieces = r.pieces();
-        let mut goals = vec![0.0; n * gd];
-        let mut closes = vec![false; n];
-        for p in &pieces {
-            let next = Rollout::rows(&r.next_achieved, gd, p);
-            let ends = r.status[p.end - 1].is_done();
-            let g = &mut goals[p.start * gd..p.end * gd];
-            let c = &mut closes[p.clone()];
-            match h.strategy {
-                GoalStrategy::Segment { horizon } => {
-                    segment_goals(next, gd, horizon, r.episode_step[p.start], ends, g, c)
-                }
-                GoalStrategy::Final => final_goals(next, gd, ends, g, c),
-                GoalStrategy::Future { .. } => future_goals(next, gd, rng, g, c),
-                GoalStrategy::Original => g.copy_from_slice(Rollout::rows(&r.desired, gd, p)),
-            }
-        }
-        // relabelled rewards and statuses
-        let mut rewards = vec![0.0; n];
-        relabel_rewards(&r.next_achieved, &goals, gd, |a, d| env.reward(a, d), &mut rewards);
-        let mut status = vec![EpisodeStatus::Running; n];
-        vicarious_status(&r.status, &closes, h.segment_end, &mut status);
-        let ends = |goals: &[f64]| -> Vec<bool> {
-            (0..n)
-                .map(|t| env.terminated(&r.next_achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd]))
-                .collect()
-        };
-        goal_termination(&r.status, &ends(&r.desired), &ends(&goals), &mut status);
+        let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, rng);
+        let (rewards, status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
         // ratio recomputation and GAE under g'
         let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
@@ -278,43 +250,21 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
         let mut weights = vec![1.0; n];
         importance_weights(h.importance, &log_ratio, &pieces, &r.episode_step, &mut weights);
-        // pieces that reached their own goal give no relabelled samples when asked
-        let mut skip = vec![false; n];
-        if h.relabel_failed_only {
-            for p in &pieces {
-                let last = (p.end - 1) * gd..p.end * gd;
-                if env.is_success(&r.next_achieved[last.clone()], &r.desired[last]) {
-                    skip[p.clone()].fill(true);
-                }
-            }
-        }
+        let no = || vec![false; n];
+        let succeeded = if h.relabel_failed_only { hindsight::of_succeeded_pieces(r, &pieces, env) } else { no() };
+        let achieved = if h.drop_achieved_goals { hindsight::achieved_at_start(r, &goals, env) } else { no() };
         let (mut kept, mut wsum) = (0, 0.0);
         for t in 0..n {
-            if skip[t] {
-                counts.skipped_succeeded += 1;
-                continue;
-            }
-            if h.drop_achieved_goals {
-                let span = t * gd..(t + 1) * gd;
-                if env.is_success(&r.achieved[span.clone()], &goals[span]) {
-                    counts.dropped_achieved += 1;
-                    continue;
-                }
-            }
-            let mut verdict = guard(e.logp[t], logp_orig[t], h.max_goal_log_ratio);
-            if verdict == Some(Drop::LogRatio) && h.guard_spares_positive && e.adv[t] > 0.0 {
-                // an action the policy should take under g' but does not yet: kept
-                counts.spared_log_ratio += 1;
-                verdict = None;
-            }
-            match verdict {
-                Some(Drop::NonFinite) => counts.dropped_non_finite += 1,
-                Some(Drop::LogRatio) => counts.dropped_log_ratio += 1,
-                None if !weights[t].is_finite() => counts.dropped_non_finite += 1,
-                None => {
+            match hindsight::verdict(succeeded[t], achieved[t], e.logp[t], logp_orig[t], e.adv[t], weights[t], h) {
+                Ok(spared) => {
+                    counts.spared_log_ratio += spared as usize;
                     self.push(r, &norm_obs, &e, t, weights[t], true);
                     kept += 1;
                     wsum += weights[t];
+                }
+                Err((reason, spared)) => {
+                    counts.spared_log_ratio += spared as usize;
+                    reason.count(counts);
                 }
             }
         }

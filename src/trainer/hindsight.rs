@@ -1,0 +1,183 @@
+//! The stages that turn one rollout into relabelled samples, in the order the trainer runs them:
+//! hindsight goals, the rewards and statuses under them, then (after the recomputation under `g'`)
+//! the filters that leave a sample out, each with its own counter.
+
+use crate::config::HindsightConfig;
+use crate::env::{EpisodeStatus, GoalEnv};
+use crate::importance::{Drop, guard};
+use crate::relabel::{
+    GoalStrategy, final_goals, future_goals, goal_termination, relabel_rewards, segment_goals, vicarious_status,
+};
+use crate::rollout::Rollout;
+use crate::stats::GuardCounts;
+use rand::Rng;
+use std::ops::Range;
+
+/// The hindsight goal `g'_t` of every step (row-major) and whether step `t` closes its segment,
+/// piece by piece with `strategy`.
+pub(super) fn hindsight_goals(
+    r: &Rollout,
+    pieces: &[Range<usize>],
+    strategy: GoalStrategy,
+    rng: &mut dyn Rng,
+) -> (Vec<f64>, Vec<bool>) {
+    let gd = r.goal_dim;
+    let mut goals = vec![0.0; r.len() * gd];
+    let mut closes = vec![false; r.len()];
+    for p in pieces {
+        let next = Rollout::rows(&r.next_achieved, gd, p);
+        let ends = r.status[p.end - 1].is_done();
+        let g = &mut goals[p.start * gd..p.end * gd];
+        let c = &mut closes[p.clone()];
+        match strategy {
+            GoalStrategy::Segment { horizon } => segment_goals(next, gd, horizon, r.episode_step[p.start], ends, g, c),
+            GoalStrategy::Final => final_goals(next, gd, ends, g, c),
+            GoalStrategy::Future { .. } => future_goals(next, gd, rng, g, c),
+            GoalStrategy::Original => g.copy_from_slice(Rollout::rows(&r.desired, gd, p)),
+        }
+    }
+    (goals, closes)
+}
+
+/// The rewards `r(ag_{t+1}, g'_t)` and the statuses of the relabelled trajectory: segment ends as
+/// `h.segment_end` says, and goal terminations moved to where `g'` is reached.
+pub(super) fn relabelled_outcome<E: GoalEnv>(
+    r: &Rollout,
+    goals: &[f64],
+    closes: &[bool],
+    h: &HindsightConfig,
+    env: &E,
+) -> (Vec<f64>, Vec<EpisodeStatus>) {
+    let (gd, n) = (r.goal_dim, r.len());
+    let mut rewards = vec![0.0; n];
+    relabel_rewards(&r.next_achieved, goals, gd, |a, d| env.reward(a, d), &mut rewards);
+    let mut status = vec![EpisodeStatus::Running; n];
+    vicarious_status(&r.status, closes, h.segment_end, &mut status);
+    let ends = |goals: &[f64]| -> Vec<bool> {
+        (0..n).map(|t| env.terminated(&r.next_achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd])).collect()
+    };
+    goal_termination(&r.status, &ends(&r.desired), &ends(goals), &mut status);
+    (rewards, status)
+}
+
+/// `hindsight.relabel_failed_only`: the steps of every piece that reached its own goal (they give no
+/// relabelled samples).
+pub(super) fn of_succeeded_pieces<E: GoalEnv>(r: &Rollout, pieces: &[Range<usize>], env: &E) -> Vec<bool> {
+    let gd = r.goal_dim;
+    let mut out = vec![false; r.len()];
+    for p in pieces {
+        let last = (p.end - 1) * gd..p.end * gd;
+        if env.is_success(&r.next_achieved[last.clone()], &r.desired[last]) {
+            out[p.clone()].fill(true);
+        }
+    }
+    out
+}
+
+/// `hindsight.drop_achieved_goals`: the steps whose hindsight goal was already achieved when the
+/// step began.
+pub(super) fn achieved_at_start<E: GoalEnv>(r: &Rollout, goals: &[f64], env: &E) -> Vec<bool> {
+    let gd = r.goal_dim;
+    (0..r.len()).map(|t| env.is_success(&r.achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd])).collect()
+}
+
+/// Why a relabelled sample is left out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum LeftOut {
+    /// Its piece reached its own goal (`relabel_failed_only`).
+    Succeeded,
+    /// Its goal was achieved when the step began (`drop_achieved_goals`).
+    Achieved,
+    /// A log-probability, log-ratio or weight was not finite.
+    NonFinite,
+    /// The action was far less likely under `g'` than under `g` (`max_goal_log_ratio`).
+    LogRatio,
+}
+
+impl LeftOut {
+    /// Counts one sample left out for this reason.
+    pub(super) fn count(self, c: &mut GuardCounts) {
+        match self {
+            LeftOut::Succeeded => c.skipped_succeeded += 1,
+            LeftOut::Achieved => c.dropped_achieved += 1,
+            LeftOut::NonFinite => c.dropped_non_finite += 1,
+            LeftOut::LogRatio => c.dropped_log_ratio += 1,
+        }
+    }
+}
+
+/// What happens to one relabelled sample: the filters in order (its piece succeeded, its goal
+/// already achieved, the log-ratio guard, whose drop `h.guard_spares_positive` lifts for a
+/// positive advantage, then a non-finite weight). `Ok(spared)` keeps it, `spared` saying whether
+/// the guard was lifted for it.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn verdict(
+    succeeded: bool,
+    achieved: bool,
+    logp_goal: f64,
+    logp_orig: f64,
+    adv: f64,
+    weight: f64,
+    h: &HindsightConfig,
+) -> Result<bool, (LeftOut, bool)> {
+    if succeeded {
+        return Err((LeftOut::Succeeded, false));
+    }
+    if achieved {
+        return Err((LeftOut::Achieved, false));
+    }
+    let mut spared = false;
+    let mut g = guard(logp_goal, logp_orig, h.max_goal_log_ratio);
+    if g == Some(Drop::LogRatio) && h.guard_spares_positive && adv > 0.0 {
+        // an action the policy should take under g' but does not yet: kept
+        spared = true;
+        g = None;
+    }
+    match g {
+        Some(Drop::NonFinite) => Err((LeftOut::NonFinite, spared)),
+        Some(Drop::LogRatio) => Err((LeftOut::LogRatio, spared)),
+        None if !weight.is_finite() => Err((LeftOut::NonFinite, spared)),
+        None => Ok(spared),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn h(bound: Option<f64>, spares: bool) -> HindsightConfig {
+        HindsightConfig { max_goal_log_ratio: bound, guard_spares_positive: spares, ..HindsightConfig::default() }
+    }
+
+    #[test]
+    fn the_filters_apply_in_order_and_name_their_reason() {
+        let plain = h(Some(1.0), false);
+        assert_eq!(verdict(false, false, -1.0, -1.5, 0.3, 1.0, &plain), Ok(false));
+        // the first filter that applies gives the reason
+        assert_eq!(verdict(true, true, f64::NAN, 0.0, 1.0, f64::NAN, &plain), Err((LeftOut::Succeeded, false)));
+        assert_eq!(verdict(false, true, f64::NAN, 0.0, 1.0, f64::NAN, &plain), Err((LeftOut::Achieved, false)));
+        assert_eq!(verdict(false, false, f64::NAN, 0.0, 1.0, 1.0, &plain), Err((LeftOut::NonFinite, false)));
+        assert_eq!(verdict(false, false, -3.0, 0.0, 1.0, 1.0, &plain), Err((LeftOut::LogRatio, false)));
+        assert_eq!(verdict(false, false, -0.5, 0.0, 1.0, f64::INFINITY, &plain), Err((LeftOut::NonFinite, false)));
+        // no bound: a very unlikely action stays
+        assert_eq!(verdict(false, false, -300.0, 0.0, -1.0, 1.0, &h(None, false)), Ok(false));
+        // sparing lifts only the log-ratio drop, only for a positive advantage
+        let spares = h(Some(1.0), true);
+        assert_eq!(verdict(false, false, -3.0, 0.0, 0.5, 1.0, &spares), Ok(true));
+        assert_eq!(verdict(false, false, -3.0, 0.0, -0.5, 1.0, &spares), Err((LeftOut::LogRatio, false)));
+        assert_eq!(verdict(false, false, -3.0, 0.0, 0.0, 1.0, &spares), Err((LeftOut::LogRatio, false)));
+        assert_eq!(verdict(false, false, f64::NAN, 0.0, 0.5, 1.0, &spares), Err((LeftOut::NonFinite, false)));
+        assert_eq!(verdict(false, false, -3.0, 0.0, 0.5, f64::NAN, &spares), Err((LeftOut::NonFinite, true)));
+        // each reason has its own counter
+        let mut c = GuardCounts::default();
+        for (i, r) in
+            [LeftOut::Succeeded, LeftOut::Achieved, LeftOut::NonFinite, LeftOut::LogRatio].into_iter().enumerate()
+        {
+            for _ in 0..=i {
+                r.count(&mut c);
+            }
+        }
+        let got = (c.skipped_succeeded, c.dropped_achieved, c.dropped_non_finite, c.dropped_log_ratio);
+        assert_eq!(got, (1, 2, 3, 4));
+    }
+}
