@@ -3,11 +3,13 @@
 //! `--features mujoco`) FetchReach; the same seed gives the same metrics; checkpoints of other
 //! shapes are refused with clear errors.
 
+use hippo_rl::checkpoint::Persist;
 use hippo_rl::checkpoint::{Checkpoint, CheckpointError};
 use hippo_rl::config::{AdaptiveLr, Algo, HippoConfig};
 use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::{PointReach, RewardType};
-use hippo_rl::nn::{GaussianPolicy, ValueNet};
+use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, ValueNet};
+use hippo_rl::policy::Policy;
 mod support;
 
 use hippo_rl::observe::{CSV_COLUMNS, CsvObserver};
@@ -24,26 +26,66 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-fn models(spec: &hippo_rl::env::EnvSpec, seed: u64) -> (GaussianPolicy, ValueNet) {
+/// The policies the resume tests run: Gaussian for boxes, categorical for discrete actions.
+trait TestPolicy: Policy + Persist + Send + Sized {
+    fn build(spec: &hippo_rl::env::EnvSpec, rng: &mut rand_chacha::ChaCha8Rng) -> Self;
+}
+
+impl TestPolicy for GaussianPolicy {
+    fn build(spec: &hippo_rl::env::EnvSpec, rng: &mut rand_chacha::ChaCha8Rng) -> Self {
+        GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[32, 32], rng)
+    }
+}
+
+impl TestPolicy for CategoricalPolicy {
+    fn build(spec: &hippo_rl::env::EnvSpec, rng: &mut rand_chacha::ChaCha8Rng) -> Self {
+        let hippo_rl::env::ActionSpace::Discrete { n } = spec.action_space else { panic!("a discrete env") };
+        CategoricalPolicy::new(spec.obs_dim, spec.goal_dim, n, &[32, 32], rng)
+    }
+}
+
+fn models_of<P: TestPolicy>(spec: &hippo_rl::env::EnvSpec, seed: u64) -> (P, ValueNet) {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[32, 32], &mut rng);
+    let policy = P::build(spec, &mut rng);
     let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[32, 32], &mut rng);
     (policy, value)
 }
 
+fn models(spec: &hippo_rl::env::EnvSpec, seed: u64) -> (GaussianPolicy, ValueNet) {
+    models_of(spec, seed)
+}
+
 type T<E> = Trainer<E, GaussianPolicy, ValueNet>;
 
-fn fresh<E: GoalEnv + Clone + Send>(cfg: &HippoConfig, env: &E, n_envs: usize, threads: usize) -> T<E> {
-    let (p, v) = models(env.spec(), cfg.seed);
+fn fresh_of<E: GoalEnv + Clone + Send, P: TestPolicy>(
+    cfg: &HippoConfig,
+    env: &E,
+    n_envs: usize,
+    threads: usize,
+) -> Trainer<E, P, ValueNet> {
+    let (p, v) = models_of::<P>(env.spec(), cfg.seed);
     let t = Trainer::new(cfg.check().unwrap(), vec![env.clone(); n_envs], Some(env.clone()), p, v).unwrap();
     t.with_threads(threads).unwrap()
 }
 
-fn resumed<E: GoalEnv + Clone + Send>(path: &Path, env: &E, n_envs: usize, threads: usize) -> T<E> {
+fn fresh<E: GoalEnv + Clone + Send>(cfg: &HippoConfig, env: &E, n_envs: usize, threads: usize) -> T<E> {
+    fresh_of(cfg, env, n_envs, threads)
+}
+
+fn resumed_of<E: GoalEnv + Clone + Send, P: TestPolicy>(
+    path: &Path,
+    env: &E,
+    n_envs: usize,
+    threads: usize,
+) -> Trainer<E, P, ValueNet> {
     // models built from another seed: every weight must come from the checkpoint
-    let (p, v) = models(env.spec(), 999);
+    let (p, v) = models_of::<P>(env.spec(), 999);
     let t = Trainer::load_checkpoint(path, vec![env.clone(); n_envs], Some(env.clone()), p, v).unwrap();
     t.with_threads(threads).unwrap()
+}
+
+fn resumed<E: GoalEnv + Clone + Send>(path: &Path, env: &E, n_envs: usize, threads: usize) -> T<E> {
+    resumed_of(path, env, n_envs, threads)
 }
 
 /// Runs `total` iterations straight, and again with a checkpoint after `at`, `lost` more
@@ -54,22 +96,32 @@ fn straight_and_resumed<E: GoalEnv + Clone + Send>(
     cfg: &HippoConfig,
     env: &E,
     n_envs: usize,
+    plan: (usize, usize, usize),
+) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
+    straight_and_resumed_of::<E, GaussianPolicy>(name, cfg, env, n_envs, plan)
+}
+
+fn straight_and_resumed_of<E: GoalEnv + Clone + Send, P: TestPolicy>(
+    name: &str,
+    cfg: &HippoConfig,
+    env: &E,
+    n_envs: usize,
     (total, at, lost): (usize, usize, usize),
 ) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
     let dir = scratch(name);
     let (a, b, ck) = (dir.join("a.csv"), dir.join("b.csv"), dir.join("checkpoint.safetensors"));
     let mut csv = CsvObserver::create(&a).unwrap();
-    fresh(cfg, env, n_envs, 1).run(total, &mut csv).unwrap();
+    fresh_of::<E, P>(cfg, env, n_envs, 1).run(total, &mut csv).unwrap();
     drop(csv);
 
     let mut csv = CsvObserver::create(&b).unwrap();
-    let mut t = fresh(cfg, env, n_envs, 1);
+    let mut t = fresh_of::<E, P>(cfg, env, n_envs, 1);
     t.run(at, &mut csv).unwrap();
     t.save_checkpoint(&ck, &BTreeMap::new()).unwrap();
     t.run(lost, &mut csv).unwrap(); // written, then lost with the crash
     drop((t, csv));
 
-    let mut t = resumed(&ck, env, n_envs, 2);
+    let mut t = resumed_of::<E, P>(&ck, env, n_envs, 2);
     assert_eq!(t.iteration(), at);
     let (mut csv, history) = CsvObserver::resume(&b, at).unwrap();
     assert_eq!(history.len(), at);
@@ -103,6 +155,24 @@ fn resume_equals_uninterrupted_on_point_reach() {
         assert_eq!(a, b, "{algo}: resumed metrics differ from the uninterrupted run");
         println!("{algo}: {} rows x {} columns identical after resuming at iteration 3", a.len() - 1, a[0].len());
     }
+}
+
+#[test]
+fn resume_equals_uninterrupted_on_bit_flip_with_future_goals() {
+    // a categorical policy, `Future` goals and episodes that end when the goal is reached
+    let env = hippo_rl::envs::BitFlip::new(6).unwrap();
+    let mut cfg = HippoConfig::bit_flip();
+    (cfg.seed, cfg.n_steps, cfg.total_timesteps, cfg.eval_episodes) = (5, 128, 128 * 2 * 6, 4);
+    assert!(matches!(cfg.hindsight.strategy, hippo_rl::relabel::GoalStrategy::Future { .. }));
+    cfg.hindsight.replay_iterations = 1;
+    let (a, b) = straight_and_resumed_of::<_, CategoricalPolicy>("bit-flip", &cfg, &env, 2, (6, 3, 2));
+    assert_eq!(a.len(), 7, "header and 6 rows");
+    assert_eq!(a, b, "resumed metrics differ from the uninterrupted run");
+    // the run relabelled, and its episodes terminated: goals were reached under g and g'
+    let col = |name: &str| a[0].iter().position(|c| c == name).unwrap();
+    let vicarious: usize = a[1..].iter().map(|r| r[col("samples_vicarious")].parse::<usize>().unwrap()).sum();
+    let episodes: u64 = a[6][col("episodes")].parse().unwrap();
+    assert!(vicarious > 0 && episodes > 2 * 6 * 128 / 6, "{vicarious} relabelled samples, {episodes} episodes");
 }
 
 #[test]
