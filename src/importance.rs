@@ -31,6 +31,11 @@ pub fn guard(logp_goal: f64, logp_orig: f64, max_goal_log_ratio: Option<f64>) ->
 /// `pieces` are its episode pieces (for the per-decision product) and `episode_step` the index of
 /// each step in its episode (the per-decision weights are normalised across pieces at each index).
 /// Non-finite log-ratios give weight 0 (such samples are dropped by the guard anyway).
+///
+/// A piece that starts mid-episode (the first of a rollout, whose episode began in the previous
+/// iteration) starts its per-decision product at its own first step: the earlier steps are not in
+/// the rollout, and were drawn by an older policy. At each episode step its product is normalised
+/// together with those of the pieces that started with their episode, which hold more factors.
 pub fn importance_weights(
     correction: ImportanceCorrection,
     log_ratio: &[f64],
@@ -107,6 +112,27 @@ mod tests {
         assert_eq!(w[0], 1.0);
         assert!((w[1] - 2.0).abs() < 1e-12);
         assert_eq!(w[2], 0.0);
+    }
+
+    #[test]
+    fn a_piece_cut_mid_episode_restarts_its_product_and_is_normalised_with_whole_ones() {
+        // piece 0..2 is the tail of an episode (episode steps 3 and 4); piece 2..7 a whole episode
+        let lr = [0.4, -0.1, 0.2, -0.3, 0.1, 0.5, -0.2];
+        let steps = [3, 4, 0, 1, 2, 3, 4];
+        let mut w = [0.0; 7];
+        importance_weights(ImportanceCorrection::PerDecisionWeighted, &lr, &[0..2, 2..7], &steps, &mut w);
+        // the products, written out: the cut piece's from its own first step
+        let cut = [lr[0], lr[0] + lr[1]];
+        let whole: Vec<f64> = (0..5).map(|k| lr[2..=2 + k].iter().sum()).collect();
+        for (j, k) in [(0usize, 3usize), (1, 4)] {
+            let mean = (cut[j].exp() + whole[k].exp()) / 2.0;
+            assert!((w[j] - cut[j].exp() / mean).abs() < 1e-12, "cut piece at episode step {k}");
+            assert!((w[2 + k] - whole[k].exp() / mean).abs() < 1e-12, "whole piece at episode step {k}");
+        }
+        // steps only the whole piece reaches are its own mean: weight 1
+        for k in 0..3 {
+            assert!((w[2 + k] - 1.0).abs() < 1e-12, "episode step {k}");
+        }
     }
 
     #[test]
