@@ -75,8 +75,8 @@ fn the_same_seed_gives_the_same_run_and_another_seed_does_not() {
 }
 
 #[test]
-fn every_option_runs_and_stays_finite() {
-    let mut variants = Vec::new();
+fn every_option_runs_stays_finite_and_does_what_it_says() {
+    let mut runs = Vec::new();
     for importance in [
         ImportanceCorrection::None,
         ImportanceCorrection::Truncated { max: 2.0 },
@@ -89,28 +89,60 @@ fn every_option_runs_and_stays_finite() {
                 c.hindsight.importance = importance;
                 c.hindsight.segment_end = segment_end;
                 c.hindsight.strategy = strategy;
-                variants.push(c);
+                c.hindsight.max_goal_log_ratio = None; // every relabelled sample kept: the counts below are exact
+                let st = run(c.clone(), 1, 2);
+                for s in &st {
+                    assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite(), "{c:?}");
+                    assert!(s.mean_vicarious_weight.is_finite() && s.mean_vicarious_weight > 0.0, "{c:?}");
+                    assert_eq!(s.epochs, 2);
+                    // Future { k: 2 } makes two relabelled copies, the others one
+                    let copies = if matches!(strategy, GoalStrategy::Future { .. }) { 2 } else { 1 };
+                    assert_eq!(s.samples_vicarious + s.guards.dropped_non_finite, copies * 256, "{c:?}");
+                    // the correction shows in the weights: none is exactly 1; truncated at most 2,
+                    // and not all 1; per-decision products normalised to mean 1 at each episode
+                    // step, so (with every sample kept) to mean 1 overall
+                    let w = s.mean_vicarious_weight;
+                    match importance {
+                        ImportanceCorrection::None => assert_eq!(w, 1.0),
+                        ImportanceCorrection::Truncated { .. } => assert!(w != 1.0 && w <= 2.0, "{w}"),
+                        _ => assert!((w - 1.0).abs() < 1e-9, "{w}"),
+                    }
+                }
+                runs.push(((importance, segment_end, strategy), st));
             }
         }
     }
-    let mut c = small(Algo::Hippo);
+    // each choice changes the run: same everything else, different losses
+    let loss = |k: &(ImportanceCorrection, SegmentEnd, GoalStrategy)| {
+        let st = &runs.iter().find(|r| &r.0 == k).unwrap().1;
+        (st[0].policy_loss, st[0].value_loss)
+    };
+    for ((imp, end, strat), _) in &runs {
+        let other_end = if *end == SegmentEnd::Bootstrap { SegmentEnd::Terminal } else { SegmentEnd::Bootstrap };
+        assert_ne!(loss(&(*imp, *end, *strat)).1, loss(&(*imp, other_end, *strat)).1, "segment end, {imp:?} {strat:?}");
+        let other_strat =
+            if *strat == GoalStrategy::Final { GoalStrategy::Segment { horizon: 10 } } else { GoalStrategy::Final };
+        assert_ne!(loss(&(*imp, *end, *strat)), loss(&(*imp, *end, other_strat)), "strategy, {imp:?} {end:?}");
+        if *imp != ImportanceCorrection::None {
+            assert_ne!(loss(&(*imp, *end, *strat)).0, loss(&(ImportanceCorrection::None, *end, *strat)).0, "{imp:?}");
+        }
+    }
+
+    // the update's own switches
+    let base = small(Algo::Hippo);
+    let mut c = base.clone();
     c.minibatch = Minibatch::Size(50);
-    c.guards.target_kl = Some(1e-9); // fires at once
+    c.guards.target_kl = Some(1e-9); // fires after the first epoch
     c.guards.dual_clip = None;
     c.clip_range_vf = None;
     c.normalize_inputs = false;
-    variants.push(c);
-    for cfg in variants {
-        for s in run(cfg.clone(), 1, 2) {
-            assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite(), "{cfg:?}");
-            assert!(s.mean_vicarious_weight.is_finite() && s.mean_vicarious_weight > 0.0, "{cfg:?}");
-            if cfg.guards.target_kl.is_some() {
-                assert_eq!((s.epochs, s.guards.kl_early_stop), (1, 1));
-            } else {
-                assert_eq!(s.epochs, 2);
-            }
-        }
+    let (with, without) = (run(base, 1, 2), run(c, 1, 2));
+    for s in &without {
+        assert!(s.policy_loss.is_finite() && s.value_loss.is_finite());
+        assert_eq!((s.epochs, s.guards.kl_early_stop, s.guards.dual_clipped), (1, 1, 0));
     }
+    assert!(with.iter().all(|s| s.epochs == 2 && s.guards.kl_early_stop == 0));
+    assert_ne!(with[0].value_loss, without[0].value_loss);
 }
 
 #[test]
