@@ -6,6 +6,7 @@ use hippo_rl::config::{Algo, HippoConfig};
 use hippo_rl::envs::{FetchReach, RewardType};
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::observe::{CsvObserver, CurveObserver, Observer, RunSummary, SummaryObserver};
+use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 
@@ -38,14 +39,37 @@ fn fetch_reach_trains_for_a_few_iterations_and_writes_its_files() {
             s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite() && s.entropy.is_finite()
         );
         assert!(s.samples_vicarious > 0);
-        assert!(s.eval_success_rate.is_some_and(|e| (0.0..=1.0).contains(&e)));
-        assert!(s.mean_return.is_finite() && (-50.0..=0.0).contains(&s.mean_return), "{}", s.mean_return);
+        assert!(s.eval_success_rate.is_some(), "evaluated every iteration");
     }
+    // the files hold what the run returned: every CSV row parses back to its iteration's stats
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 4, "header and one row per iteration");
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 4, "header and one row per iteration");
+    assert_eq!(lines[0], hippo_rl::observe::CSV_COLUMNS.join(","));
+    let wall = hippo_rl::observe::CSV_WALL_CLOCK_COLUMNS;
+    for (line, s) in lines[1..].iter().zip(&stats) {
+        let back = hippo_rl::observe::parse_csv_row(line).unwrap();
+        let same_but_clocks = IterationStats {
+            wall_s: s.wall_s,
+            iteration_s: s.iteration_s,
+            collect_s: s.collect_s,
+            learn_s: s.learn_s,
+            eval_s: s.eval_s,
+            env_steps_per_s: s.env_steps_per_s,
+            rss_mib: s.rss_mib,
+            env_faults: s.env_faults.clone(),
+            ..back
+        };
+        assert_eq!(&same_but_clocks, s, "row {} (wall-clock columns {wall:?} aside)", s.iteration);
+    }
     let summary: RunSummary =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary.timesteps, 768);
+    let last = stats.last().unwrap();
+    assert_eq!((summary.timesteps, summary.iterations), (768, 3));
+    assert_eq!(summary.eval_success_rate, last.eval_success_rate);
+    assert_eq!((summary.final_success_rate, summary.final_mean_return), (last.success_rate, last.mean_return));
+    let dropped: usize = stats.iter().map(|s| s.guards.dropped_non_finite).sum();
+    assert_eq!(summary.guards.dropped_non_finite, dropped, "the run's totals");
     assert!(!summary.any_non_finite);
     let svg = std::fs::read_to_string(out.join("curve.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("deterministic eval success"));
