@@ -64,22 +64,54 @@ impl Batch {
         self.logp_old.len()
     }
 
-    /// Makes this batch the rows `rows` of `from` (a minibatch), for observation, goal and action
-    /// widths `dims`.
-    fn gather(&mut self, from: &Batch, rows: &[usize], (od, gd, ad): (usize, usize, usize)) {
-        self.clear();
-        for &i in rows {
-            self.obs.extend_from_slice(&from.obs[i * od..(i + 1) * od]);
-            self.goals.extend_from_slice(&from.goals[i * gd..(i + 1) * gd]);
-            self.actions.extend_from_slice(&from.actions[i * ad..(i + 1) * ad]);
-            self.logp_old.push(from.logp_old[i]);
-            self.values_old.push(from.values_old[i]);
-            self.adv.push(from.adv[i]);
-            self.returns.push(from.returns[i]);
-            self.weight.push(from.weight[i]);
-            self.vicarious.push(from.vicarious[i]);
+    /// Appends one sample.
+    fn push(&mut self, row: Row<'_>) {
+        self.obs.extend_from_slice(row.obs);
+        self.goals.extend_from_slice(row.goals);
+        self.actions.extend_from_slice(row.actions);
+        self.logp_old.push(row.logp_old);
+        self.values_old.push(row.value_old);
+        self.adv.push(row.adv);
+        self.returns.push(row.ret);
+        self.weight.push(row.weight);
+        self.vicarious.push(row.vicarious);
+    }
+
+    /// Sample `i`, for observation, goal and action widths `dims`.
+    fn row(&self, i: usize, (od, gd, ad): (usize, usize, usize)) -> Row<'_> {
+        Row {
+            obs: &self.obs[i * od..(i + 1) * od],
+            goals: &self.goals[i * gd..(i + 1) * gd],
+            actions: &self.actions[i * ad..(i + 1) * ad],
+            logp_old: self.logp_old[i],
+            value_old: self.values_old[i],
+            adv: self.adv[i],
+            ret: self.returns[i],
+            weight: self.weight[i],
+            vicarious: self.vicarious[i],
         }
     }
+
+    /// Makes this batch the rows `rows` of `from` (a minibatch).
+    fn gather(&mut self, from: &Batch, rows: &[usize], dims: (usize, usize, usize)) {
+        self.clear();
+        for &i in rows {
+            self.push(from.row(i, dims));
+        }
+    }
+}
+
+/// One sample of a [`Batch`], borrowed.
+struct Row<'a> {
+    obs: &'a [f64],
+    goals: &'a [f64],
+    actions: &'a [f64],
+    logp_old: f64,
+    value_old: f64,
+    adv: f64,
+    ret: f64,
+    weight: f64,
+    vicarious: bool,
 }
 
 /// One goal assignment of a rollout recomputed under the pre-update models: the ratio
@@ -184,16 +216,17 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     /// Appends step `t` of `r` with its recomputed values to the batch.
     fn push(&mut self, r: &Rollout, norm_obs: &[f64], e: &Recomputed, t: usize, weight: f64, vicarious: bool) {
         let (od, gd, ad) = (r.obs_dim, r.goal_dim, r.action_dim);
-        let b = &mut self.batch;
-        b.obs.extend_from_slice(&norm_obs[t * od..(t + 1) * od]);
-        b.goals.extend_from_slice(&e.goals[t * gd..(t + 1) * gd]);
-        b.actions.extend_from_slice(&r.actions[t * ad..(t + 1) * ad]);
-        b.logp_old.push(e.logp[t]);
-        b.values_old.push(e.values[t]);
-        b.adv.push(e.adv[t]);
-        b.returns.push(e.returns[t]);
-        b.weight.push(weight);
-        b.vicarious.push(vicarious);
+        self.batch.push(Row {
+            obs: &norm_obs[t * od..(t + 1) * od],
+            goals: &e.goals[t * gd..(t + 1) * gd],
+            actions: &r.actions[t * ad..(t + 1) * ad],
+            logp_old: e.logp[t],
+            value_old: e.values[t],
+            adv: e.adv[t],
+            ret: e.returns[t],
+            weight,
+            vicarious,
+        });
     }
 
     /// Original samples: the rollout under its own goals. Returns `log pi_old(a|s,g)`.
