@@ -130,7 +130,10 @@ impl Run {
 
     /// Mean of the last `WINDOW` evaluations: the success at the budget.
     pub fn final_eval(&self) -> f64 {
-        let k = self.eval.len().clamp(1, WINDOW);
+        if self.eval.is_empty() {
+            return f64::NAN; // no evaluation: no figure (printed as NaN, never as 0)
+        }
+        let k = self.eval.len().min(WINDOW);
         self.eval.iter().rev().take(k).map(|e| e.1).sum::<f64>() / k as f64
     }
 
@@ -244,9 +247,13 @@ pub fn merge_records(from: &Path, into: &Path, grid: &str) -> Result<()> {
     std::fs::write(into, text + "\n").map_err(|e| format!("cannot write {}: {e}", into.display()))
 }
 
+/// Mean of the last `WINDOW` finite values; NaN (printed as such, never as 0) when there are none.
 pub fn tail_mean(v: &[f64]) -> f64 {
     let tail: Vec<f64> = v.iter().rev().filter(|x| x.is_finite()).take(WINDOW).copied().collect();
-    tail.iter().sum::<f64>() / tail.len().max(1) as f64
+    if tail.is_empty() {
+        return f64::NAN;
+    }
+    tail.iter().sum::<f64>() / tail.len() as f64
 }
 
 pub fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -963,6 +970,18 @@ mod tests {
             eval: evals.iter().enumerate().map(|(i, &e)| ((i + 1) as f64 * 2048.0, e)).collect(),
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn a_run_without_evaluations_has_no_final_figures_rather_than_zeros() {
+        let none = run_with_evals(&[]);
+        assert!(none.final_eval().is_nan() && none.final_eval_return().is_nan() && none.final_return().is_nan());
+        assert!(tail_mean(&[f64::NAN, f64::INFINITY]).is_nan());
+        // a single evaluation is its own final figure; more average the last WINDOW
+        assert_eq!(run_with_evals(&[0.4]).final_eval(), 0.4);
+        let many = run_with_evals(&[0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0]);
+        assert_eq!(many.final_eval(), 1.0);
+        assert_eq!(tail_mean(&[5.0, 1.0, f64::NAN, 3.0]), 3.0);
     }
 
     #[test]
