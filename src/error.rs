@@ -28,6 +28,25 @@ impl std::fmt::Display for Location {
     }
 }
 
+/// Which of the two models a [`TrainError::Model`] came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum ModelRole {
+    /// The [`crate::policy::Policy`].
+    Policy,
+    /// The [`crate::policy::ValueFn`].
+    Critic,
+}
+
+impl std::fmt::Display for ModelRole {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ModelRole::Policy => "policy",
+            ModelRole::Critic => "critic",
+        })
+    }
+}
+
 /// Everything that can stop training.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -78,6 +97,25 @@ pub enum TrainError {
         /// Iteration.
         iteration: usize,
     },
+    /// A model call returned the model's own error.
+    ///
+    /// The iteration it happened in is abandoned: its samples are dropped, and the models keep
+    /// whatever updates that iteration had already applied (minibatch steps before the failing
+    /// one). The trainer stays usable: the next [`crate::Trainer::train_iteration`] collects afresh
+    /// from the actors' current states, so a caller may retry after a transient fault (or reload
+    /// the last checkpoint for a run that must not contain the partial update).
+    #[error("the {model} failed in `{call}` during iteration {iteration}: {source}")]
+    Model {
+        /// Which model.
+        model: ModelRole,
+        /// The trait method that failed, e.g. `"backward"`.
+        call: &'static str,
+        /// Iteration (1-based).
+        iteration: usize,
+        /// The model's own error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// The policy sampled a non-finite action or log-probability.
     #[error(
         "the policy sampled a non-finite action or log-probability at {at}: check the policy implementation, or lower the learning rate if its weights diverged"
@@ -108,5 +146,17 @@ impl TrainError {
     /// env's own error or a non-finite value (never a shape error, which is a bug).
     pub fn is_env_fault(&self) -> bool {
         matches!(self, TrainError::Env { .. } | TrainError::EnvNonFinite { .. })
+    }
+}
+
+impl TrainError {
+    /// Wraps a model's own error as [`TrainError::Model`].
+    pub fn model(
+        model: ModelRole,
+        call: &'static str,
+        iteration: usize,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> Self {
+        TrainError::Model { model, call, iteration, source: Box::new(source) }
     }
 }

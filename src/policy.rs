@@ -26,6 +26,16 @@
 //!
 //! A burn, candle or tch implementation keeps the graph (or the gradients) between steps 1 and 4;
 //! see `examples/custom_env.rs` and `docs/algorithm.md`.
+//!
+//! # Errors
+//!
+//! Every call that computes returns `Result<_, Self::Error>`, an error type of the model's own
+//! (as [`crate::env::GoalEnv::Error`]): a GPU backend that runs out of memory, or a framework
+//! error, reaches the caller as [`crate::TrainError::Model`], which names the model, the call and
+//! the iteration. Models that cannot fail (the reference networks) use
+//! [`std::convert::Infallible`]. After a model error the trainer stays usable: the failed
+//! iteration's samples are dropped and the next iteration collects afresh (see
+//! [`crate::TrainError::Model`]).
 
 use rand::Rng;
 
@@ -96,54 +106,78 @@ impl<'a> Inputs<'a> {
 /// Actions are row-major `n * action_dim` slices (one `f64` index per row for a discrete space).
 /// `log_prob` is of the *unclipped* action: the env receives a clipped copy.
 pub trait Policy {
+    /// The model's own error (use [`std::convert::Infallible`] when it cannot fail).
+    type Error: std::error::Error + Send + Sync + 'static;
+
     /// Width of an action.
     fn action_dim(&self) -> usize;
 
     /// Samples one action for each row into `actions` and writes its log-probability into `logp`.
-    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]);
+    fn sample(
+        &mut self,
+        inputs: Inputs<'_>,
+        rng: &mut dyn Rng,
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<(), Self::Error>;
 
     /// The deterministic action (the mean, or the most likely class) for each row.
-    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]);
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<(), Self::Error>;
 
     /// `log pi(a_i | s_i, g_i)` and the entropy `H(pi(. | s_i, g_i))` for each row, without keeping
     /// anything for a backward pass.
-    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]);
+    fn log_prob(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Self::Error>;
 
     /// Like [`Policy::log_prob`], keeping what [`Policy::backward`] needs.
-    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]);
+    fn forward_train(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Self::Error>;
 
     /// Backpropagates `dL/dlog pi_i` and `dL/dH_i` through the last `forward_train`, keeps the
     /// gradient and returns its squared L2 norm.
-    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64;
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> Result<f64, Self::Error>;
 
     /// Scales the kept gradient by `scale` and takes one optimiser step with learning rate `lr`.
-    fn apply_gradients(&mut self, scale: f64, lr: f64);
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Self::Error>;
 
     /// Drops the kept gradient without touching the weights (called when it was not finite).
     fn discard_gradients(&mut self) {}
 
     /// Keeps any log-std parameters inside `[min, max]` after an update; returns how many values
     /// had to be clamped. Policies without such parameters keep the default (nothing to do).
-    fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
+    fn bound_log_std(&mut self, min: f64, max: f64) -> Result<usize, Self::Error> {
         let _ = (min, max);
-        0
+        Ok(0)
     }
 }
 
 /// A universal value function `V(s, g)`.
 pub trait ValueFn {
+    /// The model's own error (use [`std::convert::Infallible`] when it cannot fail).
+    type Error: std::error::Error + Send + Sync + 'static;
+
     /// `V(s_i, g_i)` for each row.
-    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]);
+    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), Self::Error>;
 
     /// Like [`ValueFn::value`], keeping what [`ValueFn::backward`] needs.
-    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]);
+    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), Self::Error>;
 
     /// Backpropagates `dL/dV_i` through the last `forward_train`, keeps the gradient and returns
     /// its squared L2 norm.
-    fn backward(&mut self, dvalue: &[f64]) -> f64;
+    fn backward(&mut self, dvalue: &[f64]) -> Result<f64, Self::Error>;
 
     /// Scales the kept gradient by `scale` and takes one optimiser step with learning rate `lr`.
-    fn apply_gradients(&mut self, scale: f64, lr: f64);
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Self::Error>;
 
     /// Drops the kept gradient without touching the weights.
     fn discard_gradients(&mut self) {}

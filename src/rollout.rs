@@ -3,7 +3,7 @@
 
 use crate::config::EnvFaults;
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv, GoalObs};
-use crate::error::{Location, TrainError};
+use crate::error::{Location, ModelRole, TrainError};
 use crate::normalize::InputNorm;
 use crate::policy::{Inputs, Policy};
 use rand_chacha::ChaCha8Rng;
@@ -429,7 +429,9 @@ impl Sampler {
         norm.goal_rows(&lane.actor.obs.desired_goal, &lane.actor.obs.achieved_goal, &mut self.ngoal);
         let mut logp = [0.0];
         let inputs = Inputs::new(&self.nobs, &self.ngoal, spec.obs_dim, spec.goal_dim);
-        policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp);
+        policy
+            .sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp)
+            .map_err(|e| TrainError::model(ModelRole::Policy, "sample", at.iteration, e))?;
         if lane.action.iter().any(|a| !a.is_finite()) || !logp[0].is_finite() {
             return Err(TrainError::PolicyNonFinite { at });
         }

@@ -2,11 +2,11 @@
 //! random and damaged checkpoint files, and a writer killed while it saves. Each test prints how
 //! many inputs it tried.
 
-use hippo_rl::checkpoint::{Checkpoint, CheckpointError};
+use hippo_rl::checkpoint::{Checkpoint, CheckpointError, Persist, Tensors};
 use hippo_rl::config::{Algo, EnvFaults, HippoConfig};
 use hippo_rl::env::{EnvSpec, GoalEnv, GoalObs, Step};
 use hippo_rl::envs::{PointReach, RewardType};
-use hippo_rl::error::{Location, TrainError};
+use hippo_rl::error::{Location, ModelRole, TrainError};
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::policy::{Inputs, Policy, ValueFn};
 use hippo_rl::trainer::Trainer;
@@ -163,73 +163,164 @@ struct NanPolicy {
     nan_grad_norm_call: Option<usize>,
     samples: usize,
     backwards: usize,
+    discards: usize,
+    fail: FailOn,
+}
+
+/// The models' own error, injected on the `n`-th call (1-based) of one method.
+#[derive(Debug, thiserror::Error)]
+#[error("injected {call} failure on call {n}")]
+struct ModelFault {
+    call: &'static str,
+    n: usize,
+}
+
+/// Fails the `n`-th call of `call`, counting calls per method.
+#[derive(Default)]
+struct FailOn {
+    target: Option<(&'static str, usize)>,
+    calls: BTreeMap<&'static str, usize>,
+}
+
+impl FailOn {
+    fn call(&mut self, call: &'static str) -> Result<(), ModelFault> {
+        let n = self.calls.entry(call).or_default();
+        *n += 1;
+        match self.target {
+            Some((c, k)) if c == call && k == *n => Err(ModelFault { call, n: k }),
+            _ => Ok(()),
+        }
+    }
 }
 
 impl Policy for NanPolicy {
+    type Error = ModelFault;
+
     fn action_dim(&self) -> usize {
         self.inner.action_dim()
     }
-    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
-        self.inner.sample(inputs, rng, actions, logp);
+    fn sample(
+        &mut self,
+        inputs: Inputs<'_>,
+        rng: &mut dyn Rng,
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<(), ModelFault> {
+        self.fail.call("sample")?;
+        let Ok(()) = self.inner.sample(inputs, rng, actions, logp);
         self.samples += 1;
         if self.samples > self.nan_sample_after {
             actions[0] = f64::NAN;
         }
+        Ok(())
     }
-    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
-        self.inner.mode(inputs, actions)
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<(), ModelFault> {
+        self.fail.call("mode")?;
+        let Ok(()) = self.inner.mode(inputs, actions);
+        Ok(())
     }
-    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
-        self.inner.log_prob(inputs, actions, logp, entropy)
+    fn log_prob(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), ModelFault> {
+        self.fail.call("log_prob")?;
+        let Ok(()) = self.inner.log_prob(inputs, actions, logp, entropy);
+        Ok(())
     }
-    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
-        self.inner.forward_train(inputs, actions, logp, entropy);
+    fn forward_train(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), ModelFault> {
+        self.fail.call("forward_train")?;
+        let Ok(()) = self.inner.forward_train(inputs, actions, logp, entropy);
         if self.nan_forward_train {
             entropy[0] = f64::NAN; // the loss becomes NaN
         }
         if self.nan_logp {
             logp[0] = f64::NAN; // one sample's ratio is NaN
         }
+        Ok(())
     }
-    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
-        let g = self.inner.backward(dlogp, dentropy);
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> Result<f64, ModelFault> {
+        self.fail.call("backward")?;
+        let Ok(g) = self.inner.backward(dlogp, dentropy);
         self.backwards += 1;
-        if self.nan_grad_norm_call == Some(self.backwards) { f64::NAN } else { g }
+        Ok(if self.nan_grad_norm_call == Some(self.backwards) { f64::NAN } else { g })
     }
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
-        self.inner.apply_gradients(scale, lr)
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), ModelFault> {
+        self.fail.call("apply_gradients")?;
+        let Ok(()) = self.inner.apply_gradients(scale, lr);
+        Ok(())
     }
     fn discard_gradients(&mut self) {
+        self.discards += 1;
         self.inner.discard_gradients()
     }
-    fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
-        self.inner.bound_log_std(min, max)
+    fn bound_log_std(&mut self, min: f64, max: f64) -> Result<usize, ModelFault> {
+        self.fail.call("bound_log_std")?;
+        let Ok(n) = self.inner.bound_log_std(min, max);
+        Ok(n)
     }
 }
 
 struct NanValue {
     inner: ValueNet,
     nan_values: bool,
+    fail: FailOn,
 }
 
 impl ValueFn for NanValue {
-    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
-        self.inner.value(inputs, out);
+    type Error = ModelFault;
+
+    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), ModelFault> {
+        self.fail.call("value")?;
+        let Ok(()) = self.inner.value(inputs, out);
         if self.nan_values && !out.is_empty() {
             out[0] = f64::NAN;
         }
+        Ok(())
     }
-    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
-        self.inner.forward_train(inputs, out)
+    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), ModelFault> {
+        self.fail.call("forward_train")?;
+        let Ok(()) = self.inner.forward_train(inputs, out);
+        Ok(())
     }
-    fn backward(&mut self, dvalue: &[f64]) -> f64 {
-        self.inner.backward(dvalue)
+    fn backward(&mut self, dvalue: &[f64]) -> Result<f64, ModelFault> {
+        self.fail.call("backward")?;
+        let Ok(g) = self.inner.backward(dvalue);
+        Ok(g)
     }
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
-        self.inner.apply_gradients(scale, lr)
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), ModelFault> {
+        self.fail.call("apply_gradients")?;
+        let Ok(()) = self.inner.apply_gradients(scale, lr);
+        Ok(())
     }
     fn discard_gradients(&mut self) {
         self.inner.discard_gradients()
+    }
+}
+
+impl Persist for NanPolicy {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        self.inner.save_state(prefix, out)
+    }
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        self.inner.load_state(prefix, from)
+    }
+}
+
+impl Persist for NanValue {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+        self.inner.save_state(prefix, out)
+    }
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
+        self.inner.load_state(prefix, from)
     }
 }
 
@@ -244,8 +335,10 @@ fn nan_models() -> (NanPolicy, NanValue) {
             nan_grad_norm_call: None,
             samples: 0,
             backwards: 0,
+            discards: 0,
+            fail: FailOn::default(),
         },
-        NanValue { inner: v, nan_values: false },
+        NanValue { inner: v, nan_values: false, fail: FailOn::default() },
     )
 }
 
@@ -300,6 +393,77 @@ fn non_finite_model_outputs_never_reach_the_weights() {
     let e = point_trainer(p, v).train_iteration().unwrap_err();
     assert!(matches!(e, TrainError::ModelNonFinite { iteration: 1, .. }), "{e}");
     println!("5 model faults checked");
+}
+
+/// The `TrainError::Model` fields of `e`, or a panic that shows `e`.
+fn model_error(e: &TrainError) -> (ModelRole, &'static str, usize, String) {
+    match e {
+        TrainError::Model { model, call, iteration, source } => (*model, *call, *iteration, source.to_string()),
+        other => panic!("expected a model error, got: {other}"),
+    }
+}
+
+#[test]
+fn model_errors_reach_the_caller_and_leave_the_trainer_usable() {
+    // the policy fails in its 5th backward pass: iteration 1, mid-update
+    let (mut p, v) = nan_models();
+    p.fail.target = Some(("backward", 5));
+    let mut t = point_trainer(p, v);
+    let e = t.train_iteration().unwrap_err();
+    assert_eq!(
+        model_error(&e),
+        (ModelRole::Policy, "backward", 1, "injected backward failure on call 5".to_string()),
+        "{e}"
+    );
+    assert!(e.to_string().contains("policy failed in `backward` during iteration 1"), "{e}");
+    assert!(std::error::Error::source(&e).is_some(), "the model's error is the source");
+    // the four minibatches before it were applied, and the kept gradients were dropped
+    assert!(t.policy().inner.params() != models(2).0.params(), "earlier minibatches trained");
+    assert!(t.policy().discards >= 1, "the failing minibatch's gradients were discarded");
+    assert!(t.policy().inner.params().iter().all(|w| w.is_finite()));
+    // usable: the next iteration collects afresh and trains every minibatch
+    let st = t.train_iteration().unwrap();
+    assert_eq!((st.iteration, st.guards.skipped_updates, st.epochs), (2, 0, 2));
+    assert!(st.policy_loss.is_finite() && st.value_loss.is_finite());
+    assert_eq!(t.timesteps(), 2 * 2 * 64, "the failed iteration's collection still counts");
+    // and it still checkpoints and resumes
+    let ck = t.checkpoint(&BTreeMap::new()).unwrap();
+    let (p2, v2) = nan_models();
+    let env = PointReach::new(RewardType::Sparse);
+    let mut resumed = Trainer::from_checkpoint(&ck, vec![env.clone(); 2], Some(env), p2, v2).unwrap();
+    assert_eq!(resumed.train_iteration().unwrap().iteration, 3);
+
+    // the critic fails in its first value call: the recomputation of iteration 1
+    let (p, mut v) = nan_models();
+    v.fail.target = Some(("value", 1));
+    let e = point_trainer(p, v).train_iteration().unwrap_err();
+    let (model, call, iteration, _) = model_error(&e);
+    assert_eq!((model, call, iteration), (ModelRole::Critic, "value", 1), "{e}");
+
+    // the critic fails in apply_gradients: the policy's half of that step is dropped too
+    let (p, mut v) = nan_models();
+    v.fail.target = Some(("apply_gradients", 3));
+    let mut t = point_trainer(p, v);
+    let e = t.train_iteration().unwrap_err();
+    assert_eq!((model_error(&e).0, model_error(&e).1), (ModelRole::Critic, "apply_gradients"));
+    assert!(t.policy().discards >= 1);
+    t.train_iteration().unwrap();
+
+    // the policy fails while sampling, with the actors on two threads: iteration 2
+    let (mut p, v) = nan_models();
+    p.fail.target = Some(("sample", 2 * 64 + 7));
+    let mut t = point_trainer(p, v).with_threads(2).unwrap();
+    t.train_iteration().unwrap();
+    let e = t.train_iteration().unwrap_err();
+    assert_eq!((model_error(&e).0, model_error(&e).1, model_error(&e).2), (ModelRole::Policy, "sample", 2));
+    assert_eq!(t.train_iteration().unwrap().iteration, 3);
+
+    // the policy fails in the evaluation's deterministic action
+    let (mut p, v) = nan_models();
+    p.fail.target = Some(("mode", 1));
+    let e = point_trainer(p, v).train_iteration().unwrap_err();
+    assert_eq!((model_error(&e).1, model_error(&e).2), ("mode", 1));
+    println!("5 model errors checked");
 }
 
 // ---------------------------------------------------------------- damaged checkpoints

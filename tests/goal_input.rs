@@ -14,6 +14,7 @@ use hippo_rl::policy::{Inputs, Policy, ValueFn};
 use hippo_rl::trainer::Trainer;
 use rand::{Rng, SeedableRng};
 use std::collections::BTreeMap;
+use std::convert::Infallible;
 
 mod support;
 
@@ -78,29 +79,49 @@ struct SpyPolicy {
 }
 
 impl Policy for SpyPolicy {
+    type Error = Infallible;
+
     fn action_dim(&self) -> usize {
         self.inner.action_dim()
     }
-    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
+    fn sample(
+        &mut self,
+        inputs: Inputs<'_>,
+        rng: &mut dyn Rng,
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.seen.look(&inputs, self.expect);
         self.inner.sample(inputs, rng, actions, logp)
     }
-    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<(), Infallible> {
         self.seen.look(&inputs, self.expect);
         self.inner.mode(inputs, actions)
     }
-    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+    fn log_prob(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.seen.look(&inputs, self.expect);
         self.inner.log_prob(inputs, actions, logp, entropy)
     }
-    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+    fn forward_train(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.seen.look(&inputs, self.expect);
         self.inner.forward_train(inputs, actions, logp, entropy)
     }
-    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> Result<f64, Infallible> {
         self.inner.backward(dlogp, dentropy)
     }
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Infallible> {
         self.inner.apply_gradients(scale, lr)
     }
 }
@@ -112,18 +133,20 @@ struct SpyValue {
 }
 
 impl ValueFn for SpyValue {
-    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
+    type Error = Infallible;
+
+    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), Infallible> {
         self.seen.look(&inputs, self.expect);
         self.inner.value(inputs, out)
     }
-    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
+    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), Infallible> {
         self.seen.look(&inputs, self.expect);
         self.inner.forward_train(inputs, out)
     }
-    fn backward(&mut self, dvalue: &[f64]) -> f64 {
+    fn backward(&mut self, dvalue: &[f64]) -> Result<f64, Infallible> {
         self.inner.backward(dvalue)
     }
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Infallible> {
         self.inner.apply_gradients(scale, lr)
     }
 }

@@ -204,14 +204,14 @@ impl<P: Policy> PolicyCase<P> {
     fn backward(&mut self, c: &[f64], e: &[f64]) -> f64 {
         let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
         let inputs = Inputs::new(&self.obs, &self.goals, OBS, GOAL);
-        self.pi.forward_train(inputs, &self.actions, &mut lp, &mut h);
-        self.pi.backward(c, e)
+        self.pi.forward_train(inputs, &self.actions, &mut lp, &mut h).unwrap();
+        self.pi.backward(c, e).unwrap()
     }
 
     /// `sum_i c_i * logp_i + e_i * H_i` under `pi` (a probe copy with perturbed parameters).
     fn surrogate(&self, pi: &mut P, c: &[f64], e: &[f64]) -> f64 {
         let (mut lp, mut h) = (vec![0.0; self.n], vec![0.0; self.n]);
-        pi.log_prob(self.inputs(), &self.actions, &mut lp, &mut h);
+        pi.log_prob(self.inputs(), &self.actions, &mut lp, &mut h).unwrap();
         (0..self.n).map(|i| c[i] * lp[i] + e[i] * h[i]).sum()
     }
 }
@@ -240,11 +240,11 @@ fn state_dependent_log_std_backward_matches_finite_differences_and_stops_at_the_
         let p: Vec<f64> =
             case.pi.params().iter().zip(uniform(&mut rng, case.pi.num_params(), 0.3)).map(|(w, u)| w + u).collect();
         case.pi.set_params(&p);
-        case.pi.bound_log_std(bounds.0, bounds.1);
+        case.pi.bound_log_std(bounds.0, bounds.1).unwrap();
         let c = uniform(&mut rng, case.n, 1.0);
         let e = uniform(&mut rng, case.n, 1.0);
         let norm = case.backward(&c, &e);
-        let clamped = case.pi.bound_log_std(bounds.0, bounds.1);
+        let clamped = case.pi.bound_log_std(bounds.0, bounds.1).unwrap();
         assert_eq!(clamped > 0, clamps, "{clamped} outputs clamped within {bounds:?}");
         let analytic = case.kept_gradient_matches_finite_differences(&c, &e, "GaussianPolicy, state-dependent");
         assert!((norm - sq_norm(&analytic)).abs() <= 1e-12 * norm, "backward returned {norm}");
@@ -427,7 +427,7 @@ impl ValueCase {
     fn backward(&mut self, d: &[f64]) -> f64 {
         let mut out = vec![0.0; self.n];
         self.v.forward_train(Inputs::new(&self.obs, &self.goals, OBS, GOAL), &mut out);
-        self.v.backward(d)
+        self.v.backward(d).unwrap()
     }
 }
 

@@ -12,6 +12,7 @@ use hippo_rl::trainer::Trainer;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
+use std::convert::Infallible;
 
 fn uniform(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> Vec<f64> {
     (0..n).map(|_| scale * rng.random_range(-1.0..1.0)).collect()
@@ -45,14 +46,14 @@ fn an_f32_network_computes_what_its_f64_original_does() {
         let (obs, goals) = (uniform(&mut rng, n * od, 2.0), uniform(&mut rng, n * gd, 2.0));
         let actions = uniform(&mut rng, n * ad, 1.0);
         let inputs = Inputs::new(&obs, &goals, od, gd);
-        let run = |p: &mut dyn Policy, v: &mut dyn ValueFn| {
+        let run = |p: &mut dyn Policy<Error = Infallible>, v: &mut dyn ValueFn<Error = Infallible>| {
             let (mut lp, mut h, mut val) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
             p.forward_train(inputs, &actions, &mut lp, &mut h);
             v.forward_train(inputs, &mut val);
             let dlogp: Vec<f64> = (0..n).map(|i| ((i * 7 % 13) as f64 - 6.0) / (6.0 * n as f64)).collect();
             let dent = vec![-0.01 / n as f64; n];
             let dv: Vec<f64> = val.iter().map(|x| (x - 0.3) / n as f64).collect();
-            let (gp, gv) = (p.backward(&dlogp, &dent), v.backward(&dv));
+            let (gp, gv) = (p.backward(&dlogp, &dent).unwrap(), v.backward(&dv).unwrap());
             (lp, val, gp, gv)
         };
         let (lp64, val64, gp64, gv64) = run(&mut p64, &mut v64);

@@ -18,8 +18,12 @@
 //! [`CandleValueNet::from_reference`] copy a reference net's weights, which is how the tests show
 //! that log-probabilities, entropies, values and gradients agree to 1e-9.
 //!
-//! Errors: the traits return no `Result`, and the trainer validates every shape before it calls
-//! a model, so a candle error here is a bug; it panics with candle's message.
+//! Errors: every call that runs candle returns `candle_core::Result`. The two nets'
+//! [`hippo_rl::policy::Policy::Error`] and [`hippo_rl::policy::ValueFn::Error`] are
+//! `candle_core::Error`, so a candle failure inside training (a device out of memory, a kernel
+//! error) reaches the caller as [`hippo_rl::TrainError::Model`], naming the model, the call and
+//! the iteration, instead of a panic. Wrong input widths remain panics, as in the reference nets:
+//! the trainer checks them before it calls a model, so they are programming errors.
 //!
 //! ```
 //! use hippo_candle::{CandleGaussianPolicy, CandleValueNet};
@@ -29,13 +33,14 @@
 //! use rand::SeedableRng;
 //!
 //! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-//! let policy = CandleGaussianPolicy::new(6, 3, 3, &[16], &mut rng);
-//! let value = CandleValueNet::new(6, 3, &[16], &mut rng);
+//! let policy = CandleGaussianPolicy::new(6, 3, 3, &[16], &mut rng)?;
+//! let value = CandleValueNet::new(6, 3, &[16], &mut rng)?;
 //! let cfg = HippoConfig { n_steps: 64, total_timesteps: 128, eval_episodes: 0, ..HippoConfig::default() };
 //! let env = PointReach::new(RewardType::Sparse);
-//! let mut trainer = Trainer::new(cfg.check().unwrap(), vec![env], None, policy, value).unwrap();
-//! let stats = trainer.train_iteration().unwrap();
+//! let mut trainer = Trainer::new(cfg.check()?, vec![env], None, policy, value)?;
+//! let stats = trainer.train_iteration()?;
 //! assert!(stats.policy_loss.is_finite());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
 #![warn(missing_docs)]
@@ -48,50 +53,57 @@ pub use mlp::CandleMlp;
 pub use policy::CandleGaussianPolicy;
 pub use value::CandleValueNet;
 
-/// Unwraps a candle result: the trainer checks shapes before calling a model, so an error here is
-/// a bug in this crate, reported with candle's message.
-#[track_caller]
-pub(crate) fn ok<T>(r: candle_core::Result<T>) -> T {
-    match r {
-        Ok(v) => v,
-        Err(e) => panic!("hippo-candle: candle failed: {e}"),
-    }
-}
-
 /// The squared L2 norm of every gradient that `grads` holds for `vars`.
-pub(crate) fn grad_sq_norm(grads: &candle_core::backprop::GradStore, vars: &[candle_core::Var]) -> f64 {
-    vars.iter()
-        .filter_map(|v| grads.get(v.as_tensor()))
-        .map(|g| ok(ok(g.sqr()).sum_all().and_then(|s| s.to_scalar::<f64>())))
-        .sum()
+pub(crate) fn grad_sq_norm(
+    grads: &candle_core::backprop::GradStore,
+    vars: &[candle_core::Var],
+) -> candle_core::Result<f64> {
+    let mut total = 0.0;
+    for g in vars.iter().filter_map(|v| grads.get(v.as_tensor())) {
+        total += g.sqr()?.sum_all()?.to_scalar::<f64>()?;
+    }
+    Ok(total)
 }
 
 /// Multiplies every gradient of `vars` in `grads` by `scale`, in place.
-pub(crate) fn scale_grads(grads: &mut candle_core::backprop::GradStore, vars: &[candle_core::Var], scale: f64) {
+pub(crate) fn scale_grads(
+    grads: &mut candle_core::backprop::GradStore,
+    vars: &[candle_core::Var],
+    scale: f64,
+) -> candle_core::Result<()> {
     if scale == 1.0 {
-        return;
+        return Ok(());
     }
     for v in vars {
         if let Some(g) = grads.remove(v.as_tensor()) {
-            grads.insert(v.as_tensor(), ok(g.affine(scale, 0.0)));
+            grads.insert(v.as_tensor(), g.affine(scale, 0.0)?);
         }
     }
+    Ok(())
 }
 
 /// candle-nn's `AdamW` with weight decay 0 (so Adam) and the reference nets' betas; `eps` as given.
-pub(crate) fn adam(vars: Vec<candle_core::Var>, eps: f64) -> candle_nn::AdamW {
+pub(crate) fn adam(vars: Vec<candle_core::Var>, eps: f64) -> candle_core::Result<candle_nn::AdamW> {
     use candle_nn::Optimizer;
     let params = candle_nn::ParamsAdamW { lr: 3e-4, beta1: 0.9, beta2: 0.999, eps, weight_decay: 0.0 };
-    ok(candle_nn::AdamW::new(vars, params))
+    candle_nn::AdamW::new(vars, params)
 }
 
 /// Row-major `[obs | goal]` rows of a batch, as one `n x (obs_dim + goal_dim)` tensor.
-pub(crate) fn input_tensor(inputs: hippo_rl::policy::Inputs<'_>, device: &candle_core::Device) -> candle_core::Tensor {
+pub(crate) fn input_tensor(
+    inputs: hippo_rl::policy::Inputs<'_>,
+    device: &candle_core::Device,
+) -> candle_core::Result<candle_core::Tensor> {
     let (n, od, gd) = (inputs.len(), inputs.obs_dim, inputs.goal_dim);
     let mut x = Vec::with_capacity(n * (od + gd));
     for i in 0..n {
         x.extend_from_slice(inputs.obs_row(i));
         x.extend_from_slice(inputs.goal_row(i));
     }
-    ok(candle_core::Tensor::from_vec(x, (n, od + gd), device))
+    candle_core::Tensor::from_vec(x, (n, od + gd), device)
+}
+
+/// The error of a `backward` called with no `forward_train` kept (a caller out of protocol).
+pub(crate) fn no_forward(model: &str) -> candle_core::Error {
+    candle_core::Error::msg(format!("{model}::backward needs a forward_train first"))
 }

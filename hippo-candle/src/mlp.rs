@@ -1,7 +1,6 @@
 //! A `tanh` multi-layer perceptron on candle tensors, with its weights as candle `Var`s.
 
-use crate::ok;
-use candle_core::{Device, Tensor, Var};
+use candle_core::{Device, Result, Tensor, Var};
 use rand::Rng;
 use rand_distr::{Distribution, Uniform};
 
@@ -18,36 +17,34 @@ impl CandleMlp {
     /// Widths `[input, hidden.., output]`; weights uniform in `+-1/sqrt(fan_in)` (the output
     /// layer's times `output_gain`), biases 0.
     ///
-    /// Panics if there are fewer than two widths or a width is 0.
+    /// Panics if there are fewer than two widths or a width is 0; errors if candle cannot make
+    /// the tensors, or `output_gain` is not finite.
     #[track_caller]
-    pub fn new(sizes: &[usize], output_gain: f64, rng: &mut dyn Rng, device: &Device) -> Self {
+    pub fn new(sizes: &[usize], output_gain: f64, rng: &mut dyn Rng, device: &Device) -> Result<Self> {
         assert!(
             sizes.len() >= 2 && sizes.iter().all(|&w| w > 0),
             "widths must be >= 1, at least two of them: {sizes:?}"
         );
         let last = sizes.len() - 2;
-        let layers = sizes
-            .windows(2)
-            .enumerate()
-            .map(|(l, w)| {
-                let bound = 1.0 / (w[0] as f64).sqrt() * if l == last { output_gain } else { 1.0 };
-                let u = Uniform::new_inclusive(-bound, bound).expect("a finite bound");
-                let weights: Vec<f64> = (0..w[0] * w[1]).map(|_| u.sample(rng)).collect();
-                (ok(Var::from_vec(weights, (w[0], w[1]), device)), ok(Var::from_vec(vec![0.0; w[1]], w[1], device)))
-            })
-            .collect();
-        CandleMlp { sizes: sizes.to_vec(), layers }
+        let mut layers = Vec::with_capacity(sizes.len() - 1);
+        for (l, w) in sizes.windows(2).enumerate() {
+            let bound = 1.0 / (w[0] as f64).sqrt() * if l == last { output_gain } else { 1.0 };
+            let u = Uniform::new_inclusive(-bound, bound).map_err(candle_core::Error::wrap)?;
+            let weights: Vec<f64> = (0..w[0] * w[1]).map(|_| u.sample(rng)).collect();
+            layers.push((Var::from_vec(weights, (w[0], w[1]), device)?, Var::from_vec(vec![0.0; w[1]], w[1], device)?));
+        }
+        Ok(CandleMlp { sizes: sizes.to_vec(), layers })
     }
 
     /// A network with the given layers: `(W, b)` with `W` row-major `fan_in x fan_out`.
     ///
-    /// Panics if the shapes do not chain.
+    /// Panics if the shapes do not chain; errors if candle cannot make the tensors.
     #[track_caller]
-    pub fn from_layers(layers: &[(Vec<f64>, Vec<f64>)], input_dim: usize, device: &Device) -> Self {
+    pub fn from_layers(layers: &[(Vec<f64>, Vec<f64>)], input_dim: usize, device: &Device) -> Result<Self> {
         let mut sizes = vec![input_dim];
         let mut vars = Vec::with_capacity(layers.len());
         for (w, b) in layers {
-            let fan_in = *sizes.last().expect("sizes starts non-empty");
+            let fan_in = sizes[sizes.len() - 1];
             assert!(
                 !b.is_empty() && w.len() == fan_in * b.len(),
                 "layer {} does not chain: {} weights, {} biases, fan-in {fan_in}",
@@ -56,17 +53,17 @@ impl CandleMlp {
                 b.len()
             );
             vars.push((
-                ok(Var::from_vec(w.clone(), (fan_in, b.len()), device)),
-                ok(Var::from_vec(b.clone(), b.len(), device)),
+                Var::from_vec(w.clone(), (fan_in, b.len()), device)?,
+                Var::from_vec(b.clone(), b.len(), device)?,
             ));
             sizes.push(b.len());
         }
         assert!(!vars.is_empty(), "a network needs at least one layer");
-        CandleMlp { sizes, layers: vars }
+        Ok(CandleMlp { sizes, layers: vars })
     }
 
     /// A copy of a reference [`hippo_rl::nn::Mlp`]'s weights.
-    pub fn from_reference(net: &hippo_rl::nn::Mlp, device: &Device) -> Self {
+    pub fn from_reference(net: &hippo_rl::nn::Mlp, device: &Device) -> Result<Self> {
         let layers: Vec<(Vec<f64>, Vec<f64>)> = (0..net.num_layers())
             .map(|l| {
                 let w = net.weight(l);
@@ -93,37 +90,37 @@ impl CandleMlp {
     }
 
     /// The output for a batch `x` (`n x input`), as a graph candle can differentiate.
-    pub fn forward(&self, x: &Tensor) -> Tensor {
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         let last = self.layers.len() - 1;
         for (l, (w, b)) in self.layers.iter().enumerate() {
-            h = ok(ok(h.matmul(w.as_tensor())).broadcast_add(b.as_tensor()));
+            h = h.matmul(w.as_tensor())?.broadcast_add(b.as_tensor())?;
             if l < last {
-                h = ok(h.tanh());
+                h = h.tanh()?;
             }
         }
-        h
+        Ok(h)
     }
 
     /// The parameters flat in the layout of [`hippo_rl::nn::Mlp::params`] (per layer, `W`
     /// column-major, then `b`), taken from `get(var)` (the weights themselves, or their gradients).
-    pub(crate) fn flat(&self, mut get: impl FnMut(&Var) -> Option<Tensor>) -> Vec<f64> {
+    pub(crate) fn flat(&self, mut get: impl FnMut(&Var) -> Option<Tensor>) -> Result<Vec<f64>> {
         let mut out = Vec::new();
         for (w, b) in &self.layers {
-            let (fan_in, fan_out) = ok(w.as_tensor().dims2());
+            let (fan_in, fan_out) = w.as_tensor().dims2()?;
             match get(w) {
                 Some(t) => {
                     // column-major: the transpose's rows are the columns
-                    let cols = ok(ok(t.t()).to_vec2::<f64>());
+                    let cols = t.t()?.to_vec2::<f64>()?;
                     out.extend(cols.into_iter().flatten());
                 }
                 None => out.extend(std::iter::repeat_n(0.0, fan_in * fan_out)),
             }
             match get(b) {
-                Some(t) => out.extend(ok(t.to_vec1::<f64>())),
+                Some(t) => out.extend(t.to_vec1::<f64>()?),
                 None => out.extend(std::iter::repeat_n(0.0, fan_out)),
             }
         }
-        out
+        Ok(out)
     }
 }

@@ -1,8 +1,8 @@
 //! The Gaussian policy on candle.
 
-use crate::{CandleMlp, adam, grad_sq_norm, input_tensor, ok, scale_grads};
+use crate::{CandleMlp, adam, grad_sq_norm, input_tensor, no_forward, scale_grads};
 use candle_core::backprop::GradStore;
-use candle_core::{D, Device, Tensor, Var};
+use candle_core::{D, Device, Error, Result, Tensor, Var};
 use candle_nn::{AdamW, Optimizer};
 use hippo_rl::policy::{Inputs, Policy};
 use rand::Rng;
@@ -38,7 +38,7 @@ impl std::fmt::Debug for CandleGaussianPolicy {
             .field("goal_dim", &self.goal_dim)
             .field("action_dim", &self.action_dim)
             .field("sizes", &self.mean.sizes())
-            .field("log_std", &self.log_std())
+            .field("log_std", &self.log_std().ok())
             .finish_non_exhaustive()
     }
 }
@@ -47,12 +47,18 @@ impl CandleGaussianPolicy {
     /// A policy for `obs_dim + goal_dim` inputs and `action_dim` actions with the given hidden
     /// widths (the output layer's initial weights scaled by 0.01, so the first actions are near 0),
     /// on the CPU, with Adam's `eps` 1e-5 (the reference's).
-    pub fn new(obs_dim: usize, goal_dim: usize, action_dim: usize, hidden: &[usize], rng: &mut dyn Rng) -> Self {
+    pub fn new(
+        obs_dim: usize,
+        goal_dim: usize,
+        action_dim: usize,
+        hidden: &[usize],
+        rng: &mut dyn Rng,
+    ) -> Result<Self> {
         let device = Device::Cpu;
         let sizes: Vec<usize> =
             std::iter::once(obs_dim + goal_dim).chain(hidden.iter().copied()).chain([action_dim]).collect();
-        let mean = CandleMlp::new(&sizes, 0.01, rng, &device);
-        let log_std = ok(Var::from_vec(vec![0.0; action_dim], action_dim, &device));
+        let mean = CandleMlp::new(&sizes, 0.01, rng, &device)?;
+        let log_std = Var::from_vec(vec![0.0; action_dim], action_dim, &device)?;
         Self::assemble(obs_dim, goal_dim, mean, log_std, 1e-5, device)
     }
 
@@ -61,51 +67,58 @@ impl CandleGaussianPolicy {
     ///
     /// Panics if the reference has a state-dependent log-std, which this policy does not model.
     #[track_caller]
-    pub fn from_reference(reference: &hippo_rl::nn::GaussianPolicy) -> Self {
+    pub fn from_reference(reference: &hippo_rl::nn::GaussianPolicy) -> Result<Self> {
         assert!(
             !reference.state_dependent_std(),
             "CandleGaussianPolicy has a state-independent log-std; the reference policy's depends on the state"
         );
         let device = Device::Cpu;
-        let mean = CandleMlp::from_reference(reference.mean_net(), &device);
-        let log_std = ok(Var::from_vec(reference.log_std().to_vec(), reference.log_std().len(), &device));
+        let mean = CandleMlp::from_reference(reference.mean_net(), &device)?;
+        let log_std = Var::from_vec(reference.log_std().to_vec(), reference.log_std().len(), &device)?;
         Self::assemble(reference.obs_dim(), reference.goal_dim(), mean, log_std, reference.adam().eps, device)
     }
 
-    fn assemble(obs_dim: usize, goal_dim: usize, mean: CandleMlp, log_std: Var, eps: f64, device: Device) -> Self {
-        let action_dim = ok(log_std.as_tensor().dims1());
-        let opt = adam(mean.vars().into_iter().chain([log_std.clone()]).collect(), eps);
-        CandleGaussianPolicy { obs_dim, goal_dim, action_dim, mean, log_std, opt, device, kept: None, grads: None }
+    fn assemble(
+        obs_dim: usize,
+        goal_dim: usize,
+        mean: CandleMlp,
+        log_std: Var,
+        eps: f64,
+        device: Device,
+    ) -> Result<Self> {
+        let action_dim = log_std.as_tensor().dims1()?;
+        let opt = adam(mean.vars().into_iter().chain([log_std.clone()]).collect(), eps)?;
+        Ok(CandleGaussianPolicy { obs_dim, goal_dim, action_dim, mean, log_std, opt, device, kept: None, grads: None })
     }
 
     /// Sets every log-std to `value` (builder style).
-    pub fn with_log_std_init(self, value: f64) -> Self {
-        ok(self.log_std.set(&ok(Tensor::full(value, self.action_dim, &self.device))));
-        self
+    pub fn with_log_std_init(self, value: f64) -> Result<Self> {
+        self.log_std.set(&Tensor::full(value, self.action_dim, &self.device)?)?;
+        Ok(self)
     }
 
     /// The current log-std values.
-    pub fn log_std(&self) -> Vec<f64> {
-        ok(self.log_std.as_tensor().to_vec1::<f64>())
+    pub fn log_std(&self) -> Result<Vec<f64>> {
+        self.log_std.as_tensor().to_vec1::<f64>()
     }
 
     /// Every parameter, flat, in the layout of [`hippo_rl::nn::GaussianPolicy::params`].
-    pub fn params(&self) -> Vec<f64> {
-        let mut p = self.mean.flat(|v| Some(v.as_tensor().clone()));
-        p.extend(self.log_std());
-        p
+    pub fn params(&self) -> Result<Vec<f64>> {
+        let mut p = self.mean.flat(|v| Some(v.as_tensor().clone()))?;
+        p.extend(self.log_std()?);
+        Ok(p)
     }
 
     /// The kept gradient (after [`Policy::backward`]), flat, in the same layout; `None` when no
     /// gradient is kept.
-    pub fn gradient(&self) -> Option<Vec<f64>> {
-        let g = self.grads.as_ref()?;
-        let mut out = self.mean.flat(|v| g.get(v.as_tensor()).cloned());
+    pub fn gradient(&self) -> Result<Option<Vec<f64>>> {
+        let Some(g) = self.grads.as_ref() else { return Ok(None) };
+        let mut out = self.mean.flat(|v| g.get(v.as_tensor()).cloned())?;
         match g.get(self.log_std.as_tensor()) {
-            Some(t) => out.extend(ok(t.to_vec1::<f64>())),
+            Some(t) => out.extend(t.to_vec1::<f64>()?),
             None => out.extend(std::iter::repeat_n(0.0, self.action_dim)),
         }
-        Some(out)
+        Ok(Some(out))
     }
 
     fn vars(&self) -> Vec<Var> {
@@ -118,39 +131,41 @@ impl CandleGaussianPolicy {
     }
 
     /// The mean action for every row, as plain numbers.
-    fn mean_rows(&self, inputs: Inputs<'_>) -> Vec<f64> {
+    fn mean_rows(&self, inputs: Inputs<'_>) -> Result<Vec<f64>> {
         self.check(&inputs);
-        let mu = self.mean.forward(&input_tensor(inputs, &self.device));
-        ok(ok(mu.detach().flatten_all()).to_vec1::<f64>())
+        let mu = self.mean.forward(&input_tensor(inputs, &self.device)?)?;
+        mu.detach().flatten_all()?.to_vec1::<f64>()
     }
 
     /// `(log pi, H)` per row, as graphs.
-    fn log_prob_graph(&self, inputs: Inputs<'_>, actions: &[f64]) -> (Tensor, Tensor) {
+    fn log_prob_graph(&self, inputs: Inputs<'_>, actions: &[f64]) -> Result<(Tensor, Tensor)> {
         self.check(&inputs);
         let (n, d) = (inputs.len(), self.action_dim);
         assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
-        let mu = self.mean.forward(&input_tensor(inputs, &self.device));
-        let a = ok(Tensor::from_slice(actions, (n, d), &self.device));
+        let mu = self.mean.forward(&input_tensor(inputs, &self.device)?)?;
+        let a = Tensor::from_slice(actions, (n, d), &self.device)?;
         let ls = self.log_std.as_tensor();
-        let z = ok(ok(a - mu).broadcast_mul(&ok(ok(ls.neg()).exp())));
-        let sum_ls = ok(ls.sum_all());
+        let z = (a - mu)?.broadcast_mul(&ls.neg()?.exp()?)?;
+        let sum_ls = ls.sum_all()?;
         let half_d = 0.5 * d as f64;
-        let logp = ok(ok(ok(z.sqr()).sum(D::Minus1)).affine(-0.5, -half_d * (2.0 * PI).ln()));
-        let logp = ok(logp.broadcast_sub(&sum_ls));
-        let h = ok(ok(sum_ls.affine(1.0, half_d * (1.0 + (2.0 * PI).ln()))).broadcast_as(n));
-        (logp, h)
+        let logp = z.sqr()?.sum(D::Minus1)?.affine(-0.5, -half_d * (2.0 * PI).ln())?;
+        let logp = logp.broadcast_sub(&sum_ls)?;
+        let h = sum_ls.affine(1.0, half_d * (1.0 + (2.0 * PI).ln()))?.broadcast_as(n)?;
+        Ok((logp, h))
     }
 }
 
 impl Policy for CandleGaussianPolicy {
+    type Error = Error;
+
     fn action_dim(&self) -> usize {
         self.action_dim
     }
 
-    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
-        let mu = self.mean_rows(inputs);
+    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) -> Result<()> {
+        let mu = self.mean_rows(inputs)?;
         let d = self.action_dim;
-        let ls = self.log_std();
+        let ls = self.log_std()?;
         let sum_ls: f64 = ls.iter().sum();
         let log_norm = 0.5 * d as f64 * (2.0 * PI).ln();
         for i in 0..inputs.len() {
@@ -162,49 +177,60 @@ impl Policy for CandleGaussianPolicy {
             }
             logp[i] = -0.5 * sq - sum_ls - log_norm;
         }
+        Ok(())
     }
 
-    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
-        actions.copy_from_slice(&self.mean_rows(inputs));
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<()> {
+        actions.copy_from_slice(&self.mean_rows(inputs)?);
+        Ok(())
     }
 
-    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
-        let (l, h) = self.log_prob_graph(inputs, actions);
-        logp.copy_from_slice(&ok(l.detach().to_vec1::<f64>()));
-        entropy.copy_from_slice(&ok(h.detach().to_vec1::<f64>()));
+    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) -> Result<()> {
+        let (l, h) = self.log_prob_graph(inputs, actions)?;
+        logp.copy_from_slice(&l.detach().to_vec1::<f64>()?);
+        entropy.copy_from_slice(&h.detach().to_vec1::<f64>()?);
+        Ok(())
     }
 
-    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
-        let (l, h) = self.log_prob_graph(inputs, actions);
-        logp.copy_from_slice(&ok(l.to_vec1::<f64>()));
-        entropy.copy_from_slice(&ok(h.to_vec1::<f64>()));
-        self.kept = Some((l, h));
+    fn forward_train(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<()> {
+        self.kept = None;
         self.grads = None;
+        let (l, h) = self.log_prob_graph(inputs, actions)?;
+        logp.copy_from_slice(&l.to_vec1::<f64>()?);
+        entropy.copy_from_slice(&h.to_vec1::<f64>()?);
+        self.kept = Some((l, h));
+        Ok(())
     }
 
-    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
-        let (l, h) = self.kept.as_ref().expect("CandleGaussianPolicy::backward needs a forward_train first");
-        let n = ok(l.dims1());
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> Result<f64> {
+        let (l, h) = self.kept.as_ref().ok_or_else(|| no_forward("CandleGaussianPolicy"))?;
+        let n = l.dims1()?;
         assert!(
             dlogp.len() == n && dentropy.len() == n,
             "dlogp and dentropy must hold {n} values (the last forward_train)"
         );
-        let cl = ok(Tensor::from_slice(dlogp, n, &self.device));
-        let ch = ok(Tensor::from_slice(dentropy, n, &self.device));
+        let cl = Tensor::from_slice(dlogp, n, &self.device)?;
+        let ch = Tensor::from_slice(dentropy, n, &self.device)?;
         // the surrogate whose gradient is the pipeline's: sum_i(dlogp_i * logp_i + dentropy_i * H_i)
-        let surrogate = ok(ok(ok(l * cl).sum_all()) + ok(ok(h * ch).sum_all()));
-        let grads = ok(surrogate.backward());
-        let norm = grad_sq_norm(&grads, &self.vars());
+        let surrogate = ((l * cl)?.sum_all()? + (h * ch)?.sum_all()?)?;
+        let grads = surrogate.backward()?;
+        let norm = grad_sq_norm(&grads, &self.vars())?;
         self.grads = Some(grads);
-        norm
+        Ok(norm)
     }
 
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
-        let Some(mut grads) = self.grads.take() else { return };
-        scale_grads(&mut grads, &self.vars(), scale);
-        self.opt.set_learning_rate(lr);
-        ok(self.opt.step(&grads));
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<()> {
+        let Some(mut grads) = self.grads.take() else { return Ok(()) };
         self.kept = None;
+        scale_grads(&mut grads, &self.vars(), scale)?;
+        self.opt.set_learning_rate(lr);
+        self.opt.step(&grads)
     }
 
     fn discard_gradients(&mut self) {
@@ -212,13 +238,13 @@ impl Policy for CandleGaussianPolicy {
         self.kept = None;
     }
 
-    fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
-        let ls = self.log_std();
+    fn bound_log_std(&mut self, min: f64, max: f64) -> Result<usize> {
+        let ls = self.log_std()?;
         let clamped: Vec<f64> = ls.iter().map(|v| v.clamp(min, max)).collect();
         let n = ls.iter().zip(&clamped).filter(|(a, b)| a != b).count();
         if n > 0 {
-            ok(self.log_std.set(&ok(Tensor::from_vec(clamped, self.action_dim, &self.device))));
+            self.log_std.set(&Tensor::from_vec(clamped, self.action_dim, &self.device)?)?;
         }
-        n
+        Ok(n)
     }
 }

@@ -1,8 +1,8 @@
 //! The value network on candle.
 
-use crate::{CandleMlp, adam, grad_sq_norm, input_tensor, ok, scale_grads};
+use crate::{CandleMlp, adam, grad_sq_norm, input_tensor, no_forward, scale_grads};
 use candle_core::backprop::GradStore;
-use candle_core::{Device, Tensor};
+use candle_core::{Device, Error, Result, Tensor};
 use candle_nn::{AdamW, Optimizer};
 use hippo_rl::policy::{Inputs, ValueFn};
 use rand::Rng;
@@ -32,71 +32,76 @@ impl std::fmt::Debug for CandleValueNet {
 impl CandleValueNet {
     /// A critic for `obs_dim + goal_dim` inputs with the given hidden widths, on the CPU, with
     /// Adam's `eps` 1e-5.
-    pub fn new(obs_dim: usize, goal_dim: usize, hidden: &[usize], rng: &mut dyn Rng) -> Self {
+    pub fn new(obs_dim: usize, goal_dim: usize, hidden: &[usize], rng: &mut dyn Rng) -> Result<Self> {
         let device = Device::Cpu;
         let sizes: Vec<usize> = std::iter::once(obs_dim + goal_dim).chain(hidden.iter().copied()).chain([1]).collect();
-        let net = CandleMlp::new(&sizes, 1.0, rng, &device);
+        let net = CandleMlp::new(&sizes, 1.0, rng, &device)?;
         Self::assemble(obs_dim, goal_dim, net, 1e-5, device)
     }
 
     /// A copy of a reference critic's weights and Adam `eps` (not its Adam moments).
-    pub fn from_reference(reference: &hippo_rl::nn::ValueNet) -> Self {
+    pub fn from_reference(reference: &hippo_rl::nn::ValueNet) -> Result<Self> {
         let device = Device::Cpu;
-        let net = CandleMlp::from_reference(reference.net(), &device);
+        let net = CandleMlp::from_reference(reference.net(), &device)?;
         Self::assemble(reference.obs_dim(), reference.goal_dim(), net, reference.adam().eps, device)
     }
 
-    fn assemble(obs_dim: usize, goal_dim: usize, net: CandleMlp, eps: f64, device: Device) -> Self {
-        let opt = adam(net.vars(), eps);
-        CandleValueNet { obs_dim, goal_dim, net, opt, device, kept: None, grads: None }
+    fn assemble(obs_dim: usize, goal_dim: usize, net: CandleMlp, eps: f64, device: Device) -> Result<Self> {
+        let opt = adam(net.vars(), eps)?;
+        Ok(CandleValueNet { obs_dim, goal_dim, net, opt, device, kept: None, grads: None })
     }
 
     /// Every parameter, flat, in the layout of [`hippo_rl::nn::ValueNet`]'s network.
-    pub fn params(&self) -> Vec<f64> {
+    pub fn params(&self) -> Result<Vec<f64>> {
         self.net.flat(|v| Some(v.as_tensor().clone()))
     }
 
     /// The kept gradient (after [`ValueFn::backward`]), flat, in the same layout.
-    pub fn gradient(&self) -> Option<Vec<f64>> {
-        let g = self.grads.as_ref()?;
-        Some(self.net.flat(|v| g.get(v.as_tensor()).cloned()))
+    pub fn gradient(&self) -> Result<Option<Vec<f64>>> {
+        let Some(g) = self.grads.as_ref() else { return Ok(None) };
+        Ok(Some(self.net.flat(|v| g.get(v.as_tensor()).cloned())?))
     }
 
-    fn values(&self, inputs: Inputs<'_>) -> Tensor {
+    fn values(&self, inputs: Inputs<'_>) -> Result<Tensor> {
         inputs.assert_widths(self.obs_dim, self.goal_dim, "critic");
-        ok(self.net.forward(&input_tensor(inputs, &self.device)).flatten_all())
+        self.net.forward(&input_tensor(inputs, &self.device)?)?.flatten_all()
     }
 }
 
 impl ValueFn for CandleValueNet {
-    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
-        out.copy_from_slice(&ok(self.values(inputs).detach().to_vec1::<f64>()));
+    type Error = Error;
+
+    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<()> {
+        out.copy_from_slice(&self.values(inputs)?.detach().to_vec1::<f64>()?);
+        Ok(())
     }
 
-    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
-        let v = self.values(inputs);
-        out.copy_from_slice(&ok(v.to_vec1::<f64>()));
-        self.kept = Some(v);
-        self.grads = None;
-    }
-
-    fn backward(&mut self, dvalue: &[f64]) -> f64 {
-        let v = self.kept.as_ref().expect("CandleValueNet::backward needs a forward_train first");
-        let n = ok(v.dims1());
-        assert_eq!(dvalue.len(), n, "dvalue must hold {n} values (the last forward_train)");
-        let c = ok(Tensor::from_slice(dvalue, n, &self.device));
-        let grads = ok(ok(ok(v * c).sum_all()).backward());
-        let norm = grad_sq_norm(&grads, &self.net.vars());
-        self.grads = Some(grads);
-        norm
-    }
-
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
-        let Some(mut grads) = self.grads.take() else { return };
-        scale_grads(&mut grads, &self.net.vars(), scale);
-        self.opt.set_learning_rate(lr);
-        ok(self.opt.step(&grads));
+    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<()> {
         self.kept = None;
+        self.grads = None;
+        let v = self.values(inputs)?;
+        out.copy_from_slice(&v.to_vec1::<f64>()?);
+        self.kept = Some(v);
+        Ok(())
+    }
+
+    fn backward(&mut self, dvalue: &[f64]) -> Result<f64> {
+        let v = self.kept.as_ref().ok_or_else(|| no_forward("CandleValueNet"))?;
+        let n = v.dims1()?;
+        assert_eq!(dvalue.len(), n, "dvalue must hold {n} values (the last forward_train)");
+        let c = Tensor::from_slice(dvalue, n, &self.device)?;
+        let grads = (v * c)?.sum_all()?.backward()?;
+        let norm = grad_sq_norm(&grads, &self.net.vars())?;
+        self.grads = Some(grads);
+        Ok(norm)
+    }
+
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<()> {
+        let Some(mut grads) = self.grads.take() else { return Ok(()) };
+        self.kept = None;
+        scale_grads(&mut grads, &self.net.vars(), scale)?;
+        self.opt.set_learning_rate(lr);
+        self.opt.step(&grads)
     }
 
     fn discard_gradients(&mut self) {

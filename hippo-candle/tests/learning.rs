@@ -18,8 +18,8 @@ fn hippo_with_candle_nets_learns_sparse_point_reach() {
             ..HippoConfig::default()
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let policy = CandleGaussianPolicy::new(6, 3, 3, &[64, 64], &mut rng);
-        let value = CandleValueNet::new(6, 3, &[64, 64], &mut rng);
+        let policy = CandleGaussianPolicy::new(6, 3, 3, &[64, 64], &mut rng).unwrap();
+        let value = CandleValueNet::new(6, 3, &[64, 64], &mut rng).unwrap();
         let env = PointReach::new(RewardType::Sparse);
         let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), policy, value).unwrap();
         let n = t.planned_iterations();
@@ -48,8 +48,8 @@ fn hippo_with_candle_nets_learns_sparse_fetch_reach() {
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let env = FetchReach::with_default_model(RewardType::Sparse).unwrap();
-    let policy = CandleGaussianPolicy::new(10, 3, 4, &[64, 64], &mut rng);
-    let value = CandleValueNet::new(10, 3, &[64, 64], &mut rng);
+    let policy = CandleGaussianPolicy::new(10, 3, 4, &[64, 64], &mut rng).unwrap();
+    let value = CandleValueNet::new(10, 3, &[64, 64], &mut rng).unwrap();
     let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), policy, value).unwrap();
     // four iterations (8,192 steps) of a 300k-step schedule, as the start of the reproduce grid's runs
     let stats = t.run(4, &mut ()).unwrap();

@@ -4,6 +4,7 @@ use super::{Adam, Mlp, Precision, Real, fill_inputs};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, Policy};
 use rand::{Rng, RngExt};
+use std::convert::Infallible;
 
 /// `pi(a | s, g) = softmax(l(s, g))_a` over `n_actions` discrete actions: the logits `l` are an
 /// [`Mlp`] (`obs_dim + goal_dim -> hidden -> n_actions`, output gain 0.01, so the initial policy
@@ -264,12 +265,20 @@ impl<T: Real> CategoricalPolicy<T> {
 }
 
 impl<T: Real> Policy for CategoricalPolicy<T> {
+    type Error = Infallible;
+
     fn action_dim(&self) -> usize {
         1
     }
 
     /// Draws each index by inverse CDF on one uniform draw from `rng`.
-    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
+    fn sample(
+        &mut self,
+        inputs: Inputs<'_>,
+        rng: &mut dyn Rng,
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.check(&inputs);
         let (n, k) = (inputs.len(), self.n_actions);
         assert_eq!(actions.len(), n, "actions must hold {n} rows of 1");
@@ -294,10 +303,11 @@ impl<T: Real> Policy for CategoricalPolicy<T> {
             actions[i] = pick as f64;
             logp[i] = row[pick];
         }
+        Ok(())
     }
 
     /// The most likely index (the first one on ties).
-    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<(), Infallible> {
         self.check(&inputs);
         let (n, k) = (inputs.len(), self.n_actions);
         assert_eq!(actions.len(), n, "actions must hold {n} rows of 1");
@@ -311,18 +321,33 @@ impl<T: Real> Policy for CategoricalPolicy<T> {
             }
             *a = best as f64;
         }
+        Ok(())
     }
 
-    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+    fn log_prob(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.evaluate(inputs, actions, logp, entropy, false);
+        Ok(())
     }
 
-    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+    fn forward_train(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.evaluate(inputs, actions, logp, entropy, true);
+        Ok(())
     }
 
     /// Overwrites the kept gradient with that of `sum_i(dlogp_i * logp_i + dentropy_i * H_i)`.
-    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> Result<f64, Infallible> {
         let n =
             self.train_rows.expect("CategoricalPolicy::backward needs a forward_train since the last apply_gradients");
         let k = self.n_actions;
@@ -342,16 +367,17 @@ impl<T: Real> Policy for CategoricalPolicy<T> {
             }
         });
         self.has_grad = true;
-        self.logits.grad_sq_norm()
+        Ok(self.logits.grad_sq_norm())
     }
 
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Infallible> {
         if !self.has_grad {
-            return;
+            return Ok(());
         }
         self.logits.scaled_adam_step(&mut self.adam, scale, lr);
         self.discard_gradients();
         self.train_rows = None;
+        Ok(())
     }
 
     fn discard_gradients(&mut self) {
@@ -470,8 +496,8 @@ mod tests {
             pi.forward_train(inputs, &[a], &mut lp, &mut h);
             assert_eq!(lp[0], f64::NEG_INFINITY, "action {a}");
             // Only the entropy term reaches the gradient, and it stays finite.
-            assert!(pi.backward(&[1.0], &[0.0]) == 0.0);
-            assert!(pi.backward(&[1.0], &[1.0]).is_finite());
+            assert!(pi.backward(&[1.0], &[0.0]).unwrap() == 0.0);
+            assert!(pi.backward(&[1.0], &[1.0]).unwrap().is_finite());
         }
         for a in [0.0, -0.0, 1.0, 2.0, 3.0] {
             let (mut lp, mut h) = ([0.0], [0.0]);
@@ -513,7 +539,7 @@ mod tests {
         let (mut lp, mut h) = ([0.0; 2], [0.0; 2]);
         pi.forward_train(inputs, &a, &mut lp, &mut h);
         let before: f64 = lp.iter().sum();
-        pi.backward(&[-0.5, -0.5], &[0.0, 0.0]);
+        pi.backward(&[-0.5, -0.5], &[0.0, 0.0]).unwrap();
         pi.apply_gradients(1.0, 1e-2);
         pi.log_prob(inputs, &a, &mut lp, &mut h);
         assert!(lp.iter().sum::<f64>() > before);
@@ -527,7 +553,7 @@ mod tests {
         pi.sample(inputs, &mut rng, &mut [], &mut []);
         pi.mode(inputs, &mut []);
         pi.forward_train(inputs, &[], &mut [], &mut []);
-        assert_eq!(pi.backward(&[], &[]), 0.0);
+        assert_eq!(pi.backward(&[], &[]).unwrap(), 0.0);
     }
 
     #[test]
@@ -537,8 +563,8 @@ mod tests {
         let inputs = Inputs::new(&OBS[..3], &GOALS[..2], 3, 2);
         let (mut lp, mut h) = ([0.0], [0.0]);
         pi.forward_train(inputs, &[1.0], &mut lp, &mut h);
-        pi.backward(&[1.0], &[0.0]);
+        pi.backward(&[1.0], &[0.0]).unwrap();
         pi.apply_gradients(1.0, 1e-3);
-        pi.backward(&[1.0], &[0.0]);
+        pi.backward(&[1.0], &[0.0]).unwrap();
     }
 }

@@ -6,6 +6,7 @@ use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, Policy};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
+use std::convert::Infallible;
 use std::f64::consts::PI;
 
 /// `pi(a | s, g) = N(mu(s, g), diag(exp(log_std))^2)`: the mean is an [`Mlp`]
@@ -341,11 +342,19 @@ impl<T: Real> StdSource<'_, T> {
 }
 
 impl<T: Real> Policy for GaussianPolicy<T> {
+    type Error = Infallible;
+
     fn action_dim(&self) -> usize {
         self.action_dim
     }
 
-    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) {
+    fn sample(
+        &mut self,
+        inputs: Inputs<'_>,
+        rng: &mut dyn Rng,
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.check(&inputs);
         let (n, d) = (inputs.len(), self.action_dim);
         assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
@@ -364,9 +373,10 @@ impl<T: Real> Policy for GaussianPolicy<T> {
             }
             logp[i] = -0.5 * sq - sum_ls - log_norm;
         }
+        Ok(())
     }
 
-    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) {
+    fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<(), Infallible> {
         self.check(&inputs);
         let (n, d) = (inputs.len(), self.action_dim);
         assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
@@ -376,18 +386,33 @@ impl<T: Real> Policy for GaussianPolicy<T> {
                 actions[i * d + j] = mu[(i, j)].to_f64();
             }
         }
+        Ok(())
     }
 
-    fn log_prob(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+    fn log_prob(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.evaluate(inputs, actions, logp, entropy, false);
+        Ok(())
     }
 
-    fn forward_train(&mut self, inputs: Inputs<'_>, actions: &[f64], logp: &mut [f64], entropy: &mut [f64]) {
+    fn forward_train(
+        &mut self,
+        inputs: Inputs<'_>,
+        actions: &[f64],
+        logp: &mut [f64],
+        entropy: &mut [f64],
+    ) -> Result<(), Infallible> {
         self.evaluate(inputs, actions, logp, entropy, true);
+        Ok(())
     }
 
     /// Overwrites the kept gradient with that of `sum_i(dlogp_i * logp_i + dentropy_i * H_i)`.
-    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> f64 {
+    fn backward(&mut self, dlogp: &[f64], dentropy: &[f64]) -> Result<f64, Infallible> {
         let n = self.train_rows.expect("GaussianPolicy::backward needs a forward_train since the last apply_gradients");
         let d = self.action_dim;
         assert_eq!(dlogp.len(), n, "dlogp must hold {n} values (the last forward_train)");
@@ -420,12 +445,12 @@ impl<T: Real> Policy for GaussianPolicy<T> {
             }
         });
         self.has_grad = true;
-        self.mean.grad_sq_norm() + T::sum_sq(&self.log_std_grad)
+        Ok(self.mean.grad_sq_norm() + T::sum_sq(&self.log_std_grad))
     }
 
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Infallible> {
         if !self.has_grad {
-            return;
+            return Ok(());
         }
         let scale = T::from_f64(scale);
         for g in self.mean.grads_mut().iter_mut().chain(self.log_std_grad.iter_mut()) {
@@ -435,6 +460,7 @@ impl<T: Real> Policy for GaussianPolicy<T> {
         self.adam.step_parts(&mut [(p, g), (&mut self.log_std, &self.log_std_grad)], lr);
         self.discard_gradients();
         self.train_rows = None;
+        Ok(())
     }
 
     fn discard_gradients(&mut self) {
@@ -445,10 +471,10 @@ impl<T: Real> Policy for GaussianPolicy<T> {
 
     /// With a state-dependent log-std: sets the clamp bounds of the network's log-std outputs and
     /// returns how many of the last training forward's values lay outside them.
-    fn bound_log_std(&mut self, min: f64, max: f64) -> usize {
+    fn bound_log_std(&mut self, min: f64, max: f64) -> Result<usize, Infallible> {
         if self.state_std {
             self.std_bounds = (min, max);
-            return std::mem::take(&mut self.clamped_outputs);
+            return Ok(std::mem::take(&mut self.clamped_outputs));
         }
         let mut clamped = 0;
         for s in &mut self.log_std {
@@ -459,7 +485,7 @@ impl<T: Real> Policy for GaussianPolicy<T> {
                 clamped += 1;
             }
         }
-        clamped
+        Ok(clamped)
     }
 }
 
@@ -578,9 +604,9 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(13);
         let mut pi = GaussianPolicy::new(1, 1, 4, &[4], &mut rng);
         pi.set_log_std(&[-30.0, 0.0, 1.5, 5.0]);
-        assert_eq!(pi.bound_log_std(-20.0, 2.0), 2);
+        assert_eq!(pi.bound_log_std(-20.0, 2.0).unwrap(), 2);
         assert_eq!(pi.log_std(), &[-20.0, 0.0, 1.5, 2.0]);
-        assert_eq!(pi.bound_log_std(-20.0, 2.0), 0);
+        assert_eq!(pi.bound_log_std(-20.0, 2.0).unwrap(), 0);
     }
 
     #[test]
@@ -603,7 +629,7 @@ mod tests {
         pi.forward_train(inputs, &a, &mut lp, &mut h);
         let before: f64 = lp.iter().sum();
         // Loss = -mean(logp).
-        pi.backward(&[-0.5, -0.5], &[0.0, 0.0]);
+        pi.backward(&[-0.5, -0.5], &[0.0, 0.0]).unwrap();
         pi.apply_gradients(1.0, 1e-2);
         pi.log_prob(inputs, &a, &mut lp, &mut h);
         assert!(lp.iter().sum::<f64>() > before);
@@ -615,7 +641,7 @@ mod tests {
         let mut pi = GaussianPolicy::new(3, 2, 2, &[8], &mut rng).with_state_dependent_std().with_log_std_init(-0.7);
         let p: Vec<f64> = pi.params().iter().enumerate().map(|(i, w)| w + 0.01 * (i % 7) as f64).collect();
         pi.set_params(&p);
-        pi.bound_log_std(-3.0, 1.0);
+        pi.bound_log_std(-3.0, 1.0).unwrap();
         let mut ts = Tensors::new();
         pi.save_state("p.", &mut ts);
         let mut back = GaussianPolicy::new(3, 2, 2, &[8], &mut rng).with_state_dependent_std();
@@ -638,8 +664,8 @@ mod tests {
         let inputs = Inputs::new(&[0.0; 3], &[0.0; 2], 3, 2);
         let (mut lp, mut h) = ([0.0], [0.0]);
         pi.forward_train(inputs, &[0.0, 0.0], &mut lp, &mut h);
-        pi.backward(&[1.0], &[0.0]);
+        pi.backward(&[1.0], &[0.0]).unwrap();
         pi.apply_gradients(1.0, 1e-3);
-        pi.backward(&[1.0], &[0.0]);
+        pi.backward(&[1.0], &[0.0]).unwrap();
     }
 }

@@ -4,6 +4,7 @@ use super::{Adam, Mlp, Precision, Real, fill_inputs};
 use crate::checkpoint::{CheckpointError, Persist, Tensors};
 use crate::policy::{Inputs, ValueFn};
 use rand::Rng;
+use std::convert::Infallible;
 
 /// `V(s, g)`: an [`Mlp`] `obs_dim + goal_dim -> hidden -> 1` (output gain 1.0) of the row
 /// `[obs, goal]`, with its own [`Adam`] (eps 1e-5 unless [`ValueNet::with_adam_eps`]).
@@ -145,16 +146,20 @@ impl<T: Real> ValueNet<T> {
 }
 
 impl<T: Real> ValueFn for ValueNet<T> {
-    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
+    type Error = Infallible;
+
+    fn value(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), Infallible> {
         self.run(inputs, out, false);
+        Ok(())
     }
 
-    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) {
+    fn forward_train(&mut self, inputs: Inputs<'_>, out: &mut [f64]) -> Result<(), Infallible> {
         self.run(inputs, out, true);
+        Ok(())
     }
 
     /// Overwrites the kept gradient with that of `sum_i(dvalue_i * V_i)`.
-    fn backward(&mut self, dvalue: &[f64]) -> f64 {
+    fn backward(&mut self, dvalue: &[f64]) -> Result<f64, Infallible> {
         let n = self.train_rows.expect("ValueNet::backward needs a forward_train since the last apply_gradients");
         assert_eq!(dvalue.len(), n, "dvalue must hold {n} values (the last forward_train)");
         self.net.backward_filled_replacing(|mut d| {
@@ -163,16 +168,17 @@ impl<T: Real> ValueFn for ValueNet<T> {
             }
         });
         self.has_grad = true;
-        self.net.grad_sq_norm()
+        Ok(self.net.grad_sq_norm())
     }
 
-    fn apply_gradients(&mut self, scale: f64, lr: f64) {
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Infallible> {
         if !self.has_grad {
-            return;
+            return Ok(());
         }
         self.net.scaled_adam_step(&mut self.adam, scale, lr);
         self.discard_gradients();
         self.train_rows = None;
+        Ok(())
     }
 
     fn discard_gradients(&mut self) {
@@ -225,7 +231,7 @@ mod tests {
         let inputs = Inputs::new(&[], &[], 2, 1);
         v.value(inputs, &mut []);
         v.forward_train(inputs, &mut []);
-        assert_eq!(v.backward(&[]), 0.0);
+        assert_eq!(v.backward(&[]).unwrap(), 0.0);
     }
 
     #[test]
@@ -243,7 +249,7 @@ mod tests {
         for _ in 0..200 {
             v.forward_train(inputs, &mut out);
             let d: Vec<f64> = out.iter().zip(&target).map(|(o, t)| 2.0 * (o - t) / 32.0).collect();
-            v.backward(&d);
+            v.backward(&d).unwrap();
             v.apply_gradients(1.0, 1e-2);
         }
         v.value(inputs, &mut out);

@@ -6,7 +6,7 @@
 
 use crate::config::{Algo, CheckedConfig};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
-use crate::error::{Location, TrainError};
+use crate::error::{Location, ModelRole, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
 use crate::importance::importance_weights;
 use crate::normalize::InputNorm;
@@ -171,15 +171,15 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             self.pool.as_deref(),
             || {
                 let (mut logp, mut ent) = (vec![0.0; n], vec![0.0; n]);
-                policy.log_prob(inputs, &r.actions, &mut logp, &mut ent);
-                logp
+                policy.log_prob(inputs, &r.actions, &mut logp, &mut ent).map(|()| logp)
             },
             || {
                 let mut values = vec![0.0; n];
-                value.value(inputs, &mut values);
-                values
+                value.value(inputs, &mut values).map(|()| values)
             },
         );
+        let logp = logp.map_err(|e| TrainError::model(ModelRole::Policy, "log_prob", iteration, e))?;
+        let values = values.map_err(|e| TrainError::model(ModelRole::Critic, "value", iteration, e))?;
         // V(s_{t+1}, g'_t) only where GAE reads it
         let points = bootstrap_points(status);
         let mut next_values = vec![0.0; n];
@@ -192,7 +192,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 self.norm.goal_rows(&goals_raw[row.clone()], &r.next_achieved[row], &mut bg[j * gd..(j + 1) * gd]);
             }
             let mut bv = vec![0.0; points.len()];
-            self.value.value(Inputs::new(&bo, &bg, od, gd), &mut bv);
+            self.value
+                .value(Inputs::new(&bo, &bg, od, gd), &mut bv)
+                .map_err(|e| TrainError::model(ModelRole::Critic, "value", iteration, e))?;
             for (j, &t) in points.iter().enumerate() {
                 next_values[t] = bv[j];
             }
@@ -276,7 +278,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 self.norm.goal_rows(&r.desired, &r.achieved, &mut ng);
                 let mut l = vec![0.0; n];
                 let mut ent = vec![0.0; n];
-                self.policy.log_prob(Inputs::new(&norm_obs, &ng, r.obs_dim, gd), &r.actions, &mut l, &mut ent);
+                self.policy
+                    .log_prob(Inputs::new(&norm_obs, &ng, r.obs_dim, gd), &r.actions, &mut l, &mut ent)
+                    .map_err(|e| TrainError::model(ModelRole::Policy, "log_prob", it, e))?;
                 l
             }
         };
@@ -305,11 +309,21 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 
     /// `K` epochs of minibatch updates on the batch.
-    fn update(&mut self, cfg: &CheckedConfig, lr: f64, ent_coef: f64, rng: &mut dyn Rng, st: &mut IterationStats) {
+    fn update(
+        &mut self,
+        cfg: &CheckedConfig,
+        lr: f64,
+        ent_coef: f64,
+        it: usize,
+        rng: &mut dyn Rng,
+        st: &mut IterationStats,
+    ) -> Result<(), TrainError> {
         let n = self.batch.len();
         if n == 0 {
-            return;
+            return Ok(());
         }
+        let policy_err = |call| move |e| TrainError::model(ModelRole::Policy, call, it, e);
+        let critic_err = |call| move |e| TrainError::model(ModelRole::Critic, call, it, e);
         let (od, gd, ad) = (self.spec.obs_dim, self.spec.goal_dim, self.spec.action_dim());
         let mb = cfg.minibatch.size_for(n);
         let params = SurrogateParams {
@@ -347,21 +361,37 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 let (policy, value) = (&mut self.policy, &mut self.value);
                 let (m_act, m_lpo, m_adv, m_w, m_vo, m_ret) =
                     (&m.actions, &m.logp_old, &m.adv, &m.weight, &m.values_old, &m.returns);
-                let ((s, gp), (vl, gv)) = join(
+                let (pol, val) = join(
                     self.pool.as_deref(),
                     || {
-                        policy.forward_train(inputs, m_act, lp, en);
+                        policy.forward_train(inputs, m_act, lp, en).map_err(policy_err("forward_train"))?;
                         let s = clipped_surrogate(lp, m_lpo, m_adv, m_w, &params, dlp);
                         let el = entropy_loss(en, ent_coef, den);
                         let finite = s.loss.is_finite() && el.is_finite() && s.approx_kl.is_finite();
-                        (s, if finite { policy.backward(dlp, den) } else { f64::NAN })
+                        let g =
+                            if finite { policy.backward(dlp, den).map_err(policy_err("backward"))? } else { f64::NAN };
+                        Ok((s, g))
                     },
                     || {
-                        value.forward_train(inputs, vv);
+                        value.forward_train(inputs, vv).map_err(critic_err("forward_train"))?;
                         let vl = value_loss(vv, m_vo, m_ret, cfg.clip_range_vf, cfg.vf_coef, dvv);
-                        (vl, if vl.is_finite() { value.backward(dvv) } else { f64::NAN })
+                        let g = if vl.is_finite() {
+                            value.backward(dvv).map_err(critic_err("backward"))?
+                        } else {
+                            f64::NAN
+                        };
+                        Ok::<_, TrainError>((vl, g))
                     },
                 );
+                let ((s, gp), (vl, gv)) = match (pol, val) {
+                    (Ok(p), Ok(v)) => (p, v),
+                    (Err(e), _) | (_, Err(e)) => {
+                        // the other model may hold a gradient of this minibatch: drop both
+                        self.policy.discard_gradients();
+                        self.value.discard_gradients();
+                        return Err(e);
+                    }
+                };
                 st.guards.log_ratio_clamped += s.log_ratio_clamped;
                 st.guards.dual_clipped += s.dual_clipped;
                 let g2 = gp + gv;
@@ -375,14 +405,24 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 let norm = g2.sqrt();
                 let scale = if norm > cfg.max_grad_norm { cfg.max_grad_norm / norm } else { 1.0 };
                 let (policy, value) = (&mut self.policy, &mut self.value);
-                let (clamped, ()) = join(
+                let (clamped, applied) = join(
                     self.pool.as_deref(),
                     || {
-                        policy.apply_gradients(scale, lr);
-                        policy.bound_log_std(cfg.guards.log_std_min, cfg.guards.log_std_max)
+                        policy.apply_gradients(scale, lr).map_err(policy_err("apply_gradients"))?;
+                        policy
+                            .bound_log_std(cfg.guards.log_std_min, cfg.guards.log_std_max)
+                            .map_err(policy_err("bound_log_std"))
                     },
-                    || value.apply_gradients(scale, lr),
+                    || value.apply_gradients(scale, lr).map_err(critic_err("apply_gradients")),
                 );
+                let clamped = match (clamped, applied) {
+                    (Ok(c), Ok(())) => c,
+                    (Err(e), _) | (_, Err(e)) => {
+                        self.policy.discard_gradients();
+                        self.value.discard_gradients();
+                        return Err(e);
+                    }
+                };
                 st.guards.log_std_clamped += clamped;
                 if gaussian {
                     for (i, &vic) in m.vicarious.iter().enumerate() {
@@ -418,6 +458,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         st.explained_variance = explained_variance(&self.batch.values_old, &self.batch.returns);
         let mean_push = |g: usize| if push_seen[g] { push[g] / updates as f64 } else { f64::NAN };
         (st.log_std_push_original, st.log_std_push_vicarious) = (mean_push(0), mean_push(1));
+        Ok(())
     }
 }
 
@@ -440,7 +481,9 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
         for step in 0..spec.max_episode_steps {
             norm.normalize_obs(&obs.observation, &mut nobs);
             norm.goal_rows(&obs.desired_goal, &obs.achieved_goal, &mut ngoal);
-            policy.mode(Inputs::new(&nobs, &ngoal, od, gd), &mut act);
+            policy
+                .mode(Inputs::new(&nobs, &ngoal, od, gd), &mut act)
+                .map_err(|e| TrainError::model(ModelRole::Policy, "mode", iteration, e))?;
             spec.action_space.clip_into(&act, &mut clipped);
             let at = Location { iteration, env_index: Location::EVAL_ENV, step: ep * spec.max_episode_steps + step };
             let s = env.step(&clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
@@ -800,7 +843,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         st.learning_rate = lr;
         let ent_coef = self.ent_coef();
         st.ent_coef = ent_coef;
-        self.learner.update(cfg, lr, ent_coef, &mut self.rng, st);
+        self.learner.update(cfg, lr, ent_coef, it, &mut self.rng, st)?;
         if let Some(a) = &cfg.adaptive_lr
             && self.learner.batch.len() > 0
         {
