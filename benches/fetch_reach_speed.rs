@@ -155,16 +155,10 @@ fn summary(v: &[f64]) -> String {
 
 /// Stats without the wall-clock and memory fields, for comparing runs.
 fn results(s: &IterationStats) -> IterationStats {
-    IterationStats {
-        wall_s: 0.0,
-        iteration_s: 0.0,
-        collect_s: 0.0,
-        learn_s: 0.0,
-        eval_s: 0.0,
-        env_steps_per_s: 0.0,
-        rss_mib: None,
-        ..s.clone()
-    }
+    let mut r = s.clone();
+    (r.wall_s, r.iteration_s, r.collect_s, r.learn_s, r.eval_s, r.env_steps_per_s) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    r.rss_mib = None;
+    r
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

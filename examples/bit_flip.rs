@@ -61,7 +61,7 @@ fn main() -> ExitCode {
         &HIDDEN,
         |reward| match reward {
             RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),
-            RewardType::Dense => Err("BitFlip has a sparse reward only (--reward sparse)".into()),
+            other => Err(format!("BitFlip has a sparse reward only (--reward sparse), not {other}").into()),
         },
     ))
 }

@@ -108,6 +108,7 @@ fn report<E: GoalEnv>(
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
             evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
         }
+        other => return Err(format!("{}: the examples do not build {other} networks", path.display()).into()),
     };
     println!(
         "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {success:.3} over {episodes} episodes, mean return {mean_return:.2} ({:.1} s)",

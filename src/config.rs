@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 /// PPO, or PPO with hindsight (HIPPO). PPO runs the same code path with no vicarious samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[non_exhaustive]
 pub enum Algo {
     /// Plain PPO.
     Ppo,
@@ -25,6 +26,7 @@ impl std::fmt::Display for Algo {
 
 /// The two readings of the paper's "minibatch size 32".
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub enum Minibatch {
     /// Minibatches of `n` samples (Stable-Baselines3's `batch_size`).
     Size(usize),
@@ -45,6 +47,7 @@ impl Minibatch {
 
 /// Importance correction of vicarious samples for the behaviour policy that really drew the actions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub enum ImportanceCorrection {
     /// The paper's implicit weighting: every sample has weight 1.
     None,
@@ -61,6 +64,7 @@ pub enum ImportanceCorrection {
 /// What training does when an env's step fails or gives a non-finite value (a simulation that
 /// went unstable, say).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[non_exhaustive]
 pub enum EnvFaults {
     /// Stop with [`TrainError::Env`](crate::error::TrainError::Env) or
     /// [`TrainError::EnvNonFinite`](crate::error::TrainError::EnvNonFinite), naming the iteration,
@@ -217,6 +221,7 @@ impl Default for GuardConfig {
 /// are fed with. The bit-flip preset ([`HippoConfig::bit_flip`]) uses `Relative`; the default and
 /// the other presets use `Desired`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[non_exhaustive]
 pub enum GoalInput {
     /// The goal, `g` (normalised when `normalize_inputs` is on).
     #[default]

@@ -9,6 +9,7 @@ use rand::Rng;
 
 /// The action space of an environment.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
 pub enum ActionSpace {
     /// A continuous box: actions are `low.len()` reals; the env receives them clipped to `[low, high]`.
     Box {

@@ -4,6 +4,7 @@ use crate::config::ConfigError;
 
 /// Where in a run something went wrong.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct Location {
     /// Iteration (1-based) during which it happened.
     pub iteration: usize,
@@ -16,6 +17,11 @@ pub struct Location {
 impl Location {
     /// The `env_index` of the evaluation env.
     pub const EVAL_ENV: usize = usize::MAX;
+
+    /// Step `step` of env `env_index` in iteration `iteration` (1-based).
+    pub fn new(iteration: usize, env_index: usize, step: usize) -> Self {
+        Location { iteration, env_index, step }
+    }
 }
 
 impl std::fmt::Display for Location {

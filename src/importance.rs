@@ -8,7 +8,8 @@ use std::ops::Range;
 
 /// Why a sample was left out of the batch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Drop {
+#[non_exhaustive]
+pub enum Rejection {
     /// A log-probability or log-ratio was NaN or infinite.
     NonFinite,
     /// The action was far less likely under the hindsight goal than under the original one.
@@ -16,13 +17,13 @@ pub enum Drop {
 }
 
 /// The guard: `None` keeps the sample. `goal_log_ratio = log pi_old(a|s,g') - log pi_old(a|s,g)`.
-pub fn guard(logp_goal: f64, logp_orig: f64, max_goal_log_ratio: Option<f64>) -> Option<Drop> {
+pub fn guard(logp_goal: f64, logp_orig: f64, max_goal_log_ratio: Option<f64>) -> Option<Rejection> {
     let lr = logp_goal - logp_orig;
     if !(logp_goal.is_finite() && logp_orig.is_finite() && lr.is_finite()) {
-        return Some(Drop::NonFinite);
+        return Some(Rejection::NonFinite);
     }
     match max_goal_log_ratio {
-        Some(b) if lr < -b => Some(Drop::LogRatio),
+        Some(b) if lr < -b => Some(Rejection::LogRatio),
         _ => None,
     }
 }
@@ -149,8 +150,8 @@ mod tests {
 
     #[test]
     fn guard_drops_non_finite_and_unlikely() {
-        assert_eq!(guard(f64::NEG_INFINITY, 0.0, None), Some(Drop::NonFinite));
-        assert_eq!(guard(-10.0, 0.0, Some(5.0)), Some(Drop::LogRatio));
+        assert_eq!(guard(f64::NEG_INFINITY, 0.0, None), Some(Rejection::NonFinite));
+        assert_eq!(guard(-10.0, 0.0, Some(5.0)), Some(Rejection::LogRatio));
         assert_eq!(guard(-4.0, 0.0, Some(5.0)), None);
         assert_eq!(guard(10.0, 0.0, Some(5.0)), None);
     }

@@ -324,6 +324,7 @@ impl Observer for CsvObserver {
 
 /// The end-of-run summary written by [`SummaryObserver`].
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
 pub struct RunSummary {
     /// `ppo` or `hippo`.
     pub algo: String,
@@ -375,6 +376,15 @@ pub struct RunSummary {
     /// (and left out of the JSON) when nothing was said.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub metadata: std::collections::BTreeMap<String, String>,
+}
+
+impl RunSummary {
+    /// The summary of a run of `algo` (`ppo`, `hippo`) on `env`, everything else empty: set the
+    /// fields you know (`reward`, `seed`, `config`, `metadata`) and hand it to
+    /// [`SummaryObserver::new`], which fills in the results.
+    pub fn new(algo: impl Into<String>, env: impl Into<String>) -> Self {
+        RunSummary { algo: algo.into(), env: env.into(), ..Default::default() }
+    }
 }
 
 /// Tracks the run and writes `summary.json` when it finishes.

@@ -17,6 +17,7 @@ pub struct SurrogateParams {
 
 /// What one surrogate evaluation saw.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[non_exhaustive]
 pub struct SurrogateStats {
     /// The policy loss `-mean(w * objective)`.
     pub loss: f64,

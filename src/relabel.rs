@@ -11,6 +11,7 @@ use rand::{Rng, RngExt};
 /// How hindsight goals are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
+#[non_exhaustive]
 pub enum GoalStrategy {
     /// The paper's: consecutive `horizon`-step segments, aligned to the episode's start; every
     /// step of a segment gets the achieved goal at the segment's end.
@@ -43,6 +44,7 @@ impl GoalStrategy {
 
 /// How a hindsight segment's end is treated by the vicarious GAE.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
 pub enum SegmentEnd {
     /// As a truncation: bootstrap with `V(s_end, g')`.
     Bootstrap,

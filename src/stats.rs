@@ -23,6 +23,7 @@ macro_rules! counters {
 counters! {
 /// How often each stability guard fired during one iteration.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct GuardCounts {
     /// Relabelled samples dropped because a log-probability or log-ratio was non-finite.
     pub dropped_non_finite: usize,
@@ -58,6 +59,7 @@ pub struct GuardCounts {
 
 /// Per-iteration statistics (Stable-Baselines3's names in comments).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct IterationStats {
     /// 1-based iteration number.
     pub iteration: usize,

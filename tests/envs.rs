@@ -51,6 +51,7 @@ fn reward_consistency(reward_type: RewardType) {
                     assert_eq!(step.reward, expected, "d = {d}");
                 }
                 RewardType::Dense => assert!((step.reward + d).abs() < 1e-15, "d = {d}"),
+                other => panic!("no expected reward for {other}"),
             }
             assert_eq!(env.is_success(ag, g), d < 0.05);
             if env.is_success(ag, g) {
@@ -144,6 +145,7 @@ fn success_when_goal_is_the_start() {
         match reward_type {
             RewardType::Sparse => assert_eq!(step.reward, -1.0),
             RewardType::Dense => assert!((step.reward + 0.08).abs() < 1e-12),
+            other => panic!("no expected reward for {other}"),
         }
     }
 }

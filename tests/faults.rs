@@ -124,7 +124,7 @@ fn env_faults_stop_with_where_or_reset_and_go_on() {
         for threads in [1, 2] {
             // step 70 of env 1 is step 6 of iteration 2
             let e = train_faulty(fault, 70, EnvFaults::Stop, threads).unwrap_err();
-            let want = Location { iteration: 2, env_index: 1, step: 6 };
+            let want = Location::new(2, 1, 6);
             match &e {
                 TrainError::EnvNonFinite { at, .. } | TrainError::Env { at, .. } => {
                     assert_eq!(*at, want, "{fault:?}: {e}")
@@ -385,7 +385,7 @@ fn non_finite_model_outputs_never_reach_the_weights() {
     let mut t = point_trainer(p, v);
     t.train_iteration().unwrap();
     let e = t.train_iteration().unwrap_err();
-    assert!(matches!(e, TrainError::PolicyNonFinite { at: Location { iteration: 2, env_index: 1, step: 1 } }), "{e}");
+    assert!(matches!(e, TrainError::PolicyNonFinite { at } if at == Location::new(2, 1, 1)), "{e}");
 
     // a NaN value: a typed error naming the iteration
     let (p, mut v) = nan_models();

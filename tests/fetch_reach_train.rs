@@ -6,7 +6,6 @@ use hippo_rl::config::{Algo, HippoConfig};
 use hippo_rl::envs::{FetchReach, RewardType};
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::observe::{CsvObserver, CurveObserver, Observer, RunSummary, SummaryObserver};
-use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
 use rand::SeedableRng;
 
@@ -25,7 +24,7 @@ fn fetch_reach_trains_for_a_few_iterations_and_writes_its_files() {
     let policy = GaussianPolicy::new(10, 3, 4, &[64, 64], &mut rng);
     let value = ValueNet::new(10, 3, &[64, 64], &mut rng);
     let mut trainer = Trainer::new(cfg, envs, Some(eval), policy, value).unwrap();
-    let summary = RunSummary { algo: "hippo".into(), env: "FetchReach".into(), ..Default::default() };
+    let summary = RunSummary::new("hippo", "FetchReach");
     let mut observers: Vec<Box<dyn Observer>> = vec![
         Box::new(CsvObserver::create(out.join("metrics.csv")).unwrap()),
         Box::new(SummaryObserver::new(out.join("summary.json"), summary)),
@@ -49,17 +48,15 @@ fn fetch_reach_trains_for_a_few_iterations_and_writes_its_files() {
     let wall = hippo_rl::observe::CSV_WALL_CLOCK_COLUMNS;
     for (line, s) in lines[1..].iter().zip(&stats) {
         let back = hippo_rl::observe::parse_csv_row(line).unwrap();
-        let same_but_clocks = IterationStats {
-            wall_s: s.wall_s,
-            iteration_s: s.iteration_s,
-            collect_s: s.collect_s,
-            learn_s: s.learn_s,
-            eval_s: s.eval_s,
-            env_steps_per_s: s.env_steps_per_s,
-            rss_mib: s.rss_mib,
-            env_faults: s.env_faults.clone(),
-            ..back
-        };
+        let mut same_but_clocks = back;
+        same_but_clocks.wall_s = s.wall_s;
+        same_but_clocks.iteration_s = s.iteration_s;
+        same_but_clocks.collect_s = s.collect_s;
+        same_but_clocks.learn_s = s.learn_s;
+        same_but_clocks.eval_s = s.eval_s;
+        same_but_clocks.env_steps_per_s = s.env_steps_per_s;
+        same_but_clocks.rss_mib = s.rss_mib;
+        same_but_clocks.env_faults = s.env_faults.clone();
         assert_eq!(&same_but_clocks, s, "row {} (wall-clock columns {wall:?} aside)", s.iteration);
     }
     let summary: RunSummary =
@@ -131,7 +128,7 @@ fn a_simulation_fault_stops_training_or_resets_the_env() {
         t.run(3, &mut ())
     };
     let e = run(EnvFaults::Stop).unwrap_err();
-    assert!(matches!(&e, TrainError::Env { at: Location { iteration: 2, env_index: 0, step: 30 }, .. }), "{e}");
+    assert!(matches!(&e, TrainError::Env { at, .. } if *at == Location::new(2, 0, 30)), "{e}");
     assert!(e.to_string().contains("BADQVEL"), "{e}");
     let st = run(EnvFaults::Reset).unwrap();
     assert_eq!(st.iter().map(|s| s.guards.env_resets).collect::<Vec<_>>(), vec![0, 1, 0]);

@@ -142,13 +142,6 @@ fn parse_hidden_arg(text: &str) -> Result<Hidden, String> {
     parse_hidden(text).map(Hidden).map_err(|e| e.to_string())
 }
 
-fn reward_name(r: RewardType) -> &'static str {
-    match r {
-        RewardType::Sparse => "sparse",
-        RewardType::Dense => "dense",
-    }
-}
-
 impl Args {
     pub fn reward_type(&self) -> RewardType {
         match self.reward {
@@ -306,7 +299,7 @@ impl<T: Real> ExamplePolicy for CategoricalPolicy<T> {
     fn for_checkpoint(spec: &EnvSpec, hidden: &[usize], _: &BTreeMap<String, String>, rng: &mut dyn rand::Rng) -> Self {
         let n = match spec.action_space {
             hippo_rl::env::ActionSpace::Discrete { n } => n,
-            hippo_rl::env::ActionSpace::Box { .. } => spec.action_dim(),
+            _ => spec.action_dim(),
         };
         CategoricalPolicy::new(spec.obs_dim, spec.goal_dim, n, hidden, rng).cast::<T>()
     }
@@ -367,6 +360,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
     match run_precision(args)? {
         Precision::F32 => train_in::<E, P::Cast<f32>>(args, env_name, base, base_hidden, make_env),
         Precision::F64 => train_in::<E, P::Cast<f64>>(args, env_name, base, base_hidden, make_env),
+        other => Err(format!("the examples do not build {other} networks").into()),
     }
 }
 
@@ -444,7 +438,7 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     let n_envs = trainer.n_envs();
     let mut user = BTreeMap::from([
         ("env".to_string(), env_name.to_string()),
-        ("reward".to_string(), reward_name(reward).to_string()),
+        ("reward".to_string(), reward.to_string()),
         ("hidden".to_string(), hidden.iter().map(|w| w.to_string()).collect::<Vec<_>>().join(",")),
         ("n_envs".to_string(), n_envs.to_string()),
         ("algo".to_string(), cfg.algo.to_string()),
@@ -456,16 +450,12 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     }
     trainer.policy().describe(&mut user);
 
-    let reward = reward_name(reward);
-    let summary = RunSummary {
-        algo: cfg.algo.to_string(),
-        env: env_name.into(),
-        reward: reward.into(),
-        seed: cfg.seed,
-        config: serde_json::to_value(cfg.get())?,
-        metadata: user.clone(),
-        ..Default::default()
-    };
+    let reward = reward.to_string();
+    let mut summary = RunSummary::new(cfg.algo.to_string(), env_name);
+    summary.reward = reward.clone();
+    summary.seed = cfg.seed;
+    summary.config = serde_json::to_value(cfg.get())?;
+    summary.metadata = user.clone();
     let summary_path = out.join("summary.json");
     let curve = out.join("curve.svg");
     let title = format!("{} on {reward} {env_name}, seed {}", cfg.algo, cfg.seed);

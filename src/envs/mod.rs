@@ -30,12 +30,23 @@ pub use point_reach::{PointReach, PointReachError};
 ///   `[-max_episode_steps, 0]`);
 /// - `Dense`: `-d`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
 pub enum RewardType {
     /// `-(d > threshold)`: `-1.0` or `0.0`.
     #[default]
     Sparse,
     /// `-d`, the negative euclidean distance.
     Dense,
+}
+
+impl std::fmt::Display for RewardType {
+    /// `sparse` or `dense`, as the CSV summaries and the examples' `--reward` name them.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RewardType::Sparse => "sparse",
+            RewardType::Dense => "dense",
+        })
+    }
 }
 
 /// Euclidean distance between two goals: the `d` of every env's reward and success test.

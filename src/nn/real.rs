@@ -33,6 +33,7 @@ mod sealed {
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+#[non_exhaustive]
 pub enum Precision {
     /// 32-bit floats: about twice the arithmetic rate, for wide networks.
     F32,

@@ -4,7 +4,7 @@
 
 use crate::config::HindsightConfig;
 use crate::env::{EpisodeStatus, GoalEnv};
-use crate::importance::{Drop, guard};
+use crate::importance::{Rejection, guard};
 use crate::relabel::{
     GoalStrategy, final_goals, future_goals, goal_termination, relabel_rewards, segment_goals, vicarious_status,
 };
@@ -128,14 +128,14 @@ pub(super) fn verdict(
     }
     let mut spared = false;
     let mut g = guard(logp_goal, logp_orig, h.max_goal_log_ratio);
-    if g == Some(Drop::LogRatio) && h.guard_spares_positive && adv > 0.0 {
+    if g == Some(Rejection::LogRatio) && h.guard_spares_positive && adv > 0.0 {
         // an action the policy should take under g' but does not yet: kept
         spared = true;
         g = None;
     }
     match g {
-        Some(Drop::NonFinite) => Err((LeftOut::NonFinite, spared)),
-        Some(Drop::LogRatio) => Err((LeftOut::LogRatio, spared)),
+        Some(Rejection::NonFinite) => Err((LeftOut::NonFinite, spared)),
+        Some(Rejection::LogRatio) => Err((LeftOut::LogRatio, spared)),
         None if !weight.is_finite() => Err((LeftOut::NonFinite, spared)),
         None => Ok(spared),
     }
