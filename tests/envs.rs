@@ -329,17 +329,30 @@ fn random_policy_success(goal_range: f64, episodes: usize, seed: u64) -> (f64, f
 fn random_policy_sparse_success_rate() {
     let episodes = 20_000;
     println!("random-policy sparse PointReach, {episodes} episodes of 50 steps:");
-    let mut previous = f64::INFINITY;
+    // three standard errors of a rate measured on `episodes` episodes
+    let margin = |p: f64| 3.0 * (p * (1.0 - p) / episodes as f64).sqrt();
+    let mut previous: Option<f64> = None;
     for range in [0.15, 0.3, 0.5] {
         let (final_rate, any_rate) = random_policy_success(range, episodes, 42);
         println!(
             "  goal_range {range:.2}: success at episode end {:.4}, goal touched at least once {:.4}",
             final_rate, any_rate
         );
-        assert!((0.0..=1.0).contains(&final_rate) && final_rate <= any_rate);
-        assert!(any_rate <= previous + 0.01, "a larger range should not be easier");
-        previous = any_rate;
+        // an episode neither ends at the goal nor sticks to it: a random walk that touches the
+        // goal mostly leaves it again (fails if success ended episodes, or stayed once reached)
+        assert!(
+            any_rate > 2.0 * final_rate + margin(any_rate),
+            "touched {any_rate}, ended on the goal {final_rate}: the walk should leave the goal"
+        );
+        // a farther goal is touched less often, by more than the noise
+        if let Some(p) = previous {
+            assert!(any_rate + margin(p) < p, "range {range}: touched {any_rate}, the smaller range {p}");
+        }
+        previous = Some(any_rate);
     }
+    // sparse and hard at the default range: a random policy ends on the goal in under 1 % of episodes
+    let (final_rate, _) = random_policy_success(PointReach::new(RewardType::Sparse).goal_range(), episodes, 43);
+    assert!(final_rate < 0.01, "random success at episode end {final_rate} at the default goal range");
 }
 
 proptest! {
