@@ -50,7 +50,9 @@ Tasks:
                              Uses your own copies instead when MUJOCO_DYNAMIC_LINK_DIR /
                              HIPPO_RL_FETCH_ASSETS are set in the environment.
   test [-- CARGO_TEST_ARGS]  Setup when needed, then `cargo test --all-features [CARGO_TEST_ARGS]`;
-                             without CARGO_TEST_ARGS also the package check (next line).
+                             without CARGO_TEST_ARGS also the API check and the package check.
+  api [--bless]              The public API of hippo-rl (rustdoc JSON) against the committed
+                             docs/api/hippo-rl.txt; a difference fails. `--bless` rewrites it.
   package-check              Package the crate, build a crate outside the repository against the
                              unpacked package (feature mujoco) and train one FetchReach iteration
                              with no HIPPO_RL_FETCH_ASSETS and no LD_LIBRARY_PATH.
@@ -79,6 +81,7 @@ See docs/fetch_reach.md for details.
 
 type Result<T> = std::result::Result<T, String>;
 
+mod api;
 mod bit_flip;
 mod manipulation;
 mod package_check;
@@ -102,6 +105,11 @@ fn main() -> ExitCode {
         },
         Some("test") => test(&root, strip_dashdash(rest)),
         Some("package-check") => package_check::run(&root).map(|()| ExitCode::SUCCESS),
+        Some("api") => match rest.iter().map(|a| a.to_str()).collect::<Vec<_>>().as_slice() {
+            [] => api::run(&root, false).map(|()| ExitCode::SUCCESS),
+            [Some("--bless")] => api::run(&root, true).map(|()| ExitCode::SUCCESS),
+            _ => return usage_error("`api` takes no arguments but --bless"),
+        },
         Some("fetch-reach") => fetch_reach(&root, strip_dashdash(rest)),
         Some("fetch") => fetch(&root, strip_dashdash(rest)),
         Some("reproduce") => reproduce::run(&root, strip_dashdash(rest)),
@@ -117,7 +125,7 @@ fn main() -> ExitCode {
 }
 
 fn usage_error(msg: &str) -> ExitCode {
-    eprintln!("xtask: error: {msg} (tasks: setup, test, fetch-reach, fetch, reproduce; see `cargo xtask --help`)");
+    eprintln!("xtask: error: {msg} (tasks: setup, test, api, fetch-reach, fetch, reproduce; see `cargo xtask --help`)");
     ExitCode::from(2)
 }
 
@@ -527,6 +535,7 @@ fn test(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
     if !status.success() || !extra.is_empty() {
         return Ok(exit_code(status)); // a filtered run is a subset: no package check
     }
+    api::run(root, false)?;
     package_check::run(root)?;
     Ok(ExitCode::SUCCESS)
 }
