@@ -353,6 +353,26 @@ fn resume_equals_uninterrupted_on_fetch_reach() {
     println!("FetchReach: {} rows x {} columns identical after resuming at iteration 2", a.len() - 1, a[0].len());
 }
 
+/// The manipulation grids resume their runs: FetchPush with the manipulation preset (`Future`
+/// goals, achieved goals dropped, `Terminal` segment ends) resumes exactly too.
+#[cfg(feature = "mujoco")]
+#[test]
+fn resume_equals_uninterrupted_on_fetch_push_with_the_manipulation_preset() {
+    use hippo_rl::envs::FetchPush;
+    let env = FetchPush::with_default_model(RewardType::Sparse).expect("run `cargo xtask setup` first");
+    let mut cfg = HippoConfig::fetch_manipulation();
+    cfg.seed = 4;
+    cfg.n_steps = 120; // checkpoints fall mid-episode
+    cfg.total_timesteps = 120 * 5;
+    cfg.eval_episodes = 2;
+    cfg.eval_every = 2;
+    cfg.hindsight.replay_iterations = 1;
+    let (a, b) = straight_and_resumed("fetch-push", &cfg, &env, 1, (5, 2, 1));
+    assert_eq!(a.len(), 6);
+    assert_eq!(a, b, "resumed FetchPush metrics differ from the uninterrupted run");
+    println!("FetchPush: {} rows x {} columns identical after resuming at iteration 2", a.len() - 1, a[0].len());
+}
+
 /// The documented tensor layout is enough to run the policy elsewhere (e.g. numpy):
 /// `mean = W2 tanh(W1 tanh(W0 x + b0) + b1) + b2` on `x = clamp((in - mean) / sqrt(var + 1e-8))`.
 #[test]
