@@ -153,9 +153,7 @@ impl TrainError {
     pub fn is_env_fault(&self) -> bool {
         matches!(self, TrainError::Env { .. } | TrainError::EnvNonFinite { .. })
     }
-}
 
-impl TrainError {
     /// Wraps a model's own error as [`TrainError::Model`].
     pub fn model(
         model: ModelRole,

@@ -308,6 +308,23 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         Ok((kept, wsum))
     }
 
+    /// Both halves of a minibatch step, or the first error after dropping both models' kept
+    /// gradients (the other model may hold one of this minibatch).
+    fn both_or_discard<A, B>(
+        &mut self,
+        a: Result<A, TrainError>,
+        b: Result<B, TrainError>,
+    ) -> Result<(A, B), TrainError> {
+        match (a, b) {
+            (Ok(a), Ok(b)) => Ok((a, b)),
+            (Err(e), _) | (_, Err(e)) => {
+                self.policy.discard_gradients();
+                self.value.discard_gradients();
+                Err(e)
+            }
+        }
+    }
+
     /// `K` epochs of minibatch updates on the batch.
     fn update(
         &mut self,
@@ -383,15 +400,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                         Ok::<_, TrainError>((vl, g))
                     },
                 );
-                let ((s, gp), (vl, gv)) = match (pol, val) {
-                    (Ok(p), Ok(v)) => (p, v),
-                    (Err(e), _) | (_, Err(e)) => {
-                        // the other model may hold a gradient of this minibatch: drop both
-                        self.policy.discard_gradients();
-                        self.value.discard_gradients();
-                        return Err(e);
-                    }
-                };
+                let ((s, gp), (vl, gv)) = self.both_or_discard(pol, val)?;
                 st.guards.log_ratio_clamped += s.log_ratio_clamped;
                 st.guards.dual_clipped += s.dual_clipped;
                 let g2 = gp + gv;
@@ -415,14 +424,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                     },
                     || value.apply_gradients(scale, lr).map_err(critic_err("apply_gradients")),
                 );
-                let clamped = match (clamped, applied) {
-                    (Ok(c), Ok(())) => c,
-                    (Err(e), _) | (_, Err(e)) => {
-                        self.policy.discard_gradients();
-                        self.value.discard_gradients();
-                        return Err(e);
-                    }
-                };
+                let (clamped, ()) = self.both_or_discard(clamped, applied)?;
                 st.guards.log_std_clamped += clamped;
                 if gaussian {
                     for (i, &vic) in m.vicarious.iter().enumerate() {
