@@ -157,13 +157,60 @@ impl Real for f64 {
     }
 
     fn sum_sq(xs: &[Self]) -> f64 {
-        xs.iter().map(|g| g * g).sum()
+        #[inline(always)]
+        fn body(xs: &[f64]) -> f64 {
+            // eight running sums instead of one chain of dependent additions
+            let mut acc = [0.0f64; 8];
+            let chunks = xs.chunks_exact(8);
+            let rest = chunks.remainder();
+            for c in chunks {
+                for k in 0..8 {
+                    acc[k] += c[k] * c[k];
+                }
+            }
+            let mut t = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+            for &v in rest {
+                t += v * v;
+            }
+            t
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn avx2(xs: &[f64]) -> f64 {
+                body(xs)
+            }
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                return unsafe { avx2(xs) };
+            }
+        }
+        body(xs)
     }
 
     fn tanh_in_place(xs: &mut [Self]) {
-        for v in xs {
-            *v = tanh_f64(*v);
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn avx2(xs: &mut [f64]) {
+                tanh_f64_loop(xs);
+            }
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512(xs: &mut [f64]) {
+                tanh_f64_loop(xs);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F (checked just above).
+                unsafe { avx512(xs) };
+                return;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                unsafe { avx2(xs) };
+                return;
+            }
         }
+        tanh_f64_loop(xs);
     }
 
     fn insert_tensor(out: &mut Tensors, name: String, shape: &[usize], data: &[Self]) {
@@ -254,35 +301,61 @@ pub(crate) fn cast_slice<T: Real, U: Real>(x: &[T]) -> Vec<U> {
     x.iter().map(|&a| U::from_f64(a.to_f64())).collect()
 }
 
-/// `tanh` in `f64`, about 2x faster than libm's here and within a few ulps of it (tested below):
-/// an odd Taylor polynomial near 0, where `1 - 2 / (e^{2x} + 1)` would cancel, and that formula
-/// elsewhere.
-#[inline]
+/// `tanh` of one `f64`, without branches so that a loop over it vectorises; within a few ulps of
+/// libm's (tested below).
+///
+/// The same construction as [`tanh_f32`]: `tanh(a) = m / (m + 2)` with `m = e^{2a} - 1` for
+/// `a = |x|`, `e^y - 1 = 2^k (e^r - 1) + (2^k - 1)` with `k = round(y / ln 2)` and `|r| <= ln(2) / 2`,
+/// and `e^r - 1` by its Taylor series to `r^13` (truncation below 2e-17 of the value), summed by
+/// Estrin's scheme. `a` is capped
+/// at 20, where `tanh` is 1 in `f64`; NaN stays NaN. Plain multiplications and additions (no fused
+/// ones), so the vectorised and the portable loops give the same bits.
+#[inline(always)]
 pub(crate) fn tanh_f64(x: f64) -> f64 {
     let a = x.abs();
-    if a < 0.1 {
-        let x2 = x * x;
-        // coefficients of x^(2k+1) in the series of tanh
-        const C: [f64; 8] = [
-            1.0,
-            -1.0 / 3.0,
-            2.0 / 15.0,
-            -17.0 / 315.0,
-            62.0 / 2835.0,
-            -1382.0 / 155_925.0,
-            21_844.0 / 6_081_075.0,
-            -929_569.0 / 638_512_875.0,
-        ];
-        let mut p = C[7];
-        for &c in C[..7].iter().rev() {
-            p = p * x2 + c;
-        }
-        x * p
-    } else if a > 20.0 {
-        x.signum()
-    } else {
-        let t = 1.0 - 2.0 / ((2.0 * a).exp() + 1.0);
-        t.copysign(x)
+    // a NaN fails the comparison and goes through as NaN
+    let a = if a > 20.0 { 20.0 } else { a };
+    let y = 2.0 * a;
+    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: adding it rounds to an integer
+    let shifted = y * std::f64::consts::LOG2_E + SHIFT;
+    let k = shifted - SHIFT;
+    // ln 2 in two parts; the first has 32 trailing zero bits, so that k * LN2_HI is exact
+    const LN2_HI: f64 = 0.693_147_180_369_123_8;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    let r = (y - k * LN2_HI) - k * LN2_LO;
+    // e^r - 1 = r + r^2 q(r), q(r) = sum of r^i / (i + 2)! for i = 0..=11, by Estrin's scheme
+    // (pairs, then pairs of pairs) so that the chain of dependent operations is short
+    const D: [f64; 12] = [
+        0.5,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+    ];
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let e = [D[0] + D[1] * r, D[2] + D[3] * r, D[4] + D[5] * r, D[6] + D[7] * r, D[8] + D[9] * r, D[10] + D[11] * r];
+    let f = [e[0] + e[1] * r2, e[2] + e[3] * r2, e[4] + e[5] * r2];
+    let q = (f[0] + f[1] * r4) + f[2] * r8;
+    let em1_r = r + r2 * q;
+    // 2^k from the integer in `shifted`'s low bits (a float-to-int cast would not vectorise)
+    let scale = f64::from_bits((shifted.to_bits().wrapping_sub(SHIFT.to_bits()) + 1023) << 52);
+    let m = scale * em1_r + (scale - 1.0);
+    (m / (m + 2.0)).copysign(x)
+}
+
+#[inline(always)]
+fn tanh_f64_loop(xs: &mut [f64]) {
+    for v in xs {
+        *v = tanh_f64(*v);
     }
 }
 
@@ -402,19 +475,30 @@ mod tests {
     use super::*;
 
     #[test]
-    fn fast_tanh_matches_libm() {
+    fn f64_tanh_is_within_a_few_ulps_of_libm() {
+        let xs: Vec<f64> = (-250_000..=250_000).map(|i| i as f64 * 1e-4 + 1e-7).collect();
+        let mut fast = xs.clone();
+        f64::tanh_in_place(&mut fast); // the vectorised loop where the CPU has AVX2
+        let mut plain = xs.clone();
+        tanh_f64_loop(&mut plain); // the portable loop
         let mut worst: f64 = 0.0;
-        for i in -200_000..=200_000 {
-            let x = i as f64 * 1e-4 + 1e-7;
-            let (a, b) = (tanh_f64(x), x.tanh());
-            worst = worst.max(((a - b) / b.abs().max(1e-300)).abs());
+        for ((&x, &f), &p) in xs.iter().zip(&fast).zip(&plain) {
+            let exact = x.tanh();
+            worst = worst.max(((f - exact) / exact.abs().max(1e-300)).abs());
+            assert_eq!(f.to_bits(), p.to_bits(), "{x}: vectorised {f} and portable {p} differ");
         }
-        for &x in &[0.0, -0.0, 1e-300, -1e-12, 0.0999999, 0.1, 25.0, -700.0, f64::INFINITY] {
-            let (a, b) = (tanh_f64(x), x.tanh());
-            assert!(a == b || ((a - b) / b).abs() < 1e-14, "{x}: {a} vs {b}");
+        assert!(worst < 1e-15, "worst relative error {worst}");
+        let mut odd =
+            [0.0, -0.0, 1e-300, -1e-12, 5e-324, 0.0999999, 0.1, 25.0, -700.0, f64::INFINITY, f64::NEG_INFINITY];
+        let want: Vec<f64> = odd.iter().map(|x| x.tanh()).collect();
+        f64::tanh_in_place(&mut odd);
+        for (a, b) in odd.iter().zip(&want) {
+            assert!(a.to_bits() == b.to_bits() || ((a - b) / b).abs() < 1e-15, "{a} vs {b}");
         }
-        assert!(worst < 1e-14, "worst relative error {worst}");
-        assert!(tanh_f64(f64::NAN).is_nan());
+        assert_eq!(odd[1].to_bits(), (-0.0f64).to_bits());
+        let mut nan = [f64::NAN];
+        f64::tanh_in_place(&mut nan);
+        assert!(nan[0].is_nan());
     }
 
     #[test]
@@ -458,10 +542,17 @@ mod tests {
     #[test]
     fn sums_of_squares_add_every_term() {
         for len in [0usize, 1, 7, 8, 9, 17, 1000] {
+            // one term far larger than the rest, in every lane position, so that a dropped term shows
+            for big in 0..len.min(9) {
+                let mut x = vec![1e-3f64; len];
+                x[big] = 1e3;
+                let want = 1e6 + (len - 1) as f64 * 1e-6;
+                assert!((f64::sum_sq(&x) - want).abs() <= 1e-9, "len {len}, big at {big}");
+            }
             let x32: Vec<f32> = (0..len).map(|i| (i as f32 * 0.37).sin() - 0.2).collect();
             let x64: Vec<f64> = x32.iter().map(|&v| f64::from(v)).collect();
             let naive: f64 = x64.iter().map(|v| v * v).sum();
-            assert_eq!(f64::sum_sq(&x64), naive, "len {len}");
+            assert!((f64::sum_sq(&x64) - naive).abs() <= 1e-14 * (1.0 + naive), "len {len}");
             assert!((f32::sum_sq(&x32) - naive).abs() <= 1e-12 * (1.0 + naive), "len {len}");
         }
     }
