@@ -122,3 +122,44 @@ fn hippo_on_fetch_reach_is_unchanged_on_one_thread_and_two() {
         }
     }
 }
+
+/// The categorical policy, `Future` goals on an env that terminates, and the `Relative` goal input
+/// (`g XOR s` for BitFlip's period-2 bits): the bit-flip preset on 8 bits.
+#[test]
+fn hippo_on_bit_flip_with_the_preset_is_unchanged() {
+    use hippo_rl::envs::BitFlip;
+    use hippo_rl::nn::CategoricalPolicy;
+    let env = BitFlip::new(8).unwrap();
+    let cfg = HippoConfig { algo: Algo::Hippo, seed: 11, eval_episodes: 10, eval_every: 1, ..HippoConfig::bit_flip() };
+    let spec = env.spec().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
+    let hippo_rl::env::ActionSpace::Discrete { n: n_actions } = spec.action_space else { panic!("a discrete env") };
+    let policy = CategoricalPolicy::new(spec.obs_dim, spec.goal_dim, n_actions, &[64, 64], &mut rng);
+    let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut rng);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), policy, value).unwrap();
+    let stats = t.run(4, &mut ()).unwrap();
+    assert!(stats.iter().map(|s| s.samples_vicarious).sum::<usize>() > 0, "no relabelled samples");
+    check("bit_flip_hippo_preset", &stats);
+}
+
+/// A manipulation env with its preset (`Future` goals, achieved goals dropped, `Terminal` segment
+/// ends, log-std starting at -0.5): FetchPush, short iterations.
+#[cfg(feature = "mujoco")]
+#[test]
+fn hippo_on_fetch_push_with_the_manipulation_preset_is_unchanged() {
+    use hippo_rl::envs::FetchPush;
+    let env = FetchPush::with_default_model(RewardType::Sparse).unwrap();
+    let mut cfg = HippoConfig::fetch_manipulation();
+    cfg.seed = 2;
+    cfg.n_steps = 500;
+    cfg.eval_episodes = 3;
+    cfg.eval_every = 1;
+    let spec = env.spec().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
+    let policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[64, 64], &mut rng)
+        .with_log_std_init(-0.5);
+    let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut rng);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), policy, value).unwrap();
+    let stats = t.run(3, &mut ()).unwrap();
+    check("fetch_push_hippo_manipulation", &stats);
+}
