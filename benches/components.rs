@@ -19,7 +19,7 @@ use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::gae::gae;
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::policy::{Inputs, Policy, ValueFn};
-use hippo_rl::relabel::{SegmentEnd, relabel_rewards, segment_goals, vicarious_status};
+use hippo_rl::relabel::{SegmentEnd, relabel_rewards, relabelled_status, segment_goals};
 use hippo_rl::trainer::Trainer;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -109,7 +109,7 @@ fn relabel_gae(c: &mut Criterion) {
                 );
             }
             relabel_rewards(&next_achieved, &goals, GOAL, |a, d| env.reward(a, d), &mut rewards);
-            vicarious_status(&original, &closes, SegmentEnd::Terminal, &mut status);
+            relabelled_status(&original, &closes, SegmentEnd::Terminal, &mut status);
             gae(&rewards, &values, &next_values, &status, 0.99, 0.95, &mut adv);
             black_box(adv[0])
         })
@@ -126,7 +126,7 @@ fn update_phase(c: &mut Criterion) {
     let mut group = c.benchmark_group("update_phase");
     group.sample_size(10);
     group.bench_function("hippo_point_reach_2048_steps_10_epochs", |b| {
-        b.iter(|| black_box(trainer.relearn_last_rollouts().unwrap().samples_vicarious))
+        b.iter(|| black_box(trainer.relearn_last_rollouts().unwrap().samples_relabelled))
     });
     group.finish();
 }

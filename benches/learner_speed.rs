@@ -167,7 +167,7 @@ fn phase_macs(hidden: &[usize], st: &IterationStats, n_steps: usize, copies: usi
     let evaluated = (n_steps * (1 + copies)) as f64;
     let bootstrap = (n_steps / EPISODE * (1 + copies)) as f64;
     let recompute = evaluated * (pf + vf) + bootstrap * vf;
-    let samples = (st.samples_original + st.samples_vicarious) as f64;
+    let samples = (st.samples_original + st.samples_relabelled) as f64;
     recompute + epochs as f64 * samples * (pt + vt)
 }
 
@@ -228,7 +228,7 @@ fn update_phase<T: Real>(hidden: &[usize], label: &str) -> PhaseRow {
     let st = last.expect("at least one repeat");
     PhaseRow {
         label: label.to_string(),
-        samples: (st.samples_original, st.samples_vicarious),
+        samples: (st.samples_original, st.samples_relabelled),
         seconds: median(secs),
         rate: median(rates),
         ceiling: median(ceilings),
@@ -280,7 +280,7 @@ mod fetch_push {
             learn.push(sa.learn_s);
             mid_learn.push(sm.learn_s);
             speedup.push(sb.iteration_s / sc.iteration_s);
-            samples = (sa.samples_vicarious, sm.samples_vicarious);
+            samples = (sa.samples_relabelled, sm.samples_relabelled);
         }
         let (c, l, m) = (median(collect), median(learn), median(mid_learn));
         println!(

@@ -102,7 +102,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let cfg = cfg.check()?;
     let mut tr = Trainer::new(cfg, vec![env()?], Some(env()?), policy, value)?;
     let mut metrics = std::fs::File::create(a.out.join("metrics.csv"))?;
-    writeln!(metrics, "iteration,timesteps,eval_success_rate,entropy,explained_variance,samples_vicarious")?;
+    writeln!(metrics, "iteration,timesteps,eval_success_rate,entropy,explained_variance,samples_relabelled")?;
     let iters = tr.planned_iterations();
     for it in 1..=iters {
         let st = tr.train_iteration()?;
@@ -114,7 +114,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             st.eval_success_rate.map_or(f64::NAN, |x| x),
             st.entropy,
             st.explained_variance,
-            st.samples_vicarious
+            st.samples_relabelled
         )?;
         if it % a.probe_every.get() != 0 && it != iters {
             continue;

@@ -4,14 +4,14 @@
 use crate::relabel::{GoalStrategy, SegmentEnd};
 use serde::{Deserialize, Serialize};
 
-/// PPO, or PPO with hindsight (HIPPO). PPO runs the same code path with no vicarious samples.
+/// PPO, or PPO with hindsight (HIPPO). PPO runs the same code path with no relabelled samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 #[non_exhaustive]
 pub enum Algo {
     /// Plain PPO.
     Ppo,
-    /// PPO plus relabelled (vicarious) samples.
+    /// PPO plus relabelled samples.
     Hippo,
 }
 
@@ -45,7 +45,7 @@ impl Minibatch {
     }
 }
 
-/// Importance correction of vicarious samples for the behaviour policy that really drew the actions.
+/// Importance correction of relabelled samples for the behaviour policy that really drew the actions.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum ImportanceCorrection {
@@ -84,14 +84,14 @@ pub enum EnvFaults {
 pub struct HindsightConfig {
     /// How hindsight goals are chosen. Default: the paper's segments of `h = 10`.
     pub strategy: GoalStrategy,
-    /// How a segment's end is treated by the vicarious GAE. Default: `Bootstrap` (with the
+    /// How a segment's end is treated by the GAE of the relabelled samples. Default: `Bootstrap` (with the
     /// `Truncated` correction below; see `docs/experiments.md`, "The segment end, the critic, and what
     /// limits the speed"). The paper's preset [`HippoConfig::paper`] keeps `Terminal`.
     pub segment_end: SegmentEnd,
     /// Extended replay: relabel the trajectories of the last `n` iterations too (the paper's
     /// "hindsight iterations horizon"). 0 = plain HIPPO.
     pub replay_iterations: usize,
-    /// Importance correction of vicarious samples. Default: `Truncated { max: 1.0 }`; the paper's
+    /// Importance correction of relabelled samples. Default: `Truncated { max: 1.0 }`; the paper's
     /// preset [`HippoConfig::paper`] keeps `None` (weight 1).
     pub importance: ImportanceCorrection,
     /// Drop a relabelled sample when `log pi_old(a|s,g') < log pi_old(a|s,g) - bound`: its action
@@ -105,17 +105,19 @@ pub struct HindsightConfig {
     pub drop_achieved_goals: bool,
     /// Relabel only in iterations whose collection ends at or before this many env steps; later
     /// updates have original samples only (plain PPO from there on). Counted in the stats: such an
-    /// iteration has `samples_vicarious = 0`. `None` relabels throughout (the paper).
+    /// iteration has `samples_relabelled = 0`. `None` relabels throughout (the paper).
     pub relabel_until: Option<u64>,
     /// Relabel only the pieces of episodes that had not reached their own goal by the piece's last
     /// step (`!env.is_success(ag_T, g)`); a piece that succeeded gives original samples only.
     /// Counted as `skipped_succeeded` (relabelled samples not made). `false` relabels every piece
     /// (the paper).
     pub relabel_failed_only: bool,
-    /// Normalise the advantages of the vicarious samples apart from the original ones: within each
+    /// Normalise the advantages of the relabelled samples apart from the original ones: within each
     /// minibatch, each group to mean 0 and standard deviation 1 (with `normalize_advantages`).
     /// `false` normalises the mixed minibatch as one (the paper, and PPO's usual practice).
-    pub normalize_vicarious_apart: bool,
+    /// Configs written before 0.2 name it `normalize_vicarious_apart`, which still reads.
+    #[serde(alias = "normalize_vicarious_apart")]
+    pub normalize_relabelled_apart: bool,
     /// With `max_goal_log_ratio`, keep a relabelled sample that the guard would drop when its
     /// advantage under `g'` is positive: an action the policy does not take yet under the
     /// hindsight goal, but should. Only the samples that would push an unlikely action further
@@ -147,7 +149,7 @@ impl Default for HindsightConfig {
             drop_achieved_goals: false,
             relabel_until: None,
             relabel_failed_only: false,
-            normalize_vicarious_apart: false,
+            normalize_relabelled_apart: false,
             guard_spares_positive: false,
         }
     }

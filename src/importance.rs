@@ -1,4 +1,4 @@
-//! Importance weights of vicarious samples and the log-ratio guard.
+//! Importance weights of relabelled samples and the log-ratio guard.
 //!
 //! `log_ratio_t = log pi_old(a_t | s_t, g'_t) - log pi_b(a_t | s_t, g_t)`: how much more (or less)
 //! likely the behaviour's action is under the hindsight goal. The weights carry no gradient.
@@ -28,7 +28,7 @@ pub fn guard(logp_goal: f64, logp_orig: f64, max_goal_log_ratio: Option<f64>) ->
     }
 }
 
-/// Writes the importance weight of each step of a vicarious trajectory into `weights`.
+/// Writes the importance weight of each step of a relabelled trajectory into `weights`.
 /// `pieces` are its episode pieces (for the per-decision product) and `episode_step` the index of
 /// each step in its episode (the per-decision weights are normalised across pieces at each index).
 /// Non-finite log-ratios give weight 0 (such samples are dropped by the guard anyway).

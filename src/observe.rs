@@ -179,10 +179,10 @@ columns! {
     "clip_fraction" => clip_fraction as Plain,
     "explained_variance" => explained_variance as Plain,
     "samples_original" => samples_original as Plain,
-    "samples_vicarious" => samples_vicarious as Plain,
-    "mean_vicarious_weight" => mean_vicarious_weight as Plain,
+    "samples_relabelled" => samples_relabelled as Plain,
+    "mean_relabelled_weight" => mean_relabelled_weight as Plain,
     "log_std_push_original" => log_std_push_original as Plain,
-    "log_std_push_vicarious" => log_std_push_vicarious as Plain,
+    "log_std_push_relabelled" => log_std_push_relabelled as Plain,
     "epochs" => epochs as Plain,
     "learning_rate" => learning_rate as Plain,
     "ent_coef" => ent_coef as Plain,
@@ -206,6 +206,19 @@ columns! {
     "rss_mib" => rss_mib as Tenths,
 }
 
+/// Columns renamed since an earlier version, `(old, new)`: a header with the old name reads as
+/// the new column.
+pub const CSV_RENAMED_COLUMNS: &[(&str, &str)] = &[
+    ("samples_vicarious", "samples_relabelled"),
+    ("mean_vicarious_weight", "mean_relabelled_weight"),
+    ("log_std_push_vicarious", "log_std_push_relabelled"),
+];
+
+/// Today's name of the column `name` (itself unless it was renamed, see [`CSV_RENAMED_COLUMNS`]).
+pub fn csv_column_name(name: &str) -> &str {
+    CSV_RENAMED_COLUMNS.iter().find(|(old, _)| *old == name).map_or(name, |&(_, new)| new)
+}
+
 /// One CSV row of `s`, in [`CSV_COLUMNS`] order.
 pub fn csv_row(s: &IterationStats) -> String {
     COLUMNS.iter().map(|c| (c.write)(s)).collect::<Vec<_>>().join(",")
@@ -225,7 +238,8 @@ pub fn parse_csv_row(line: &str) -> Result<IterationStats, String> {
 
 /// Like [`parse_csv_row`] for a row under `header`, a subset of [`CSV_COLUMNS`] in any order (the
 /// metrics of an older version of the crate, say): a column the header lacks reads as 0, or NaN
-/// for the `log_std_push_*` and `ent_coef` columns.
+/// for the `log_std_push_*` and `ent_coef` columns, and a renamed column's old name
+/// ([`CSV_RENAMED_COLUMNS`]) reads as the new one.
 pub fn parse_csv_row_with(header: &[&str], line: &str) -> Result<IterationStats, String> {
     let cells: Vec<&str> = line.trim_end_matches(['\r', '\n']).split(',').collect();
     if cells.len() != header.len() {
@@ -233,12 +247,13 @@ pub fn parse_csv_row_with(header: &[&str], line: &str) -> Result<IterationStats,
     }
     let mut s = IterationStats {
         log_std_push_original: f64::NAN,
-        log_std_push_vicarious: f64::NAN,
+        log_std_push_relabelled: f64::NAN,
         ent_coef: f64::NAN,
         ..Default::default()
     };
     for (&name, &cell) in header.iter().zip(&cells) {
-        let column = COLUMNS.iter().find(|c| c.name == name).ok_or_else(|| format!("unknown column `{name}`"))?;
+        let current = csv_column_name(name);
+        let column = COLUMNS.iter().find(|c| c.name == current).ok_or_else(|| format!("unknown column `{name}`"))?;
         (column.read)(&mut s, cell).map_err(|e| format!("column `{name}`: `{cell}`: {e}"))?;
     }
     Ok(s)
@@ -275,8 +290,8 @@ impl CsvObserver {
         let mut lines = text.lines();
         let header = CSV_COLUMNS.join(",");
         let old: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-        let known = old.iter().all(|c| CSV_COLUMNS.contains(c)) && old.contains(&"iteration");
-        let mut unique = old.clone();
+        let known = old.iter().all(|c| CSV_COLUMNS.contains(&csv_column_name(c))) && old.contains(&"iteration");
+        let mut unique: Vec<&str> = old.iter().map(|c| csv_column_name(c)).collect();
         unique.sort_unstable();
         unique.dedup();
         if !known || unique.len() != old.len() {

@@ -42,7 +42,7 @@ impl GoalStrategy {
     }
 }
 
-/// How a hindsight segment's end is treated by the vicarious GAE.
+/// How a hindsight segment's end is treated by the GAE of the relabelled samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum SegmentEnd {
@@ -53,7 +53,7 @@ pub enum SegmentEnd {
 }
 
 impl SegmentEnd {
-    /// The status a step that closes a segment gets in the vicarious trajectory.
+    /// The status a step that closes a segment gets in the relabelled trajectory.
     pub fn status(self) -> EpisodeStatus {
         match self {
             SegmentEnd::Bootstrap => EpisodeStatus::Truncated,
@@ -127,10 +127,10 @@ pub fn relabel_rewards(
     }
 }
 
-/// Statuses of the vicarious trajectory: a step that ends its episode keeps its status, except
+/// Statuses of the relabelled trajectory: a step that ends its episode keeps its status, except
 /// that a truncation which also closes a segment follows `segment_end`; any other segment end
 /// gets `segment_end.status()`; the rest run on.
-pub fn vicarious_status(
+pub fn relabelled_status(
     original: &[EpisodeStatus],
     closes: &[bool],
     segment_end: SegmentEnd,
@@ -145,7 +145,7 @@ pub fn vicarious_status(
     }
 }
 
-/// Corrects relabelled statuses (from [`vicarious_status`]) for an env whose goal ends its
+/// Corrects relabelled statuses (from [`relabelled_status`]) for an env whose goal ends its
 /// episodes ([`GoalEnv::terminated`](crate::env::GoalEnv::terminated)): with `ends_original[t]` =
 /// `terminated(ag_{t+1}, g_t)` and `ends_hindsight[t]` = `terminated(ag_{t+1}, g'_t)`,
 ///

@@ -91,10 +91,13 @@ pub struct IterationStats {
     pub explained_variance: f64,
     /// Original samples in the batch.
     pub samples_original: usize,
-    /// Relabelled samples kept in the batch.
-    pub samples_vicarious: usize,
-    /// Mean importance weight of the kept relabelled samples.
-    pub mean_vicarious_weight: f64,
+    /// Relabelled samples kept in the batch (`samples_vicarious` before 0.2, still read).
+    #[serde(alias = "samples_vicarious")]
+    pub samples_relabelled: usize,
+    /// Mean importance weight of the kept relabelled samples (`mean_vicarious_weight` before 0.2,
+    /// still read).
+    #[serde(alias = "mean_vicarious_weight")]
+    pub mean_relabelled_weight: f64,
     /// How hard the original samples push the policy's spread up: minus the gradient of the
     /// policy loss with respect to a common shift of every log-std, from those samples, averaged
     /// over the minibatch updates (negative: they push it down). Computed from log-probabilities
@@ -102,9 +105,9 @@ pub struct IterationStats {
     /// Gaussian policy (as the crate's `GaussianPolicy`); NaN for discrete action spaces.
     #[serde(default)]
     pub log_std_push_original: f64,
-    /// The same for the vicarious (relabelled) samples.
-    #[serde(default)]
-    pub log_std_push_vicarious: f64,
+    /// The same for the relabelled samples (`log_std_push_vicarious` before 0.2, still read).
+    #[serde(default, alias = "log_std_push_vicarious")]
+    pub log_std_push_relabelled: f64,
     /// Epochs run (fewer than `n_epochs` after a KL early stop).
     pub epochs: usize,
     /// Learning rate used this iteration.

@@ -569,7 +569,7 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 ///   achieved goal of the same episode at or after step `t + 1`;
 /// - for `Segment` and `Final`: the goal is constant inside a segment and equals the achieved
 ///   goal at the segment's end, where the step counts as a success;
-/// - the vicarious statuses keep every termination and never run past an episode's end.
+/// - the relabelled statuses keep every termination and never run past an episode's end.
 ///
 /// ```
 /// use hippo_rl::envs::{PointReach, RewardType};
@@ -601,7 +601,7 @@ fn relabel_case<E: GoalEnv>(
     config: &CheckConfig,
 ) -> Result<(), String> {
     use crate::relabel::{
-        GoalStrategy, SegmentEnd, final_goals, future_goals, relabel_rewards, segment_goals, vicarious_status,
+        GoalStrategy, SegmentEnd, final_goals, future_goals, relabel_rewards, relabelled_status, segment_goals,
     };
     let mut env = make_env();
     let spec = env.spec().clone();
@@ -692,14 +692,14 @@ fn relabel_case<E: GoalEnv>(
         }
         for end in [SegmentEnd::Bootstrap, SegmentEnd::Terminal] {
             let mut vs = vec![crate::env::EpisodeStatus::Running; n];
-            vicarious_status(&status, &closes, end, &mut vs);
+            relabelled_status(&status, &closes, end, &mut vs);
             for t in 0..n {
                 if status[t] == crate::env::EpisodeStatus::Terminated && vs[t] != status[t] {
                     return Err(format!("episode {episode}, step {t}: a termination became {:?}", vs[t]));
                 }
                 if status[t].is_done() && !vs[t].is_done() {
                     return Err(format!(
-                        "episode {episode}, step {t}: the vicarious trajectory runs past the episode's end"
+                        "episode {episode}, step {t}: the relabelled trajectory runs past the episode's end"
                     ));
                 }
             }

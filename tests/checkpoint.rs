@@ -170,9 +170,9 @@ fn resume_equals_uninterrupted_on_bit_flip_with_future_goals() {
     assert_eq!(a, b, "resumed metrics differ from the uninterrupted run");
     // the run relabelled, and its episodes terminated: goals were reached under g and g'
     let col = |name: &str| a[0].iter().position(|c| c == name).unwrap();
-    let vicarious: usize = a[1..].iter().map(|r| r[col("samples_vicarious")].parse::<usize>().unwrap()).sum();
+    let relabelled: usize = a[1..].iter().map(|r| r[col("samples_relabelled")].parse::<usize>().unwrap()).sum();
     let episodes: u64 = a[6][col("episodes")].parse().unwrap();
-    assert!(vicarious > 0 && episodes > 2 * 6 * 128 / 6, "{vicarious} relabelled samples, {episodes} episodes");
+    assert!(relabelled > 0 && episodes > 2 * 6 * 128 / 6, "{relabelled} relabelled samples, {episodes} episodes");
 }
 
 #[test]
@@ -416,6 +416,43 @@ fn the_documented_tensor_layout_reproduces_the_policy() {
     assert_eq!(policy.log_std(), t.policy().log_std());
 }
 
+/// Metrics written before 0.2 name the relabelled samples' columns `*vicarious*`: they resume under
+/// today's names with every value, and parse as the same stats.
+#[test]
+fn metrics_with_the_old_column_names_resume_under_todays_names() {
+    use hippo_rl::observe::{CSV_RENAMED_COLUMNS, csv_column_name, parse_csv_row, parse_csv_row_with};
+    let dir = scratch("renamed-metrics");
+    let (now, old) = (dir.join("now.csv"), dir.join("old.csv"));
+    let mut csv = CsvObserver::create(&now).unwrap();
+    fresh(&point_cfg(Algo::Hippo), &PointReach::new(RewardType::Sparse), 1, 1).run(3, &mut csv).unwrap();
+    drop(csv);
+    let text = std::fs::read_to_string(&now).unwrap();
+    let (header, rows) = text.split_once('\n').unwrap();
+    assert_eq!(header, CSV_COLUMNS.join(","));
+    let old_header: Vec<&str> = CSV_COLUMNS
+        .iter()
+        .map(|&c| CSV_RENAMED_COLUMNS.iter().find(|(_, new)| *new == c).map_or(c, |&(old, _)| old))
+        .collect();
+    assert_eq!(old_header.iter().filter(|c| c.contains("vicarious")).count(), 3);
+    std::fs::write(&old, format!("{}\n{rows}", old_header.join(","))).unwrap();
+    for row in rows.lines() {
+        let (a, b) = (parse_csv_row(row).unwrap(), parse_csv_row_with(&old_header, row).unwrap());
+        assert_eq!(a.samples_relabelled, b.samples_relabelled);
+        assert!(a.samples_relabelled > 0);
+        assert_eq!(a.mean_relabelled_weight.to_bits(), b.mean_relabelled_weight.to_bits());
+        assert_eq!(a.log_std_push_relabelled.to_bits(), b.log_std_push_relabelled.to_bits());
+    }
+    let (csv, history) = CsvObserver::resume(&old, 2).unwrap();
+    drop(csv);
+    assert_eq!(history.len(), 2);
+    let resumed = std::fs::read_to_string(&old).unwrap();
+    let want: String = text.lines().take(3).map(|l| format!("{l}\n")).collect();
+    assert_eq!(resumed, want, "the header renamed, the rows as they were");
+    assert_eq!(csv_column_name("samples_vicarious"), "samples_relabelled");
+    assert_eq!(csv_column_name("entropy"), "entropy");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn metrics_of_an_older_version_resume_under_todays_header() {
     let dir = scratch("old-metrics");
@@ -424,7 +461,7 @@ fn metrics_of_an_older_version_resume_under_todays_header() {
     fresh(&point_cfg(Algo::Hippo), &PointReach::new(RewardType::Sparse), 1, 1).run(3, &mut csv).unwrap();
     drop(csv);
     // the same metrics as a version without the four newest columns wrote them
-    let newer = ["log_std_push_original", "log_std_push_vicarious", "skipped_succeeded", "ent_coef"];
+    let newer = ["log_std_push_original", "log_std_push_relabelled", "skipped_succeeded", "ent_coef"];
     let keep: Vec<bool> = CSV_COLUMNS.iter().map(|c| !newer.contains(c)).collect();
     let text = std::fs::read_to_string(&now).unwrap();
     let strip = |l: &str| l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c).collect::<Vec<_>>().join(",");
@@ -437,7 +474,7 @@ fn metrics_of_an_older_version_resume_under_todays_header() {
     assert!(
         history
             .iter()
-            .all(|s| s.log_std_push_vicarious.is_nan() && s.ent_coef.is_nan() && s.guards.skipped_succeeded == 0)
+            .all(|s| s.log_std_push_relabelled.is_nan() && s.ent_coef.is_nan() && s.guards.skipped_succeeded == 0)
     );
     let resumed = std::fs::read_to_string(&old).unwrap();
     let lines: Vec<&str> = resumed.lines().collect();

@@ -38,6 +38,26 @@ fn partial_json_fills_defaults_and_unknown_fields_are_errors() {
     assert!(e.to_string().contains("unknown field `dual`"), "{e}");
 }
 
+/// Configs and stats written before 0.2 name the relabelled samples `vicarious`: they still read.
+#[test]
+fn the_old_vicarious_names_still_read() {
+    let c = HippoConfig::from_json(r#"{"hindsight": {"normalize_vicarious_apart": true}}"#).unwrap();
+    assert!(c.hindsight.normalize_relabelled_apart);
+    assert!(serde_json::to_string(&*c).unwrap().contains("\"normalize_relabelled_apart\":true"));
+    let mut v = serde_json::to_value(hippo_rl::stats::IterationStats::default()).unwrap();
+    let row = v.as_object_mut().unwrap();
+    for (old, new, value) in [
+        ("samples_vicarious", "samples_relabelled", serde_json::json!(7)),
+        ("mean_vicarious_weight", "mean_relabelled_weight", serde_json::json!(0.25)),
+        ("log_std_push_vicarious", "log_std_push_relabelled", serde_json::json!(-0.5)),
+    ] {
+        assert!(row.remove(new).is_some(), "{new} is written");
+        row.insert(old.to_string(), value);
+    }
+    let s: hippo_rl::stats::IterationStats = serde_json::from_value(v).unwrap();
+    assert_eq!((s.samples_relabelled, s.mean_relabelled_weight, s.log_std_push_relabelled), (7, 0.25, -0.5));
+}
+
 #[test]
 fn errors_name_the_field() {
     let cases: Vec<(HippoConfig, &str)> = vec![

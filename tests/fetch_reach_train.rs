@@ -37,7 +37,7 @@ fn fetch_reach_trains_for_a_few_iterations_and_writes_its_files() {
         assert!(
             s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite() && s.entropy.is_finite()
         );
-        assert!(s.samples_vicarious > 0);
+        assert!(s.samples_relabelled > 0);
         assert!(s.eval_success_rate.is_some(), "evaluated every iteration");
     }
     // the files hold what the run returned: every CSV row parses back to its iteration's stats

@@ -11,7 +11,7 @@ use hippo_rl::ppo::{
     SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss,
 };
 use hippo_rl::relabel::{
-    SegmentEnd, final_goals, future_goals, goal_termination, relabel_rewards, segment_goals, vicarious_status,
+    SegmentEnd, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status, segment_goals,
 };
 use hippo_rl::schedule::adapt_to_kl;
 use proptest::prelude::*;
@@ -229,12 +229,12 @@ proptest! {
     }
 
     #[test]
-    fn vicarious_status_keeps_terminations_and_marks_segment_ends(s in prop::collection::vec(status(), 1..40), seed: u64, terminal: bool) {
+    fn relabelled_status_keeps_terminations_and_marks_segment_ends(s in prop::collection::vec(status(), 1..40), seed: u64, terminal: bool) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let closes: Vec<bool> = s.iter().map(|_| rand::RngExt::random::<bool>(&mut rng)).collect();
         let end = if terminal { SegmentEnd::Terminal } else { SegmentEnd::Bootstrap };
         let mut out = vec![Running; s.len()];
-        vicarious_status(&s, &closes, end, &mut out);
+        relabelled_status(&s, &closes, end, &mut out);
         for t in 0..s.len() {
             let expected = if s[t] == Terminated { Terminated } else if closes[t] { end.status() } else { s[t] };
             prop_assert_eq!(out[t], expected);
@@ -249,7 +249,7 @@ proptest! {
         let mut bools = || -> Vec<bool> { s.iter().map(|_| rand::RngExt::random::<bool>(&mut rng)).collect() };
         let (ends_original, ends_hindsight) = (bools(), bools());
         let mut before = vec![Running; s.len()];
-        vicarious_status(&s, &vec![false; s.len()], SegmentEnd::Bootstrap, &mut before);
+        relabelled_status(&s, &vec![false; s.len()], SegmentEnd::Bootstrap, &mut before);
         let mut out = before.clone();
         goal_termination(&s, &ends_original, &ends_hindsight, &mut out);
         for t in 0..s.len() {

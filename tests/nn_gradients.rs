@@ -701,7 +701,7 @@ fn the_trainer_trains_a_categorical_policy_with_hindsight() {
     for s in &stats {
         assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite(), "{s:?}");
         assert!(s.entropy.is_finite() && s.entropy > 0.0 && s.entropy <= 3f64.ln() + 1e-12, "{s:?}");
-        assert!(s.samples_vicarious > 0, "no vicarious samples: {s:?}");
+        assert!(s.samples_relabelled > 0, "no relabelled samples: {s:?}");
         assert_eq!(s.guards.skipped_updates, 0);
     }
     // Deterministic eval over the last five iterations (20 episodes each), against random actions.

@@ -138,7 +138,7 @@ fn hippo_on_bit_flip_with_the_preset_is_unchanged() {
     let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &[64, 64], &mut rng);
     let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), policy, value).unwrap();
     let stats = t.run(4, &mut ()).unwrap();
-    assert!(stats.iter().map(|s| s.samples_vicarious).sum::<usize>() > 0, "no relabelled samples");
+    assert!(stats.iter().map(|s| s.samples_relabelled).sum::<usize>() > 0, "no relabelled samples");
     check("bit_flip_hippo_preset", &stats);
 }
 

@@ -137,7 +137,7 @@ fn f32_training_follows_the_f64_run_and_learns_sparse_point_reach() {
     let (mut a, mut b) = (trainer::<f64>(1, 20_480), trainer::<f32>(1, 20_480));
     let first = (a.train_iteration().unwrap(), b.train_iteration().unwrap());
     // one iteration in: the same samples, and losses within f32's rounding of each other
-    assert_eq!(first.0.samples_vicarious, first.1.samples_vicarious);
+    assert_eq!(first.0.samples_relabelled, first.1.samples_relabelled);
     for (x, y, what) in [
         (first.0.policy_loss, first.1.policy_loss, "policy loss"),
         (first.0.value_loss, first.1.value_loss, "value loss"),

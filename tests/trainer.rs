@@ -35,15 +35,15 @@ fn run(cfg: HippoConfig, n_envs: usize, iterations: usize) -> Vec<IterationStats
 }
 
 #[test]
-fn ppo_has_no_vicarious_samples_and_hippo_doubles_the_batch() {
+fn ppo_has_no_relabelled_samples_and_hippo_doubles_the_batch() {
     let ppo = run(small(Algo::Ppo), 1, 2);
-    assert!(ppo.iter().all(|s| s.samples_original == 256 && s.samples_vicarious == 0));
+    assert!(ppo.iter().all(|s| s.samples_original == 256 && s.samples_relabelled == 0));
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.max_goal_log_ratio = None;
     let hippo = run(cfg, 1, 2);
     for s in &hippo {
         assert_eq!(s.samples_original, 256);
-        assert_eq!(s.samples_vicarious + s.guards.dropped_non_finite, 256);
+        assert_eq!(s.samples_relabelled + s.guards.dropped_non_finite, 256);
     }
 }
 
@@ -52,11 +52,11 @@ fn future_k_makes_k_copies_and_replay_adds_old_iterations() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.max_goal_log_ratio = None;
     cfg.hindsight.strategy = GoalStrategy::Future { k: 3 };
-    assert!(run(cfg.clone(), 1, 1).iter().all(|s| s.samples_vicarious == 3 * 256));
+    assert!(run(cfg.clone(), 1, 1).iter().all(|s| s.samples_relabelled == 3 * 256));
     cfg.hindsight.strategy = GoalStrategy::Segment { horizon: 5 };
     cfg.hindsight.replay_iterations = 2;
     let st = run(cfg, 1, 4);
-    let vic: Vec<usize> = st.iter().map(|s| s.samples_vicarious).collect();
+    let vic: Vec<usize> = st.iter().map(|s| s.samples_relabelled).collect();
     assert_eq!(vic, vec![256, 512, 768, 768]);
 }
 
@@ -93,15 +93,15 @@ fn every_option_runs_stays_finite_and_does_what_it_says() {
                 let st = run(c.clone(), 1, 2);
                 for s in &st {
                     assert!(s.policy_loss.is_finite() && s.value_loss.is_finite() && s.approx_kl.is_finite(), "{c:?}");
-                    assert!(s.mean_vicarious_weight.is_finite() && s.mean_vicarious_weight > 0.0, "{c:?}");
+                    assert!(s.mean_relabelled_weight.is_finite() && s.mean_relabelled_weight > 0.0, "{c:?}");
                     assert_eq!(s.epochs, 2);
                     // Future { k: 2 } makes two relabelled copies, the others one
                     let copies = if matches!(strategy, GoalStrategy::Future { .. }) { 2 } else { 1 };
-                    assert_eq!(s.samples_vicarious + s.guards.dropped_non_finite, copies * 256, "{c:?}");
+                    assert_eq!(s.samples_relabelled + s.guards.dropped_non_finite, copies * 256, "{c:?}");
                     // the correction shows in the weights: none is exactly 1; truncated at most 2,
                     // and not all 1; per-decision products normalised to mean 1 at each episode
                     // step, so (with every sample kept) to mean 1 overall
-                    let w = s.mean_vicarious_weight;
+                    let w = s.mean_relabelled_weight;
                     match importance {
                         ImportanceCorrection::None => assert_eq!(w, 1.0),
                         ImportanceCorrection::Truncated { .. } => assert!(w != 1.0 && w <= 2.0, "{w}"),
@@ -337,11 +337,11 @@ fn the_original_goal_control_doubles_the_batch_with_exact_copies() {
         let st = run(cfg, 1, 2);
         for s in &st {
             // g' = g: every copy has the ratio of its original, so the relabel guard drops none
-            assert_eq!((s.samples_original, s.samples_vicarious), (256, 256));
+            assert_eq!((s.samples_original, s.samples_relabelled), (256, 256));
             assert_eq!((s.guards.dropped_log_ratio, s.guards.dropped_non_finite), (0, 0));
             // weight 1 exactly, but where the truncated weight's denominator, the behaviour policy's
             // log-prob recorded at sampling, saw the input normaliser before this iteration's update
-            let w = s.mean_vicarious_weight;
+            let w = s.mean_relabelled_weight;
             if importance == ImportanceCorrection::None || !normalize_inputs {
                 assert_eq!(w, 1.0, "{importance:?}, normalised inputs {normalize_inputs}");
             } else {
@@ -390,14 +390,14 @@ fn drop_achieved_goals_drops_exactly_the_relabelled_steps_whose_goal_was_already
     let env = Untouched(PointReach::new(RewardType::Sparse));
     let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
     for s in t.run(2, &mut ()).unwrap() {
-        assert_eq!((s.samples_vicarious, s.guards.dropped_achieved), (0, 256));
+        assert_eq!((s.samples_relabelled, s.guards.dropped_achieved), (0, 256));
         assert!(s.policy_loss.is_finite());
     }
     // a moving point: some are dropped (the end of each segment is near its goal), and every
     // relabelled step is either kept or counted
     for s in run(cfg.clone(), 1, 2) {
         assert!(s.guards.dropped_achieved > 0 && s.guards.dropped_achieved < 256, "{}", s.guards.dropped_achieved);
-        assert_eq!(s.samples_vicarious + s.guards.dropped_achieved + s.guards.dropped_non_finite, 256);
+        assert_eq!(s.samples_relabelled + s.guards.dropped_achieved + s.guards.dropped_non_finite, 256);
     }
     // off (the default): nothing is dropped for it
     cfg.hindsight.drop_achieved_goals = false;
@@ -438,20 +438,20 @@ fn relabel_failed_only_relabels_exactly_the_pieces_that_missed_their_goal() {
         let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
         for s in t.run(2, &mut ()).unwrap() {
             assert_eq!(s.guards.skipped_succeeded, skipped, "solved = {solved}");
-            assert_eq!(s.samples_vicarious + s.guards.dropped_non_finite, 256 - skipped);
+            assert_eq!(s.samples_relabelled + s.guards.dropped_non_finite, 256 - skipped);
             assert!(s.policy_loss.is_finite());
         }
     }
     // on the real env every relabelled step is either made or counted
     for s in run(cfg.clone(), 1, 3) {
-        assert_eq!(s.samples_vicarious + s.guards.skipped_succeeded + s.guards.dropped_non_finite, 256);
+        assert_eq!(s.samples_relabelled + s.guards.skipped_succeeded + s.guards.dropped_non_finite, 256);
     }
     // off (the default): nothing is skipped for it
     cfg.hindsight.relabel_failed_only = false;
     let (p, v) = models(cfg.seed);
     let env = Judged(PointReach::new(RewardType::Sparse), true);
     let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
-    assert!(t.run(2, &mut ()).unwrap().iter().all(|s| s.guards.skipped_succeeded == 0 && s.samples_vicarious > 0));
+    assert!(t.run(2, &mut ()).unwrap().iter().all(|s| s.guards.skipped_succeeded == 0 && s.samples_relabelled > 0));
 }
 
 #[test]
@@ -460,19 +460,19 @@ fn relabel_until_turns_hindsight_off_after_that_many_steps() {
     cfg.hindsight.max_goal_log_ratio = None;
     cfg.hindsight.relabel_until = Some(512);
     let st = run(cfg, 1, 4);
-    let vic: Vec<usize> = st.iter().map(|s| s.samples_vicarious).collect();
+    let vic: Vec<usize> = st.iter().map(|s| s.samples_relabelled).collect();
     assert_eq!(vic, vec![256, 256, 0, 0]);
-    assert!(st[2..].iter().all(|s| s.mean_vicarious_weight.is_nan() && s.log_std_push_vicarious.is_nan()));
-    assert!(st[..2].iter().all(|s| s.log_std_push_vicarious.is_finite() && s.log_std_push_original.is_finite()));
+    assert!(st[2..].iter().all(|s| s.mean_relabelled_weight.is_nan() && s.log_std_push_relabelled.is_nan()));
+    assert!(st[..2].iter().all(|s| s.log_std_push_relabelled.is_finite() && s.log_std_push_original.is_finite()));
 }
 
 #[test]
-fn normalising_vicarious_advantages_apart_changes_the_update_and_stays_finite() {
+fn normalising_relabelled_advantages_apart_changes_the_update_and_stays_finite() {
     let mut cfg = small(Algo::Hippo);
     let base = run(cfg.clone(), 1, 2);
-    cfg.hindsight.normalize_vicarious_apart = true;
+    cfg.hindsight.normalize_relabelled_apart = true;
     let apart = run(cfg, 1, 2);
-    assert_eq!(base[0].samples_vicarious, apart[0].samples_vicarious, "the same batch");
+    assert_eq!(base[0].samples_relabelled, apart[0].samples_relabelled, "the same batch");
     assert_ne!(base[0].policy_loss, apart[0].policy_loss, "a different update");
     assert!(apart.iter().all(|s| s.policy_loss.is_finite() && s.guards.skipped_updates == 0));
 }
@@ -492,6 +492,6 @@ fn the_guard_spares_exactly_the_positive_advantage_samples_it_would_drop() {
     assert_eq!(b.spared_log_ratio, 0);
     // the same iteration up to the guard: the dropped ones split into spared and still dropped
     assert_eq!(s.dropped_log_ratio + s.spared_log_ratio, b.dropped_log_ratio);
-    assert_eq!(spared[0].samples_vicarious, base[0].samples_vicarious + s.spared_log_ratio);
+    assert_eq!(spared[0].samples_relabelled, base[0].samples_relabelled + s.spared_log_ratio);
     assert!(spared[0].policy_loss.is_finite());
 }

@@ -6,7 +6,7 @@ use crate::config::HindsightConfig;
 use crate::env::{EpisodeStatus, GoalEnv};
 use crate::importance::{Rejection, guard};
 use crate::relabel::{
-    GoalStrategy, final_goals, future_goals, goal_termination, relabel_rewards, segment_goals, vicarious_status,
+    GoalStrategy, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status, segment_goals,
 };
 use crate::rollout::Rollout;
 use crate::stats::GuardCounts;
@@ -52,7 +52,7 @@ pub(super) fn relabelled_outcome<E: GoalEnv>(
     let mut rewards = vec![0.0; n];
     relabel_rewards(&r.next_achieved, goals, gd, |a, d| env.reward(a, d), &mut rewards);
     let mut status = vec![EpisodeStatus::Running; n];
-    vicarious_status(&r.status, closes, h.segment_end, &mut status);
+    relabelled_status(&r.status, closes, h.segment_end, &mut status);
     let ends = |goals: &[f64]| -> Vec<bool> {
         (0..n).map(|t| env.terminated(&r.next_achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd])).collect()
     };

@@ -40,7 +40,7 @@ struct Batch {
     adv: Vec<f64>,
     returns: Vec<f64>,
     weight: Vec<f64>,
-    vicarious: Vec<bool>,
+    relabelled: Vec<bool>,
 }
 
 impl Batch {
@@ -57,7 +57,7 @@ impl Batch {
         ] {
             v.clear();
         }
-        self.vicarious.clear();
+        self.relabelled.clear();
     }
 
     fn len(&self) -> usize {
@@ -74,7 +74,7 @@ impl Batch {
         self.adv.push(row.adv);
         self.returns.push(row.ret);
         self.weight.push(row.weight);
-        self.vicarious.push(row.vicarious);
+        self.relabelled.push(row.relabelled);
     }
 
     /// Sample `i`, for observation, goal and action widths `dims`.
@@ -88,7 +88,7 @@ impl Batch {
             adv: self.adv[i],
             ret: self.returns[i],
             weight: self.weight[i],
-            vicarious: self.vicarious[i],
+            relabelled: self.relabelled[i],
         }
     }
 
@@ -111,7 +111,7 @@ struct Row<'a> {
     adv: f64,
     ret: f64,
     weight: f64,
-    vicarious: bool,
+    relabelled: bool,
 }
 
 /// One goal assignment of a rollout recomputed under the pre-update models: the ratio
@@ -216,7 +216,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 
     /// Appends step `t` of `r` with its recomputed values to the batch.
-    fn push(&mut self, r: &Rollout, norm_obs: &[f64], e: &Recomputed, t: usize, weight: f64, vicarious: bool) {
+    fn push(&mut self, r: &Rollout, norm_obs: &[f64], e: &Recomputed, t: usize, weight: f64, relabelled: bool) {
         let (od, gd, ad) = (r.obs_dim, r.goal_dim, r.action_dim);
         self.batch.push(Row {
             obs: &norm_obs[t * od..(t + 1) * od],
@@ -227,7 +227,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             adv: e.adv[t],
             ret: e.returns[t],
             weight,
-            vicarious,
+            relabelled,
         });
     }
 
@@ -251,9 +251,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         Ok(e.logp)
     }
 
-    /// Vicarious samples: `r` relabelled with hindsight goals (one copy per call).
+    /// Relabelled samples: `r` with hindsight goals (one copy per call).
     #[allow(clippy::too_many_arguments)]
-    fn add_vicarious<E: GoalEnv>(
+    fn add_relabelled<E: GoalEnv>(
         &mut self,
         r: &Rollout,
         logp_orig: Option<&[f64]>,
@@ -365,8 +365,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 let k = chunk.len();
                 m.gather(&self.batch, chunk, (od, gd, ad));
                 if cfg.normalize_advantages {
-                    if cfg.hindsight.normalize_vicarious_apart {
-                        normalize_advantages_by_group(&mut m.adv, &m.vicarious);
+                    if cfg.hindsight.normalize_relabelled_apart {
+                        normalize_advantages_by_group(&mut m.adv, &m.relabelled);
                     } else {
                         normalize_advantages(&mut m.adv);
                     }
@@ -427,7 +427,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 let (clamped, ()) = self.both_or_discard(clamped, applied)?;
                 st.guards.log_std_clamped += clamped;
                 if gaussian {
-                    for (i, &vic) in m.vicarious.iter().enumerate() {
+                    for (i, &vic) in m.relabelled.iter().enumerate() {
                         push[vic as usize] += log_std_push(&dlp[i..=i], &lp[i..=i], &en[i..=i]);
                         push_seen[vic as usize] = true;
                     }
@@ -459,7 +459,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         st.clip_fraction = clipped as f64 / seen_f;
         st.explained_variance = explained_variance(&self.batch.values_old, &self.batch.returns);
         let mean_push = |g: usize| if push_seen[g] { push[g] / updates as f64 } else { f64::NAN };
-        (st.log_std_push_original, st.log_std_push_vicarious) = (mean_push(0), mean_push(1));
+        (st.log_std_push_original, st.log_std_push_relabelled) = (mean_push(0), mean_push(1));
         Ok(())
     }
 }
@@ -829,15 +829,15 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             let old = self.replay.iter().flatten().map(|r| (r, None));
             for (r, lo) in fresh.chain(old) {
                 for _ in 0..cfg.hindsight.strategy.copies() {
-                    let (k, w) = self.learner.add_vicarious(r, lo, env, cfg, it, &mut self.rng, &mut st.guards)?;
+                    let (k, w) = self.learner.add_relabelled(r, lo, env, cfg, it, &mut self.rng, &mut st.guards)?;
                     kept += k;
                     wsum += w;
                 }
             }
-            st.samples_vicarious = kept;
-            st.mean_vicarious_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
+            st.samples_relabelled = kept;
+            st.mean_relabelled_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
         } else if cfg.algo == Algo::Hippo {
-            st.mean_vicarious_weight = f64::NAN;
+            st.mean_relabelled_weight = f64::NAN;
         }
 
         // 5. optimise

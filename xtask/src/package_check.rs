@@ -60,7 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
          {} relabelled samples, eval success {:?}",
         assets.display(),
         st.timesteps,
-        st.samples_vicarious,
+        st.samples_relabelled,
         st.eval_success_rate
     );
     Ok(())

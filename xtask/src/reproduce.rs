@@ -230,7 +230,7 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
             hippo("Bootstrap alone (no correction)", r#"{"hindsight": {"importance": "None"}}"#),
             hippo(
                 "paper's + advantages normalised apart",
-                r#"{"hindsight": {"segment_end": "Terminal", "importance": "None", "normalize_vicarious_apart": true}}"#,
+                r#"{"hindsight": {"segment_end": "Terminal", "importance": "None", "normalize_relabelled_apart": true}}"#,
             ),
             hippo(
                 "paper's + failed pieces only",
@@ -241,7 +241,7 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
                 r#"{"hindsight": {"segment_end": "Terminal", "importance": "None", "relabel_until": 150000}}"#,
             ),
             hippo("default + failed pieces only", r#"{"hindsight": {"relabel_failed_only": true}}"#),
-            hippo("default + advantages normalised apart", r#"{"hindsight": {"normalize_vicarious_apart": true}}"#),
+            hippo("default + advantages normalised apart", r#"{"hindsight": {"normalize_relabelled_apart": true}}"#),
             ("PPO (default)".to_string(), "ppo", "{}".to_string()),
         ],
         "controls" => vec![
