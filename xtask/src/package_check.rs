@@ -94,6 +94,9 @@ pub fn run(root: &Path) -> Result<()> {
         return Err(format!("cannot unpack {}", packaged.display()));
     }
     let dep = work.join("unpacked").join(format!("hippo-rl-{crate_version}"));
+    // `cargo package` stamps every file with one fixed date, so cargo would take a build of an
+    // earlier package of the same version (kept in target/package-check) as up to date
+    touch_all(&dep, std::time::SystemTime::now())?;
     let user = work.join("user");
     std::fs::create_dir_all(user.join("src")).map_err(|e| format!("cannot create {}: {e}", user.display()))?;
     let write = |rel: &str, text: &str| {
@@ -126,6 +129,24 @@ pub fn run(root: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Sets the modification time of every file under `dir` to `when`.
+fn touch_all(dir: &Path, when: std::time::SystemTime) -> Result<()> {
+    let entries = std::fs::read_dir(dir).map_err(|e| format!("cannot read {}: {e}", dir.display()))?;
+    for entry in entries {
+        let path = entry.map_err(|e| format!("cannot read {}: {e}", dir.display()))?.path();
+        if path.is_dir() {
+            touch_all(&path, when)?;
+        } else {
+            std::fs::File::options()
+                .append(true)
+                .open(&path)
+                .and_then(|f| f.set_modified(when))
+                .map_err(|e| format!("cannot touch {}: {e}", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
 /// hippo-rl's version from its manifest.
 fn package_version(root: &Path) -> Result<String> {
     let text = std::fs::read_to_string(root.join("Cargo.toml")).map_err(|e| format!("cannot read Cargo.toml: {e}"))?;
@@ -133,4 +154,24 @@ fn package_version(root: &Path) -> Result<String> {
         .find_map(|l| l.strip_prefix("version = \"").and_then(|v| v.strip_suffix('"')))
         .map(str::to_string)
         .ok_or_else(|| "no version line in Cargo.toml".into())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn touch_all_reaches_nested_files() {
+        let dir = std::env::temp_dir().join(format!("xtask-touch-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("a/b")).unwrap();
+        std::fs::write(dir.join("top.rs"), "x").unwrap();
+        std::fs::write(dir.join("a/b/deep.rs"), "y").unwrap();
+        let when = std::time::UNIX_EPOCH + std::time::Duration::from_secs(1_000_000_000);
+        touch_all(&dir, when).unwrap();
+        for f in ["top.rs", "a/b/deep.rs"] {
+            assert_eq!(std::fs::metadata(dir.join(f)).unwrap().modified().unwrap(), when, "{f}");
+        }
+        assert_eq!(std::fs::read_to_string(dir.join("a/b/deep.rs")).unwrap(), "y", "contents untouched");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
