@@ -122,6 +122,17 @@ pub enum CheckpointError {
     /// The checkpoint is well-formed but its contents contradict each other.
     #[error("checkpoint is inconsistent: {0}: the file was not written by this crate or was altered")]
     Corrupt(String),
+    /// A model's framework failed while its state was saved or restored (see [`Persist`]).
+    #[error("cannot {action} the state of `{prefix}`: {source}")]
+    ModelState {
+        /// `save` or `restore`.
+        action: &'static str,
+        /// The tensors' prefix (`policy.`, `value.`).
+        prefix: String,
+        /// The framework's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
     /// An env could not be brought back to its saved state.
     #[error("cannot restore env {env_index}: {reason}")]
     EnvRestore {
@@ -133,6 +144,20 @@ pub enum CheckpointError {
 }
 
 impl CheckpointError {
+    /// A [`CheckpointError::ModelState`] for saving (`save == true`) or restoring the state under
+    /// `prefix`.
+    pub fn model_state(
+        save: bool,
+        prefix: &str,
+        source: impl Into<Box<dyn std::error::Error + Send + Sync + 'static>>,
+    ) -> Self {
+        CheckpointError::ModelState {
+            action: if save { "save" } else { "restore" },
+            prefix: prefix.to_string(),
+            source: source.into(),
+        }
+    }
+
     /// Attaches the file name to an error about the file's contents.
     pub fn in_file(self, path: &Path) -> Self {
         match self {
@@ -385,8 +410,10 @@ impl Tensors {
 /// into an object built with the same sizes. `load_state` checks every name, dtype and shape
 /// first and changes nothing when one is wrong.
 pub trait Persist {
-    /// Adds the state as tensors named `{prefix}...`.
-    fn save_state(&self, prefix: &str, out: &mut Tensors);
+    /// Adds the state as tensors named `{prefix}...`. A model whose framework can fail while
+    /// reading its state out (a device, a kernel) returns [`CheckpointError::ModelState`]; the
+    /// crate's own types never fail.
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError>;
 
     /// Restores the state saved by [`Persist::save_state`] under `prefix`.
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError>;

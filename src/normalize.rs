@@ -114,11 +114,12 @@ impl InputNorm {
 /// in older checkpoints, read as desired), `{prefix}obs.*` and `{prefix}goal.*` (see
 /// [`RunningNorm`]).
 impl Persist for InputNorm {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
         out.insert_u8(format!("{prefix}enabled"), &[1], &[self.enabled as u8]);
         out.insert_u8(format!("{prefix}goal_input"), &[1], &[(self.goal_input == GoalInput::Relative) as u8]);
-        self.obs.save_state(&format!("{prefix}obs."), out);
-        self.goal.save_state(&format!("{prefix}goal."), out);
+        self.obs.save_state(&format!("{prefix}obs."), out)?;
+        self.goal.save_state(&format!("{prefix}goal."), out)?;
+        Ok(())
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
@@ -220,7 +221,7 @@ mod tests {
         let mut norm = InputNorm::new(2, 2, 10.0, true).with_goal_input(GoalInput::Relative);
         norm.update(&[1.0, 2.0], &[3.0, 4.0]);
         let mut t = Tensors::new();
-        norm.save_state("n.", &mut t);
+        norm.save_state("n.", &mut t).unwrap();
         let mut back = InputNorm::new(2, 2, 10.0, false);
         back.load_state("n.", &t).unwrap();
         assert_eq!(back.goal_input(), GoalInput::Relative);

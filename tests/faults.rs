@@ -307,7 +307,7 @@ impl ValueFn for NanValue {
 }
 
 impl Persist for NanPolicy {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
         self.inner.save_state(prefix, out)
     }
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
@@ -316,7 +316,7 @@ impl Persist for NanPolicy {
 }
 
 impl Persist for NanValue {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
         self.inner.save_state(prefix, out)
     }
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {

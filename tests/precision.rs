@@ -186,14 +186,14 @@ fn model_state_keeps_its_precision_and_f64_state_is_refused_by_f32_models() {
     let p64 = GaussianPolicy::new(3, 2, 2, &[8], &mut rng);
     let p32 = p64.cast::<f32>();
     let mut t32 = Tensors::new();
-    p32.save_state("p.", &mut t32);
+    p32.save_state("p.", &mut t32).unwrap();
     let mut back = GaussianPolicy::new(3, 2, 2, &[8], &mut rng).cast::<f32>();
     back.load_state("p.", &t32).unwrap();
     assert_eq!(back.params(), p32.params()); // bit for bit
     assert_eq!(back.adam(), p32.adam());
 
     let mut t64 = Tensors::new();
-    p64.save_state("p.", &mut t64);
+    p64.save_state("p.", &mut t64).unwrap();
     match back.load_state("p.", &t64) {
         Err(CheckpointError::Mismatch(m)) => assert!(m.contains("f64") && m.contains("f32"), "{m}"),
         other => panic!("an f64 state must not load into an f32 policy: {other:?}"),
@@ -201,7 +201,7 @@ fn model_state_keeps_its_precision_and_f64_state_is_refused_by_f32_models() {
     let mut v64 = ValueNet::new(3, 2, &[8], &mut rng);
     let v32 = v64.cast::<f32>();
     let mut tv = Tensors::new();
-    v32.save_state("v.", &mut tv);
+    v32.save_state("v.", &mut tv).unwrap();
     assert!(matches!(v64.load_state("v.", &tv), Err(CheckpointError::Mismatch(_))));
     // widening back to f64 keeps every value
     let again = p32.cast::<f64>().cast::<f32>();

@@ -1,6 +1,7 @@
 //! [`hippo_rl`]'s model traits implemented with [candle](https://github.com/huggingface/candle):
 //! a Gaussian policy ([`CandleGaussianPolicy`]) and a value network ([`CandleValueNet`]) whose
-//! gradients come from candle's own autodiff and whose updates are candle-nn's `AdamW`.
+//! gradients come from candle's own autodiff and whose updates are an Adam on candle tensors whose
+//! moments a checkpoint saves, so a run resumes exactly.
 //!
 //! This crate is the worked example of `docs/guide.md` ("Your own network"): it shows how a
 //! framework with a graph keeps it between the three calls of the surrogate-gradient protocol
@@ -9,8 +10,7 @@
 //! 1. `forward_train` builds the graph and keeps the per-row outputs as tensors,
 //! 2. `backward(dlogp, dentropy)` forms the surrogate `sum_i(dlogp_i * logp_i + dentropy_i * H_i)`,
 //!    calls candle's `backward` on it, keeps the `GradStore` and returns its squared norm,
-//! 3. `apply_gradients(scale, lr)` scales the kept gradients and takes one `AdamW` step
-//!    (weight decay 0, which is Adam).
+//! 3. `apply_gradients(scale, lr)` scales the kept gradients and takes one Adam step.
 //!
 //! Both nets run in `f64` on the CPU and have the architecture of the reference nets
 //! ([`hippo_rl::nn::GaussianPolicy`], [`hippo_rl::nn::ValueNet`]): `tanh` hidden layers, a linear
@@ -45,6 +45,8 @@
 
 #![warn(missing_docs)]
 
+mod adam;
+mod flat;
 mod mlp;
 mod policy;
 mod value;
@@ -80,13 +82,6 @@ pub(crate) fn scale_grads(
         }
     }
     Ok(())
-}
-
-/// candle-nn's `AdamW` with weight decay 0 (so Adam) and the reference nets' betas; `eps` as given.
-pub(crate) fn adam(vars: Vec<candle_core::Var>, eps: f64) -> candle_core::Result<candle_nn::AdamW> {
-    use candle_nn::Optimizer;
-    let params = candle_nn::ParamsAdamW { lr: 3e-4, beta1: 0.9, beta2: 0.999, eps, weight_decay: 0.0 };
-    candle_nn::AdamW::new(vars, params)
 }
 
 /// Row-major `[obs | goal]` rows of a batch, as one `n x (obs_dim + goal_dim)` tensor.

@@ -1,6 +1,10 @@
 //! A `tanh` multi-layer perceptron on candle tensors, with its weights as candle `Var`s.
 
 use candle_core::{Device, Result, Tensor, Var};
+use hippo_rl::checkpoint::{CheckpointError, Tensors};
+
+/// One layer's values, `(W, b)`, `W` row-major `fan_in x fan_out`.
+pub(crate) type Layer = (Vec<f64>, Vec<f64>);
 use rand::Rng;
 use rand_distr::{Distribution, Uniform};
 
@@ -122,5 +126,51 @@ impl CandleMlp {
             }
         }
         Ok(out)
+    }
+
+    /// Tensors `{prefix}layers.{l}.weight` (`[fan_out, fan_in]`) and `{prefix}layers.{l}.bias`,
+    /// as [`hippo_rl::nn::Mlp`] writes them.
+    pub(crate) fn save(&self, prefix: &str, out: &mut Tensors) -> Result<()> {
+        for (l, (w, b)) in self.layers.iter().enumerate() {
+            let (fan_in, fan_out) = w.as_tensor().dims2()?;
+            let rows = w.as_tensor().t()?.flatten_all()?.to_vec1::<f64>()?;
+            out.insert_f64(format!("{prefix}layers.{l}.weight"), &[fan_out, fan_in], &rows);
+            out.insert_f64(format!("{prefix}layers.{l}.bias"), &[fan_out], &b.as_tensor().to_vec1::<f64>()?);
+        }
+        Ok(())
+    }
+
+    /// The layers [`CandleMlp::save`] wrote under `prefix`, every name and shape checked, as
+    /// `(W, b)` in the layout of [`CandleMlp::from_layers`]. Changes nothing.
+    pub(crate) fn read(&self, prefix: &str, from: &Tensors) -> std::result::Result<Vec<Layer>, CheckpointError> {
+        let mut out = Vec::with_capacity(self.layers.len());
+        for (l, w) in self.sizes.windows(2).enumerate() {
+            let (fan_in, fan_out) = (w[0], w[1]);
+            let rows = from.f64(&format!("{prefix}layers.{l}.weight"), &[fan_out, fan_in])?;
+            let bias = from.f64(&format!("{prefix}layers.{l}.bias"), &[fan_out])?;
+            let mut weights = vec![0.0; fan_in * fan_out];
+            for j in 0..fan_out {
+                for i in 0..fan_in {
+                    weights[i * fan_out + j] = rows[j * fan_in + i];
+                }
+            }
+            out.push((weights, bias.to_vec()));
+        }
+        Ok(out)
+    }
+
+    /// Sets the weights to `layers` (from [`CandleMlp::read`]); makes every tensor before it sets one.
+    pub(crate) fn set_layers(&self, layers: &[Layer]) -> Result<()> {
+        let device = self.layers[0].0.device().clone();
+        let mut made = Vec::with_capacity(layers.len());
+        for ((w, b), (wv, _)) in layers.iter().zip(&self.layers) {
+            let shape = wv.as_tensor().dims2()?;
+            made.push((Tensor::from_slice(w, shape, &device)?, Tensor::from_slice(b, b.len(), &device)?));
+        }
+        for ((w, b), (wv, bv)) in made.iter().zip(&self.layers) {
+            wv.set(w)?;
+            bv.set(b)?;
+        }
+        Ok(())
     }
 }

@@ -1,9 +1,10 @@
 //! The Gaussian policy on candle.
 
-use crate::{CandleMlp, adam, grad_sq_norm, input_tensor, no_forward, scale_grads};
+use crate::adam::CandleAdam;
+use crate::{CandleMlp, grad_sq_norm, input_tensor, no_forward, scale_grads};
 use candle_core::backprop::GradStore;
 use candle_core::{D, Device, Error, Result, Tensor, Var};
-use candle_nn::{AdamW, Optimizer};
+use hippo_rl::checkpoint::{CheckpointError, Persist, Tensors};
 use hippo_rl::policy::{Inputs, Policy};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -24,7 +25,7 @@ pub struct CandleGaussianPolicy {
     action_dim: usize,
     mean: CandleMlp,
     log_std: Var,
-    opt: AdamW,
+    opt: CandleAdam,
     device: Device,
     /// `(log pi, H)` of the last `forward_train`, as graphs.
     kept: Option<(Tensor, Tensor)>,
@@ -87,7 +88,7 @@ impl CandleGaussianPolicy {
         device: Device,
     ) -> Result<Self> {
         let action_dim = log_std.as_tensor().dims1()?;
-        let opt = adam(mean.vars().into_iter().chain([log_std.clone()]).collect(), eps)?;
+        let opt = CandleAdam::new(mean.vars().into_iter().chain([log_std.clone()]).collect(), eps)?;
         Ok(CandleGaussianPolicy { obs_dim, goal_dim, action_dim, mean, log_std, opt, device, kept: None, grads: None })
     }
 
@@ -229,8 +230,7 @@ impl Policy for CandleGaussianPolicy {
         let Some(mut grads) = self.grads.take() else { return Ok(()) };
         self.kept = None;
         scale_grads(&mut grads, &self.vars(), scale)?;
-        self.opt.set_learning_rate(lr);
-        self.opt.step(&grads)
+        self.opt.step(&grads, lr)
     }
 
     fn discard_gradients(&mut self) {
@@ -246,5 +246,36 @@ impl Policy for CandleGaussianPolicy {
             self.log_std.set(&Tensor::from_vec(clamped, self.action_dim, &self.device)?)?;
         }
         Ok(n)
+    }
+}
+
+/// The tensors of [`hippo_rl::nn::GaussianPolicy`] (state-independent log-std): `{prefix}mean.*`,
+/// `{prefix}log_std` and `{prefix}adam.*`, so a checkpoint of either loads into the other.
+impl Persist for CandleGaussianPolicy {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> std::result::Result<(), CheckpointError> {
+        let save = |out: &mut Tensors| -> Result<()> {
+            self.mean.save(&format!("{prefix}mean."), out)?;
+            out.insert_f64(format!("{prefix}log_std"), &[self.action_dim], &self.log_std()?);
+            self.opt.save(&format!("{prefix}adam."), out)
+        };
+        save(out).map_err(|e| CheckpointError::model_state(true, prefix, e))
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> std::result::Result<(), CheckpointError> {
+        let layers = self.mean.read(&format!("{prefix}mean."), from)?;
+        let log_std = from.f64(&format!("{prefix}log_std"), &[self.action_dim])?;
+        let adam = self.opt.read(&format!("{prefix}adam."), from)?;
+        let apply = |this: &mut Self| -> Result<()> {
+            let moments = this.opt.tensors_of(&adam)?;
+            let ls = Tensor::from_slice(log_std, this.action_dim, &this.device)?;
+            this.mean.set_layers(&layers)?;
+            this.log_std.set(&ls)?;
+            this.opt.set(&adam, moments);
+            Ok(())
+        };
+        apply(self).map_err(|e| CheckpointError::model_state(false, prefix, e))?;
+        self.kept = None;
+        self.grads = None;
+        Ok(())
     }
 }

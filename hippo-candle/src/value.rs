@@ -1,9 +1,10 @@
 //! The value network on candle.
 
-use crate::{CandleMlp, adam, grad_sq_norm, input_tensor, no_forward, scale_grads};
+use crate::adam::CandleAdam;
+use crate::{CandleMlp, grad_sq_norm, input_tensor, no_forward, scale_grads};
 use candle_core::backprop::GradStore;
 use candle_core::{Device, Error, Result, Tensor};
-use candle_nn::{AdamW, Optimizer};
+use hippo_rl::checkpoint::{CheckpointError, Persist, Tensors};
 use hippo_rl::policy::{Inputs, ValueFn};
 use rand::Rng;
 
@@ -13,7 +14,7 @@ pub struct CandleValueNet {
     obs_dim: usize,
     goal_dim: usize,
     net: CandleMlp,
-    opt: AdamW,
+    opt: CandleAdam,
     device: Device,
     kept: Option<Tensor>,
     grads: Option<GradStore>,
@@ -47,7 +48,7 @@ impl CandleValueNet {
     }
 
     fn assemble(obs_dim: usize, goal_dim: usize, net: CandleMlp, eps: f64, device: Device) -> Result<Self> {
-        let opt = adam(net.vars(), eps)?;
+        let opt = CandleAdam::new(net.vars(), eps)?;
         Ok(CandleValueNet { obs_dim, goal_dim, net, opt, device, kept: None, grads: None })
     }
 
@@ -100,12 +101,38 @@ impl ValueFn for CandleValueNet {
         let Some(mut grads) = self.grads.take() else { return Ok(()) };
         self.kept = None;
         scale_grads(&mut grads, &self.net.vars(), scale)?;
-        self.opt.set_learning_rate(lr);
-        self.opt.step(&grads)
+        self.opt.step(&grads, lr)
     }
 
     fn discard_gradients(&mut self) {
         self.grads = None;
         self.kept = None;
+    }
+}
+
+/// The tensors of [`hippo_rl::nn::ValueNet`]: `{prefix}net.*` and `{prefix}adam.*`, so a
+/// checkpoint of either loads into the other.
+impl Persist for CandleValueNet {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> std::result::Result<(), CheckpointError> {
+        let save = |out: &mut Tensors| -> Result<()> {
+            self.net.save(&format!("{prefix}net."), out)?;
+            self.opt.save(&format!("{prefix}adam."), out)
+        };
+        save(out).map_err(|e| CheckpointError::model_state(true, prefix, e))
+    }
+
+    fn load_state(&mut self, prefix: &str, from: &Tensors) -> std::result::Result<(), CheckpointError> {
+        let layers = self.net.read(&format!("{prefix}net."), from)?;
+        let adam = self.opt.read(&format!("{prefix}adam."), from)?;
+        let apply = |this: &mut Self| -> Result<()> {
+            let moments = this.opt.tensors_of(&adam)?;
+            this.net.set_layers(&layers)?;
+            this.opt.set(&adam, moments);
+            Ok(())
+        };
+        apply(self).map_err(|e| CheckpointError::model_state(false, prefix, e))?;
+        self.kept = None;
+        self.grads = None;
+        Ok(())
     }
 }

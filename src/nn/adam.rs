@@ -121,11 +121,12 @@ impl<T: Real> Adam<T> {
 /// model, `F64` or `F32` as `T`), `{prefix}step` (`U64 [1]`) and `{prefix}hyper` (`F64`,
 /// `[beta1, beta2, eps]`).
 impl<T: Real> Persist for Adam<T> {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
         T::insert_tensor(out, format!("{prefix}m"), &[self.m.len()], &self.m);
         T::insert_tensor(out, format!("{prefix}v"), &[self.v.len()], &self.v);
         out.insert_u64(format!("{prefix}step"), &[1], &[self.t]);
         out.insert_f64(format!("{prefix}hyper"), &[3], &[self.beta1, self.beta2, self.eps]);
+        Ok(())
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {

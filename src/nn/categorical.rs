@@ -388,9 +388,10 @@ impl<T: Real> Policy for CategoricalPolicy<T> {
 
 /// Tensors `{prefix}logits.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.
 impl<T: Real> Persist for CategoricalPolicy<T> {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
-        self.logits.save_state(&format!("{prefix}logits."), out);
-        self.adam.save_state(&format!("{prefix}adam."), out);
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
+        self.logits.save_state(&format!("{prefix}logits."), out)?;
+        self.adam.save_state(&format!("{prefix}adam."), out)?;
+        Ok(())
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {

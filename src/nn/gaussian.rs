@@ -495,14 +495,15 @@ impl<T: Real> Policy for GaussianPolicy<T> {
 /// `{prefix}log_std_bounds`, `[2]`) and `{prefix}adam.*` (see [`Adam`]; moments in the order of
 /// [`GaussianPolicy::params`]).
 impl<T: Real> Persist for GaussianPolicy<T> {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
-        self.mean.save_state(&format!("{prefix}mean."), out);
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
+        self.mean.save_state(&format!("{prefix}mean."), out)?;
         if self.state_std {
             out.insert_f64(format!("{prefix}log_std_bounds"), &[2], &[self.std_bounds.0, self.std_bounds.1]);
         } else {
             T::insert_tensor(out, format!("{prefix}log_std"), &[self.action_dim], &self.log_std);
         }
-        self.adam.save_state(&format!("{prefix}adam."), out);
+        self.adam.save_state(&format!("{prefix}adam."), out)?;
+        Ok(())
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {
@@ -643,7 +644,7 @@ mod tests {
         pi.set_params(&p);
         pi.bound_log_std(-3.0, 1.0).unwrap();
         let mut ts = Tensors::new();
-        pi.save_state("p.", &mut ts);
+        pi.save_state("p.", &mut ts).unwrap();
         let mut back = GaussianPolicy::new(3, 2, 2, &[8], &mut rng).with_state_dependent_std();
         back.load_state("p.", &ts).unwrap();
         assert_eq!(back.params(), pi.params());

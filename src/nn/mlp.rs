@@ -490,7 +490,7 @@ impl<T: Real> Mlp<T> {
 /// `{prefix}layers.{l}.bias` (`[fan_out]`) for every layer `l`, `F64` or `F32` as `T`: the
 /// checkpoint records the precision, and loading one of the other precision is an error.
 impl<T: Real> Persist for Mlp<T> {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
         for (l, layer) in self.layers.iter().enumerate() {
             T::insert_tensor(
                 out,
@@ -500,6 +500,7 @@ impl<T: Real> Persist for Mlp<T> {
             );
             T::insert_tensor(out, format!("{prefix}layers.{l}.bias"), &[layer.fan_out], self.bias(l));
         }
+        Ok(())
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {

@@ -147,11 +147,12 @@ impl RunningNorm {
 /// Tensors `{prefix}mean`, `{prefix}var` (`[dim]`), `{prefix}count` and `{prefix}clip` (`[1]`).
 /// Normalise as `clamp((x - mean) / sqrt(var + 1e-8), -clip, clip)`.
 impl Persist for RunningNorm {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
         out.insert_f64(format!("{prefix}mean"), &[self.mean.len()], &self.mean);
         out.insert_f64(format!("{prefix}var"), &[self.var.len()], &self.var);
         out.insert_f64(format!("{prefix}count"), &[1], &[self.count]);
         out.insert_f64(format!("{prefix}clip"), &[1], &[self.clip]);
+        Ok(())
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {

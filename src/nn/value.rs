@@ -189,9 +189,10 @@ impl<T: Real> ValueFn for ValueNet<T> {
 
 /// Tensors `{prefix}net.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.
 impl<T: Real> Persist for ValueNet<T> {
-    fn save_state(&self, prefix: &str, out: &mut Tensors) {
-        self.net.save_state(&format!("{prefix}net."), out);
-        self.adam.save_state(&format!("{prefix}adam."), out);
+    fn save_state(&self, prefix: &str, out: &mut Tensors) -> Result<(), CheckpointError> {
+        self.net.save_state(&format!("{prefix}net."), out)?;
+        self.adam.save_state(&format!("{prefix}adam."), out)?;
+        Ok(())
     }
 
     fn load_state(&mut self, prefix: &str, from: &Tensors) -> Result<(), CheckpointError> {

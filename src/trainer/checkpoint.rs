@@ -183,9 +183,9 @@ where
     pub fn checkpoint(&self, user: &BTreeMap<String, String>) -> Result<Checkpoint, CheckpointError> {
         let spec = self.learner.spec.clone();
         let mut t = Tensors::new();
-        self.learner.policy.save_state("policy.", &mut t);
-        self.learner.value.save_state("value.", &mut t);
-        self.learner.norm.save_state("norm.", &mut t);
+        self.learner.policy.save_state("policy.", &mut t)?;
+        self.learner.value.save_state("value.", &mut t)?;
+        self.learner.norm.save_state("norm.", &mut t)?;
         let mut actors = Vec::with_capacity(self.actors.len());
         for (i, a) in self.actors.iter().enumerate() {
             t.insert_f64(format!("actors.{i}.observation"), &[spec.obs_dim], &a.obs.observation);
