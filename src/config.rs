@@ -525,6 +525,10 @@ impl HippoConfig {
         match h.strategy {
             GoalStrategy::Segment { horizon } => at_least("hindsight.strategy.Segment.horizon", horizon, 1)?,
             GoalStrategy::Future { k } => at_least("hindsight.strategy.Future.k", k, 1)?,
+            GoalStrategy::Spread { k, pool } => {
+                at_least("hindsight.strategy.Spread.k", k, 1)?;
+                at_least("hindsight.strategy.Spread.pool", pool, 1)?;
+            }
             GoalStrategy::Final | GoalStrategy::Original => {}
         }
         if let ImportanceCorrection::Truncated { max } = h.importance {

@@ -30,13 +30,23 @@ pub enum GoalStrategy {
     /// A control, not hindsight: the "relabelled" copy keeps the original goal `g' = g`, so the
     /// batch is doubled with copies of the original samples. Shows what the doubling alone does.
     Original,
+    /// Goals from other episodes, spread out (after HTRPO's goal selection): `k` relabelled copies;
+    /// in each, every piece gets one goal for all its steps, drawn uniformly from a pool of up to
+    /// `pool` achieved goals of the whole rollout (see [`spread_goals`]). A piece's last step
+    /// closes its segment if it ends its episode.
+    Spread {
+        /// Number of relabelled copies.
+        k: usize,
+        /// Most goals in the pool.
+        pool: usize,
+    },
 }
 
 impl GoalStrategy {
     /// How many relabelled copies of each step this strategy makes.
     pub fn copies(&self) -> usize {
         match self {
-            GoalStrategy::Future { k } => *k,
+            GoalStrategy::Future { k } | GoalStrategy::Spread { k, .. } => *k,
             _ => 1,
         }
     }
@@ -110,6 +120,76 @@ pub fn future_goals(next_achieved: &[f64], goal_dim: usize, rng: &mut dyn Rng, g
         let u = rng.random_range(t..len);
         goals[t * goal_dim..(t + 1) * goal_dim].copy_from_slice(&next_achieved[u * goal_dim..(u + 1) * goal_dim]);
         closes[t] = true;
+    }
+}
+
+/// Up to `n` achieved goals, spread out, for [`GoalStrategy::Spread`] (row-major, `goal_dim`
+/// columns), from `achieved` (every step's achieved goal) and `desired` (every step's goal):
+///
+/// 1. the distinct achieved goals, two goals being the same when they round to the same multiple
+///    of 0.01 in every coordinate (the first of them is kept);
+/// 2. those inside the box of the desired goals, in the coordinates where the desired goals vary;
+///    if fewer than `n` are inside, the others nearest to the desired goals' mean are added;
+/// 3. farthest-point selection: a uniformly drawn first goal, then repeatedly the goal whose
+///    distance to the nearest one already chosen is largest (the first such in order).
+///
+/// Empty when `achieved` is.
+pub fn spread_goals(achieved: &[f64], desired: &[f64], goal_dim: usize, n: usize, rng: &mut dyn Rng) -> Vec<f64> {
+    let row = |x: &[f64], i: usize| -> Vec<f64> { x[i * goal_dim..(i + 1) * goal_dim].to_vec() };
+    let key = |g: &[f64]| -> Vec<i64> { g.iter().map(|v| (v * 100.0).round() as i64).collect() };
+    let mut seen = std::collections::HashSet::new();
+    let distinct: Vec<Vec<f64>> =
+        (0..achieved.len() / goal_dim).map(|i| row(achieved, i)).filter(|g| seen.insert(key(g))).collect();
+    let nd = desired.len() / goal_dim;
+    let (mut lo, mut hi, mut mean) =
+        (vec![f64::INFINITY; goal_dim], vec![f64::NEG_INFINITY; goal_dim], vec![0.0; goal_dim]);
+    for i in 0..nd {
+        for (j, &v) in desired[i * goal_dim..(i + 1) * goal_dim].iter().enumerate() {
+            lo[j] = lo[j].min(v);
+            hi[j] = hi[j].max(v);
+            mean[j] += v / nd as f64;
+        }
+    }
+    let inside = |g: &[f64]| (0..goal_dim).all(|j| lo[j] == hi[j] || (lo[j] <= g[j] && g[j] <= hi[j]));
+    let (mut pool, mut rest): (Vec<Vec<f64>>, Vec<Vec<f64>>) = distinct.into_iter().partition(|g| inside(g));
+    if pool.len() < n && nd > 0 {
+        let dist = |g: &[f64]| g.iter().zip(&mean).map(|(a, b)| (a - b) * (a - b)).sum::<f64>();
+        rest.sort_by(|a, b| dist(a).total_cmp(&dist(b)));
+        pool.extend(rest.into_iter().take(n - pool.len()));
+    }
+    if pool.is_empty() || n == 0 {
+        return Vec::new();
+    }
+    let d2 = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>();
+    let first = pool.swap_remove(rng.random_range(0..pool.len()));
+    let mut nearest: Vec<f64> = pool.iter().map(|g| d2(g, &first)).collect();
+    let mut chosen = first;
+    let mut count = 1;
+    while count < n && !pool.is_empty() {
+        let (best, _) = nearest
+            .iter()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc });
+        let g = pool.remove(best);
+        nearest.remove(best);
+        for (d, p) in nearest.iter_mut().zip(&pool) {
+            *d = d.min(d2(p, &g));
+        }
+        chosen.extend(g);
+        count += 1;
+    }
+    chosen
+}
+
+/// One goal for every step of a piece ([`GoalStrategy::Spread`]); the last step closes its
+/// segment if the piece ends its episode.
+pub fn constant_goals(goal: &[f64], episode_ends: bool, goals: &mut [f64], closes: &mut [bool]) {
+    for g in goals.chunks_exact_mut(goal.len()) {
+        g.copy_from_slice(goal);
+    }
+    closes.fill(false);
+    if let Some(last) = closes.last_mut() {
+        *last = episode_ends;
     }
 }
 

@@ -566,7 +566,8 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 ///
 /// - relabelling with the original goals gives back the env's own rewards (the identity);
 /// - every relabelled reward is `reward(ag_{t+1}, g'_t)`, and every hindsight goal is an
-///   achieved goal of the same episode at or after step `t + 1`;
+///   achieved goal of the same episode at or after step `t + 1` (for `Spread`, of the episode: its
+///   pool is drawn from the episode alone here, from the whole rollout in the trainer);
 /// - for `Segment` and `Final`: the goal is constant inside a segment and equals the achieved
 ///   goal at the segment's end, where the step counts as a success;
 /// - the relabelled statuses keep every termination and never run past an episode's end.
@@ -577,7 +578,12 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 /// use hippo_rl::testing::{check_relabelling, CheckConfig};
 ///
 /// let config = CheckConfig::default().with_cases(8);
-/// for strategy in [GoalStrategy::Segment { horizon: 10 }, GoalStrategy::Final, GoalStrategy::Future { k: 2 }] {
+/// for strategy in [
+///     GoalStrategy::Segment { horizon: 10 },
+///     GoalStrategy::Final,
+///     GoalStrategy::Future { k: 2 },
+///     GoalStrategy::Spread { k: 2, pool: 16 },
+/// ] {
 ///     check_relabelling(|| PointReach::new(RewardType::Sparse), strategy, &config).unwrap();
 /// }
 /// ```
@@ -601,7 +607,8 @@ fn relabel_case<E: GoalEnv>(
     config: &CheckConfig,
 ) -> Result<(), String> {
     use crate::relabel::{
-        GoalStrategy, SegmentEnd, final_goals, future_goals, relabel_rewards, relabelled_status, segment_goals,
+        GoalStrategy, SegmentEnd, constant_goals, final_goals, future_goals, relabel_rewards, relabelled_status,
+        segment_goals, spread_goals,
     };
     let mut env = make_env();
     let spec = env.spec().clone();
@@ -650,8 +657,15 @@ fn relabel_case<E: GoalEnv>(
             }
             GoalStrategy::Final => final_goals(&next_ag, gd, ends, &mut goals, &mut closes),
             GoalStrategy::Future { .. } => future_goals(&next_ag, gd, &mut rng, &mut goals, &mut closes),
+            GoalStrategy::Spread { pool, .. } => {
+                // the pool of this episode alone (the trainer's spans the whole rollout)
+                let pool = spread_goals(&next_ag, &desired, gd, pool, &mut rng);
+                let i = rng.random_range(0..pool.len() / gd);
+                constant_goals(&pool[i * gd..(i + 1) * gd], ends, &mut goals, &mut closes)
+            }
             GoalStrategy::Original => unreachable!("handled above"),
         }
+        let from_anywhere = matches!(strategy, GoalStrategy::Spread { .. });
         relabel_rewards(&next_ag, &goals, gd, |a, d| env.reward(a, d), &mut r);
         for t in 0..n {
             let g = &goals[t * gd..(t + 1) * gd];
@@ -663,14 +677,15 @@ fn relabel_case<E: GoalEnv>(
                     r[t]
                 ));
             }
-            if !(t..n).any(|u| &next_ag[u * gd..(u + 1) * gd] == g) {
+            let from = if from_anywhere { 0 } else { t };
+            if !(from..n).any(|u| &next_ag[u * gd..(u + 1) * gd] == g) {
                 return Err(format!(
                     "episode {episode}, step {t}: hindsight goal {g:?} is no achieved goal at or after step {}",
                     t + 1
                 ));
             }
         }
-        if !matches!(strategy, GoalStrategy::Future { .. }) {
+        if !matches!(strategy, GoalStrategy::Future { .. } | GoalStrategy::Spread { .. }) {
             let mut t = 0;
             while t < n {
                 let end = (t..n).find(|&u| closes[u]).unwrap_or(n - 1);

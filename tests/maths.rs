@@ -11,7 +11,8 @@ use hippo_rl::ppo::{
     SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss,
 };
 use hippo_rl::relabel::{
-    SegmentEnd, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status, segment_goals,
+    SegmentEnd, constant_goals, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status,
+    segment_goals, spread_goals,
 };
 use hippo_rl::schedule::adapt_to_kl;
 use proptest::prelude::*;
@@ -469,4 +470,106 @@ proptest! {
         };
         prop_assert_eq!(n1, expected.clamp(a.min_lr, max));
     }
+}
+
+/// The distinct-goal key of `spread_goals`: coordinates rounded to multiples of 0.01.
+fn goal_key(g: &[f64]) -> Vec<i64> {
+    g.iter().map(|v| (v * 100.0).round() as i64).collect()
+}
+
+proptest! {
+    #[test]
+    fn spread_goals_are_distinct_achieved_goals_chosen_farthest_first(
+        pts in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0), 1..60),
+        n in 1usize..20,
+        seed: u64,
+    ) {
+        let gd = 2;
+        let achieved: Vec<f64> = pts.iter().flat_map(|&(x, y)| [x, y]).collect();
+        // desired goals spanning the whole square: every achieved goal is inside the box
+        let desired = [-1.0, -1.0, 1.0, 1.0];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let chosen = spread_goals(&achieved, &desired, gd, n, &mut rng);
+        let rows: Vec<&[f64]> = chosen.chunks(gd).collect();
+        let mut distinct: Vec<&[f64]> = Vec::new();
+        for g in achieved.chunks(gd) {
+            if !distinct.iter().any(|d| goal_key(d) == goal_key(g)) {
+                distinct.push(g);
+            }
+        }
+        prop_assert_eq!(rows.len(), n.min(distinct.len()));
+        for (j, g) in rows.iter().enumerate() {
+            // each is one of the kept distinct goals, and no two share a key
+            prop_assert!(distinct.iter().any(|d| d == g), "{:?} is not a kept achieved goal", g);
+            prop_assert!(rows[..j].iter().all(|h| goal_key(h) != goal_key(g)));
+        }
+        // the greedy rule, recomputed: after the first, each chosen goal is at least as far from
+        // the ones before it as every goal not chosen yet
+        let d2 = |a: &[f64], b: &[f64]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+        let near = |g: &[f64], set: &[&[f64]]| set.iter().map(|h| d2(g, h)).fold(f64::INFINITY, f64::min);
+        for j in 1..rows.len() {
+            let mine = near(rows[j], &rows[..j]);
+            for c in &distinct {
+                if !rows[..j].iter().any(|h| h == c) {
+                    prop_assert!(near(c, &rows[..j]) <= mine, "goal {} of the selection is not the farthest", j);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn spread_goals_prefer_the_desired_box_and_top_up_from_nearest_its_centre(
+        inside in prop::collection::vec(0.0f64..1.0, 1..20),
+        outside in prop::collection::vec(1.5f64..9.0, 1..20),
+        extra in 0usize..30,
+        seed: u64,
+    ) {
+        // 1-d goals; desired goals span [0, 1] (mean 0.5)
+        let achieved: Vec<f64> = inside.iter().chain(&outside).copied().collect();
+        let desired = [0.0, 1.0];
+        let key_count = |xs: &[f64]| {
+            let mut k: Vec<i64> = xs.iter().map(|v| (v * 100.0).round() as i64).collect();
+            k.sort_unstable();
+            k.dedup();
+            k.len()
+        };
+        let (n_in, n_out) = (key_count(&inside), key_count(&outside));
+        let n = n_in + extra;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let chosen = spread_goals(&achieved, &desired, 1, n, &mut rng);
+        prop_assert_eq!(chosen.len(), n.min(n_in + n_out));
+        prop_assert_eq!(chosen.iter().filter(|&&g| (0.0..=1.0).contains(&g)).count(), n_in);
+        // the outside goals taken are the nearest to the centre
+        let taken: Vec<f64> = chosen.iter().copied().filter(|&g| g > 1.0).collect();
+        let left_out = outside.iter().filter(|&&g| !chosen.iter().any(|c| goal_key(&[*c]) == goal_key(&[g])));
+        for g in left_out {
+            prop_assert!(taken.iter().all(|t| t <= g), "{} left out, but {:?} taken", g, taken);
+        }
+    }
+}
+
+#[test]
+fn spread_goals_of_a_line_go_to_an_end_second_and_of_nothing_are_empty() {
+    let achieved: Vec<f64> = (0..=10).map(|i| i as f64 * 0.1).collect();
+    let mut firsts = std::collections::BTreeSet::new();
+    for seed in 0..40 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let chosen = spread_goals(&achieved, &[0.0, 1.0], 1, 3, &mut rng);
+        // from any first goal, the farthest is an end of the line
+        assert!(chosen[1] == 0.0 || chosen[1] == 1.0, "seed {seed}: {chosen:?}");
+        firsts.insert((chosen[0] * 10.0).round() as i64);
+    }
+    assert!(firsts.len() >= 5, "the first goal is drawn: {firsts:?}");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    assert!(spread_goals(&[], &[0.0], 1, 5, &mut rng).is_empty());
+    assert!(spread_goals(&achieved, &[0.0, 1.0], 1, 0, &mut rng).is_empty());
+}
+
+#[test]
+fn constant_goals_fill_the_piece_and_close_only_an_ending_one() {
+    let (mut g, mut c) = (vec![0.0; 6], vec![true; 3]);
+    constant_goals(&[1.5, -2.0], false, &mut g, &mut c);
+    assert_eq!((g.clone(), c.clone()), (vec![1.5, -2.0, 1.5, -2.0, 1.5, -2.0], vec![false; 3]));
+    constant_goals(&[0.5, 0.25], true, &mut g, &mut c);
+    assert_eq!((g, c), (vec![0.5, 0.25, 0.5, 0.25, 0.5, 0.25], vec![false, false, true]));
 }

@@ -53,6 +53,8 @@ fn future_k_makes_k_copies_and_replay_adds_old_iterations() {
     cfg.hindsight.max_goal_log_ratio = None;
     cfg.hindsight.strategy = GoalStrategy::Future { k: 3 };
     assert!(run(cfg.clone(), 1, 1).iter().all(|s| s.samples_relabelled == 3 * 256));
+    cfg.hindsight.strategy = GoalStrategy::Spread { k: 2, pool: 8 };
+    assert!(run(cfg.clone(), 1, 1).iter().all(|s| s.samples_relabelled == 2 * 256));
     cfg.hindsight.strategy = GoalStrategy::Segment { horizon: 5 };
     cfg.hindsight.replay_iterations = 2;
     let st = run(cfg, 1, 4);

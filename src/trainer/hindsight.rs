@@ -6,11 +6,12 @@ use crate::config::HindsightConfig;
 use crate::env::{EpisodeStatus, GoalEnv};
 use crate::importance::{Rejection, guard};
 use crate::relabel::{
-    GoalStrategy, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status, segment_goals,
+    GoalStrategy, constant_goals, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status,
+    segment_goals, spread_goals,
 };
 use crate::rollout::Rollout;
 use crate::stats::GuardCounts;
-use rand::Rng;
+use rand::{Rng, RngExt};
 use std::ops::Range;
 
 /// The hindsight goal `g'_t` of every step (row-major) and whether step `t` closes its segment,
@@ -24,6 +25,10 @@ pub(super) fn hindsight_goals(
     let gd = r.goal_dim;
     let mut goals = vec![0.0; r.len() * gd];
     let mut closes = vec![false; r.len()];
+    let pool = match strategy {
+        GoalStrategy::Spread { pool, .. } => spread_goals(&r.next_achieved, &r.desired, gd, pool, rng),
+        _ => Vec::new(),
+    };
     for p in pieces {
         let next = Rollout::rows(&r.next_achieved, gd, p);
         let ends = r.status[p.end - 1].is_done();
@@ -34,6 +39,11 @@ pub(super) fn hindsight_goals(
             GoalStrategy::Final => final_goals(next, gd, ends, g, c),
             GoalStrategy::Future { .. } => future_goals(next, gd, rng, g, c),
             GoalStrategy::Original => g.copy_from_slice(Rollout::rows(&r.desired, gd, p)),
+            GoalStrategy::Spread { .. } if pool.is_empty() => final_goals(next, gd, ends, g, c),
+            GoalStrategy::Spread { .. } => {
+                let i = rng.random_range(0..pool.len() / gd);
+                constant_goals(&pool[i * gd..(i + 1) * gd], ends, g, c)
+            }
         }
     }
     (goals, closes)
