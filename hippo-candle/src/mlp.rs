@@ -1,5 +1,6 @@
 //! A `tanh` multi-layer perceptron on candle tensors, with its weights as candle `Var`s.
 
+use crate::flat::to_flat;
 use candle_core::{Device, Result, Tensor, Var};
 use hippo_rl::checkpoint::{CheckpointError, Tensors};
 
@@ -112,17 +113,11 @@ impl CandleMlp {
         let mut out = Vec::new();
         for (w, b) in &self.layers {
             let (fan_in, fan_out) = w.as_tensor().dims2()?;
-            match get(w) {
-                Some(t) => {
-                    // column-major: the transpose's rows are the columns
-                    let cols = t.t()?.to_vec2::<f64>()?;
-                    out.extend(cols.into_iter().flatten());
+            for (var, len) in [(w, fan_in * fan_out), (b, fan_out)] {
+                match get(var) {
+                    Some(t) => out.extend(to_flat(&[t])?),
+                    None => out.extend(std::iter::repeat_n(0.0, len)),
                 }
-                None => out.extend(std::iter::repeat_n(0.0, fan_in * fan_out)),
-            }
-            match get(b) {
-                Some(t) => out.extend(t.to_vec1::<f64>()?),
-                None => out.extend(std::iter::repeat_n(0.0, fan_out)),
             }
         }
         Ok(out)
@@ -133,7 +128,7 @@ impl CandleMlp {
     pub(crate) fn save(&self, prefix: &str, out: &mut Tensors) -> Result<()> {
         for (l, (w, b)) in self.layers.iter().enumerate() {
             let (fan_in, fan_out) = w.as_tensor().dims2()?;
-            let rows = w.as_tensor().t()?.flatten_all()?.to_vec1::<f64>()?;
+            let rows = to_flat(std::slice::from_ref(w.as_tensor()))?;
             out.insert_f64(format!("{prefix}layers.{l}.weight"), &[fan_out, fan_in], &rows);
             out.insert_f64(format!("{prefix}layers.{l}.bias"), &[fan_out], &b.as_tensor().to_vec1::<f64>()?);
         }
