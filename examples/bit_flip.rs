@@ -53,15 +53,15 @@ fn main() -> ExitCode {
     let args = BitFlipArgs::parse();
     let name = format!("BitFlip{}{}", args.bits, if args.fixed_start { "FixedStart" } else { "" });
     let (bits, fixed) = (args.bits, args.fixed_start);
-    let preset = HippoConfig::bit_flip();
-    common::exit(common::train_from::<_, CategoricalPolicy>(
-        &args.common,
-        &name,
-        &preset,
-        &HIDDEN,
-        |reward| match reward {
-            RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),
-            other => Err(format!("BitFlip has a sparse reward only (--reward sparse), not {other}").into()),
-        },
-    ))
+    let preset = common::Preset {
+        name: "bit-flip",
+        source: "HippoConfig::bit_flip()",
+        config: HippoConfig::bit_flip(),
+        hidden: HIDDEN.to_vec(),
+        log_std_init: None,
+    };
+    common::exit(common::train_from::<_, CategoricalPolicy>(&args.common, &name, &preset, |reward| match reward {
+        RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),
+        other => Err(format!("BitFlip has a sparse reward only (--reward sparse), not {other}").into()),
+    }))
 }

@@ -6,7 +6,12 @@
 //! cargo run --release --features mujoco --example fetch -- --task push --algo hippo --reward sparse --steps 2000000 --seed 1 --out runs/push
 //! ```
 //!
-//! With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees is an error).
+//! Without `--preset`, each task trains with the preset that solved it here: `defaults` for reach
+//! (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch-manipulation` for push, slide and
+//! pick-and-place (`HippoConfig::fetch_manipulation()`, 64 x 64 networks, initial log-std -0.5).
+//! The run says at its start which one it uses; `--config`, `--hidden` and `--log-std-init` replace
+//! parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
+//! is an error).
 
 mod common;
 
@@ -26,7 +31,26 @@ enum Task {
     PickAndPlace,
 }
 
+/// The `--preset` values.
+#[derive(Clone, Copy, PartialEq, Eq, Debug, ValueEnum)]
+enum PresetArg {
+    /// The preset proven for the task: `defaults` for reach, `fetch-manipulation` for the others.
+    Task,
+    /// `HippoConfig::default()`, 64 x 64 networks, std 1.
+    Defaults,
+    /// `HippoConfig::paper()`, 64 x 64 networks, std 1.
+    Paper,
+    /// `HippoConfig::fetch_manipulation()`, 64 x 64 networks, initial log-std -0.5.
+    FetchManipulation,
+}
+
 impl Task {
+    /// The preset that the grids proved for this task (docs/results.md for reach,
+    /// docs/results-manipulation.md for the others).
+    fn preset(self) -> common::Preset {
+        common::Preset::for_fetch_task(self.env_name()).unwrap_or_else(common::Preset::defaults)
+    }
+
     /// The env name recorded in summaries and checkpoints (gymnasium's, without version).
     fn env_name(self) -> &'static str {
         match self {
@@ -53,6 +77,10 @@ struct FetchArgs {
     /// already solved (the achieved goal within the threshold of the goal) to OUT/start_solved.json.
     #[arg(long, value_name = "EPISODES", conflicts_with = "resume")]
     start_solved: Option<u64>,
+    /// The defaults the run trains with (settings, widths, initial log-std); a resumed run keeps
+    /// its checkpoint's settings.
+    #[arg(long, value_enum, default_value = "task", conflicts_with = "resume")]
+    preset: PresetArg,
     #[command(flatten)]
     common: common::Args,
 }
@@ -80,9 +108,11 @@ fn start_solved<T: FetchTask>(args: &common::Args, episodes: u64) -> Result<(), 
     Ok(())
 }
 
-fn run<T: FetchTask>(args: &common::Args) -> Result<(), Box<dyn Error>> {
+fn run<T: FetchTask>(args: &common::Args, preset: &common::Preset) -> Result<(), Box<dyn Error>> {
     let model = Fetch::<T>::load_default_model()?; // loaded once, shared by every env
-    common::train(args, T::PARAMS.name, |reward| Ok(Fetch::<T>::new(model.clone(), reward)?))
+    common::train_from::<_, hippo_rl::nn::GaussianPolicy>(args, T::PARAMS.name, preset, |reward| {
+        Ok(Fetch::<T>::new(model.clone(), reward)?)
+    })
 }
 
 fn main() -> ExitCode {
@@ -110,11 +140,17 @@ fn main() -> ExitCode {
                 Task::PickAndPlace => start_solved::<PickAndPlace>(&args.common, n),
             };
         }
+        let preset = match args.preset {
+            PresetArg::Task => task.preset(),
+            PresetArg::Defaults => common::Preset::defaults(),
+            PresetArg::Paper => common::Preset::paper(),
+            PresetArg::FetchManipulation => common::Preset::fetch_manipulation(),
+        };
         match task {
-            Task::Reach => run::<Reach>(&args.common),
-            Task::Push => run::<Push>(&args.common),
-            Task::Slide => run::<Slide>(&args.common),
-            Task::PickAndPlace => run::<PickAndPlace>(&args.common),
+            Task::Reach => run::<Reach>(&args.common, &preset),
+            Task::Push => run::<Push>(&args.common, &preset),
+            Task::Slide => run::<Slide>(&args.common, &preset),
+            Task::PickAndPlace => run::<PickAndPlace>(&args.common, &preset),
         }
     })())
 }

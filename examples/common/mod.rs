@@ -119,9 +119,10 @@ pub struct Args {
     /// (the same initial weights, rounded). A resumed run keeps its checkpoint's.
     #[arg(long, value_enum, default_value = "f64", conflicts_with = "resume")]
     pub precision: PrecisionArg,
-    /// Initial log standard deviation of the Gaussian policy (0: std 1).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, conflicts_with = "resume")]
-    pub log_std_init: f64,
+    /// Initial log standard deviation of the Gaussian policy (0: std 1) [default: the preset's,
+    /// 0 but for the Fetch manipulation tasks' -0.5].
+    #[arg(long, allow_negative_numbers = true, conflicts_with = "resume")]
+    pub log_std_init: Option<f64>,
     /// Make the Gaussian policy's log-std a function of the state and goal (extra network outputs,
     /// starting at `--log-std-init`) instead of one parameter per action dimension.
     #[arg(long, conflicts_with = "resume")]
@@ -130,6 +131,82 @@ pub struct Args {
 
 /// The hidden layer widths of the examples' networks where `--hidden` is not given.
 pub const DEFAULT_HIDDEN: [usize; 2] = [64, 64];
+
+/// What an example trains with where the command line does not say otherwise: the settings (which a
+/// `--config` file replaces whole), the networks' widths (`--hidden`) and the policy's initial
+/// log-std (`--log-std-init`). Its name is printed at the start and kept in the run's metadata.
+#[derive(Clone, Debug)]
+pub struct Preset {
+    /// Short name, e.g. `defaults` or `fetch-manipulation`.
+    pub name: &'static str,
+    /// Where the settings come from, e.g. `HippoConfig::default()`.
+    pub source: &'static str,
+    /// The settings.
+    pub config: HippoConfig,
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Initial log-std of a Gaussian policy; `None` for an example whose policy is not Gaussian.
+    pub log_std_init: Option<f64>,
+}
+
+impl Preset {
+    /// The crate's defaults with 64 x 64 networks and std 1.
+    pub fn defaults() -> Preset {
+        Preset {
+            name: "defaults",
+            source: "HippoConfig::default()",
+            config: HippoConfig::default(),
+            hidden: DEFAULT_HIDDEN.to_vec(),
+            log_std_init: Some(0.0),
+        }
+    }
+
+    /// The paper's settings, otherwise as [`Preset::defaults`].
+    pub fn paper() -> Preset {
+        Preset { name: "paper", source: "HippoConfig::paper()", config: HippoConfig::paper(), ..Preset::defaults() }
+    }
+
+    /// The preset that solves sparse FetchPush: `HippoConfig::fetch_manipulation()`, 64 x 64
+    /// networks, initial log-std -0.5.
+    pub fn fetch_manipulation() -> Preset {
+        Preset {
+            name: "fetch-manipulation",
+            source: "HippoConfig::fetch_manipulation()",
+            config: HippoConfig::fetch_manipulation(),
+            log_std_init: Some(-0.5),
+            ..Preset::defaults()
+        }
+    }
+
+    /// The preset that the grids proved for a Fetch task (by its env name, e.g. `FetchPush`):
+    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch_manipulation`] for
+    /// FetchPush, FetchSlide and FetchPickAndPlace (docs/results-manipulation.md); `None` for
+    /// another name.
+    pub fn for_fetch_task(env_name: &str) -> Option<Preset> {
+        match env_name {
+            "FetchReach" => Some(Preset::defaults()),
+            "FetchPush" | "FetchSlide" | "FetchPickAndPlace" => Some(Preset::fetch_manipulation()),
+            _ => None,
+        }
+    }
+
+    /// One line for the start of a run: which preset, and what the command line replaced.
+    pub fn describe(&self, args: &Args) -> String {
+        let mut parts = vec![format!("preset `{}`", self.name)];
+        match &args.config {
+            Some(p) => parts.push(format!("settings from {} (not {})", p.display(), self.source)),
+            None => parts.push(format!("settings {}", self.source)),
+        }
+        let hidden = args.hidden.as_ref().map_or(&self.hidden, |h| &h.0);
+        let widths = hidden.iter().map(|w| w.to_string()).collect::<Vec<_>>().join("x");
+        parts.push(format!("networks {widths}{}", if args.hidden.is_some() { " (--hidden)" } else { "" }));
+        if let Some(log_std) = args.log_std_init.or(self.log_std_init) {
+            let given = if args.log_std_init.is_some() { " (--log-std-init)" } else { "" };
+            parts.push(format!("initial log-std {log_std}{given}"));
+        }
+        parts.join(", ")
+    }
+}
 
 /// Hidden layer widths (`--hidden 64,64`).
 #[derive(Clone, Debug)]
@@ -234,7 +311,14 @@ pub trait ExamplePolicy: Policy + Persist + Send + Sized {
     /// The same kind of policy in precision `U`.
     type Cast<U: Real>: ExamplePolicy<Scalar = U>;
     /// A fresh policy for `spec` with hidden layers `hidden`, from the command line's options.
-    fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>>;
+    /// `log_std_init` is `--log-std-init`, or the preset's without it.
+    fn build(
+        spec: &EnvSpec,
+        hidden: &[usize],
+        args: &Args,
+        log_std_init: f64,
+        rng: &mut dyn rand::Rng,
+    ) -> Result<Self, Box<dyn Error>>;
     /// An untrained policy of the shape that a checkpoint's metadata describes (its weights are
     /// loaded next).
     fn for_checkpoint(
@@ -251,15 +335,21 @@ impl<T: Real> ExamplePolicy for GaussianPolicy<T> {
     type Scalar = T;
     type Cast<U: Real> = GaussianPolicy<U>;
 
-    fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>> {
-        if !args.log_std_init.is_finite() {
+    fn build(
+        spec: &EnvSpec,
+        hidden: &[usize],
+        args: &Args,
+        log_std_init: f64,
+        rng: &mut dyn rand::Rng,
+    ) -> Result<Self, Box<dyn Error>> {
+        if !log_std_init.is_finite() {
             return Err("--log-std-init must be a finite number".into());
         }
         let mut policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), hidden, rng);
         if args.state_dependent_std {
             policy = policy.with_state_dependent_std();
         }
-        Ok(policy.with_log_std_init(args.log_std_init).cast::<T>())
+        Ok(policy.with_log_std_init(log_std_init).cast::<T>())
     }
 
     fn for_checkpoint(
@@ -286,8 +376,14 @@ impl<T: Real> ExamplePolicy for CategoricalPolicy<T> {
     type Scalar = T;
     type Cast<U: Real> = CategoricalPolicy<U>;
 
-    fn build(spec: &EnvSpec, hidden: &[usize], args: &Args, rng: &mut dyn rand::Rng) -> Result<Self, Box<dyn Error>> {
-        if args.log_std_init != 0.0 || args.state_dependent_std {
+    fn build(
+        spec: &EnvSpec,
+        hidden: &[usize],
+        args: &Args,
+        _: f64,
+        rng: &mut dyn rand::Rng,
+    ) -> Result<Self, Box<dyn Error>> {
+        if args.log_std_init.is_some() || args.state_dependent_std {
             return Err(
                 "--log-std-init and --state-dependent-std are for a Gaussian policy; this env's actions are discrete"
                     .into(),
@@ -323,7 +419,7 @@ pub fn train_with<E: GoalEnv + Send, P: ExamplePolicy>(
     env_name: &str,
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
-    train_from::<E, P>(args, env_name, &HippoConfig::default(), &DEFAULT_HIDDEN, make_env)
+    train_from::<E, P>(args, env_name, &Preset::defaults(), make_env)
 }
 
 /// The precision a run uses: `--precision`, or the checkpoint's when resuming (`f64` for a
@@ -346,20 +442,18 @@ pub fn checkpoint_precision(ck: &Checkpoint) -> Result<Precision, Box<dyn Error>
     }
 }
 
-/// [`train_with`], with `base` as the settings where no `--config` is given (a config file
-/// replaces it whole: its missing fields take the crate's defaults, not `base`'s) and
-/// `base_hidden` as the networks' widths where no `--hidden` is given. The networks are in the
-/// precision of [`run_precision`].
+/// [`train_with`], with `preset` where the command line does not say otherwise (a config file
+/// replaces its settings whole: the file's missing fields take the crate's defaults, not the
+/// preset's). The networks are in the precision of [`run_precision`].
 pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
     args: &Args,
     env_name: &str,
-    base: &HippoConfig,
-    base_hidden: &[usize],
+    preset: &Preset,
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
     match run_precision(args)? {
-        Precision::F32 => train_in::<E, P::Cast<f32>>(args, env_name, base, base_hidden, make_env),
-        Precision::F64 => train_in::<E, P::Cast<f64>>(args, env_name, base, base_hidden, make_env),
+        Precision::F32 => train_in::<E, P::Cast<f32>>(args, env_name, preset, make_env),
+        Precision::F64 => train_in::<E, P::Cast<f64>>(args, env_name, preset, make_env),
         other => Err(format!("the examples do not build {other} networks").into()),
     }
 }
@@ -367,8 +461,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
 fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     args: &Args,
     env_name: &str,
-    base: &HippoConfig,
-    base_hidden: &[usize],
+    preset: &Preset,
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
     if args.checkpoint_every == Some(0) {
@@ -376,7 +469,8 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     }
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let mut checkpoint_every = args.checkpoint_every;
-    let mut hidden = args.hidden.as_ref().map_or_else(|| base_hidden.to_vec(), |h| h.0.clone());
+    let mut hidden = args.hidden.as_ref().map_or_else(|| preset.hidden.clone(), |h| h.0.clone());
+    let mut preset_name = preset.name.to_string();
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
             let path = checkpoint_path(dir);
@@ -393,6 +487,8 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
                 checkpoint_every = user.get("checkpoint_every").and_then(|k| k.parse().ok());
             }
             hidden = parse_hidden(user.get("hidden").map_or("", String::as_str))?;
+            // a checkpoint written before presets were named ran with the example's defaults
+            preset_name = user.get("preset").cloned().unwrap_or_else(|| "unrecorded".to_string());
             let n_envs: usize = user.get("n_envs").map_or(Ok(0), |n| n.parse())?;
             let envs = (0..n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
             let eval_env = make_env(reward)?;
@@ -416,7 +512,7 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             (trainer, reward, out, Some((csv, history)))
         }
         None => {
-            let cfg = args.config(base)?.check()?;
+            let cfg = args.config(&preset.config)?.check()?;
             if args.n_envs == 0 {
                 return Err("--n-envs must be at least 1".into());
             }
@@ -427,7 +523,9 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             let eval_env = make_env(reward)?;
             let spec = eval_env.spec().clone();
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-            let policy = P::build(&spec, &hidden, args, &mut init_rng)?;
+            let log_std_init = args.log_std_init.or(preset.log_std_init).unwrap_or(0.0);
+            let policy = P::build(&spec, &hidden, args, log_std_init, &mut init_rng)?;
+            eprintln!("{env_name}: {}", preset.describe(args));
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng).cast::<P::Scalar>();
             let trainer = Trainer::new(cfg, envs, Some(eval_env), policy, value)?.with_threads(threads)?;
             (trainer, reward, out, None)
@@ -444,6 +542,7 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
         ("algo".to_string(), cfg.algo.to_string()),
         ("seed".to_string(), cfg.seed.to_string()),
         ("precision".to_string(), <P::Scalar as Real>::PRECISION.to_string()),
+        ("preset".to_string(), preset_name),
     ]);
     if let Some(k) = checkpoint_every {
         user.insert("checkpoint_every".to_string(), k.to_string());

@@ -1,0 +1,79 @@
+//! The examples' presets: which one a Fetch task gets, and that a run trains with the preset's
+//! settings, widths and initial log-std unless the command line replaces them, and records its name.
+#![cfg(feature = "plot")]
+
+#[path = "../examples/common/mod.rs"]
+mod common;
+
+use clap::Parser;
+use common::Preset;
+use hippo_rl::config::HippoConfig;
+use hippo_rl::envs::PointReach;
+use hippo_rl::observe::RunSummary;
+use hippo_rl::relabel::GoalStrategy;
+use std::path::Path;
+
+#[test]
+fn each_fetch_task_gets_the_preset_that_solved_it() {
+    let reach = Preset::for_fetch_task("FetchReach").unwrap();
+    assert_eq!((reach.name, reach.config, reach.log_std_init), ("defaults", HippoConfig::default(), Some(0.0)));
+    for task in ["FetchPush", "FetchSlide", "FetchPickAndPlace"] {
+        let p = Preset::for_fetch_task(task).unwrap();
+        assert_eq!(p.name, "fetch-manipulation", "{task}");
+        assert_eq!(p.config, HippoConfig::fetch_manipulation(), "{task}");
+        assert_eq!(p.config.hindsight.strategy, GoalStrategy::Future { k: 4 });
+        assert_eq!((p.hidden.as_slice(), p.log_std_init), (&[64, 64][..], Some(-0.5)), "{task}");
+    }
+    assert!(Preset::for_fetch_task("FetchReach-v4").is_none());
+}
+
+/// A short PointReach run with `preset` and the flags `extra`; its summary and first metrics row.
+fn run(dir: &Path, preset: &Preset, extra: &[&str]) -> (RunSummary, f64) {
+    let out = dir.to_str().unwrap();
+    let flags = ["x", "--steps", "256", "--threads", "1", "--out", out];
+    let args = common::Args::parse_from(flags.iter().chain(extra));
+    common::train_from::<_, hippo_rl::nn::GaussianPolicy>(&args, "PointReach", preset, |r| Ok(PointReach::new(r)))
+        .unwrap();
+    let summary: RunSummary =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = header.iter().position(|h| *h == "entropy").unwrap();
+    (summary, row[col].parse().unwrap())
+}
+
+#[test]
+fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
+    let dir = std::env::temp_dir().join(format!("hippo-rl-presets-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let preset = Preset {
+        name: "test-preset",
+        source: "a test",
+        config: HippoConfig { n_steps: 128, n_epochs: 2, eval_episodes: 1, eval_every: 3, ..HippoConfig::default() },
+        hidden: vec![8],
+        log_std_init: Some(-1.0),
+    };
+    let (s, entropy) = run(&dir.join("preset"), &preset, &[]);
+    assert_eq!(s.metadata.get("preset").map(String::as_str), Some("test-preset"));
+    assert_eq!(s.metadata.get("hidden").map(String::as_str), Some("8"));
+    assert_eq!(s.config["n_steps"], 128);
+    assert_eq!(s.config["eval_every"], 3);
+
+    // the flags replace the widths and the initial log-std; a config file replaces the settings
+    let cfg = dir.join("cfg.json");
+    std::fs::write(&cfg, r#"{"n_steps": 64, "n_epochs": 1}"#).unwrap();
+    let flags = ["--hidden", "4,4", "--log-std-init", "0", "--config", cfg.to_str().unwrap()];
+    let (t, entropy_std1) = run(&dir.join("flags"), &preset, &flags);
+    assert_eq!(t.metadata.get("preset").map(String::as_str), Some("test-preset"));
+    assert_eq!(t.metadata.get("hidden").map(String::as_str), Some("4,4"));
+    assert_eq!(t.config["n_steps"], 64);
+    assert_eq!(t.config["eval_every"], HippoConfig::default().eval_every);
+    // a Gaussian's entropy grows by 1 per action dimension when its log-std does: PointReach has 3,
+    // and one iteration of 1-2 small epochs moves the log-std by far less than 0.5
+    let gap = entropy_std1 - entropy;
+    assert!((gap - 3.0).abs() < 0.5, "entropy {entropy} with log-std -1, {entropy_std1} with 0");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
