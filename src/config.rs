@@ -123,6 +123,16 @@ pub struct HindsightConfig {
     /// hindsight goal, but should. Only the samples that would push an unlikely action further
     /// down are dropped. Counted as `spared_log_ratio`. `false` drops them all (the paper's guard).
     pub guard_spares_positive: bool,
+    /// End each relabelled trajectory where it first reaches its hindsight goal, as HTRPO does
+    /// with its hindsight episodes: the step whose next achieved goal reaches `g'`
+    /// (`env.is_success(ag_{t+1}, g')`) terminates (no value after it), and the later steps of its
+    /// segment, which share that goal, are left out (counted as `dropped_after_goal`). The return
+    /// of a relabelled step is then that of the shortest way to `g'` that the episode took, even for
+    /// an env whose goal does not end its episodes (Fetch); without it an object that passes
+    /// through `g'` and leaves again earns rewards on both sides. With `Future` goals (each step its
+    /// own segment) only the first effect applies. `false` (the paper) lets the trajectory run on.
+    #[serde(default)]
+    pub end_at_goal: bool,
 }
 
 impl HindsightConfig {
@@ -151,6 +161,7 @@ impl Default for HindsightConfig {
             relabel_failed_only: false,
             normalize_relabelled_apart: false,
             guard_spares_positive: false,
+            end_at_goal: false,
         }
     }
 }
@@ -529,7 +540,7 @@ impl HippoConfig {
                 at_least("hindsight.strategy.Spread.k", k, 1)?;
                 at_least("hindsight.strategy.Spread.pool", pool, 1)?;
             }
-            GoalStrategy::Final | GoalStrategy::Original => {}
+            GoalStrategy::Final | GoalStrategy::Original | GoalStrategy::Closest => {}
         }
         if let ImportanceCorrection::Truncated { max } = h.importance {
             positive("hindsight.importance.Truncated.max", max)?;

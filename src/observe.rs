@@ -189,6 +189,7 @@ columns! {
     "dropped_non_finite" => guards.dropped_non_finite as Plain,
     "dropped_log_ratio" => guards.dropped_log_ratio as Plain,
     "dropped_achieved" => guards.dropped_achieved as Plain,
+    "dropped_after_goal" => guards.dropped_after_goal as Plain,
     "skipped_succeeded" => guards.skipped_succeeded as Plain,
     "spared_log_ratio" => guards.spared_log_ratio as Plain,
     "log_ratio_clamped" => guards.log_ratio_clamped as Plain,

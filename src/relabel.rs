@@ -40,6 +40,11 @@ pub enum GoalStrategy {
         /// Most goals in the pool.
         pool: usize,
     },
+    /// The achieved goal, among those of step `t` and the later steps of its piece, that came
+    /// closest to the step's own desired goal (see [`closest_goals`]): the goal is "as near the
+    /// target as this episode got from here". Steps share a goal up to the step that achieved it,
+    /// which closes their segment, so a relabelled trajectory runs to its goal. One copy.
+    Closest,
 }
 
 impl GoalStrategy {
@@ -120,6 +125,41 @@ pub fn future_goals(next_achieved: &[f64], goal_dim: usize, rng: &mut dyn Rng, g
         let u = rng.random_range(t..len);
         goals[t * goal_dim..(t + 1) * goal_dim].copy_from_slice(&next_achieved[u * goal_dim..(u + 1) * goal_dim]);
         closes[t] = true;
+    }
+}
+
+/// [`GoalStrategy::Closest`] for one piece: step `t` gets `ag_{u+1}` for the `u` in `t..len` whose
+/// `ag_{u+1}` is nearest (Euclidean) to the desired goal `g_u` of its step, the earliest such `u` on a
+/// tie. That `u` is the same for every step up to it, so the goals form segments that end where
+/// their goal is achieved: step `t` closes its segment when its own `u` is `t`, except the piece's
+/// last step, which closes only if `episode_ends` (a piece cut by the rollout leaves its last segment
+/// open, as in [`segment_goals`]).
+#[track_caller]
+pub fn closest_goals(
+    next_achieved: &[f64],
+    desired: &[f64],
+    goal_dim: usize,
+    episode_ends: bool,
+    goals: &mut [f64],
+    closes: &mut [bool],
+) {
+    let len = next_achieved.len() / goal_dim;
+    assert!(
+        desired.len() == next_achieved.len() && goals.len() == next_achieved.len() && closes.len() == len,
+        "closest_goals: lengths"
+    );
+    let row = |u: usize| u * goal_dim..(u + 1) * goal_dim;
+    let dist2 =
+        |u: usize| -> f64 { next_achieved[row(u)].iter().zip(&desired[row(u)]).map(|(a, d)| (a - d) * (a - d)).sum() };
+    let mut best = len.wrapping_sub(1);
+    let mut best_d = f64::INFINITY;
+    for t in (0..len).rev() {
+        let d = dist2(t);
+        if d <= best_d || best_d.is_nan() {
+            (best, best_d) = (t, d);
+        }
+        goals[row(t)].copy_from_slice(&next_achieved[row(best)]);
+        closes[t] = best == t && (t + 1 < len || episode_ends);
     }
 }
 
@@ -246,6 +286,28 @@ pub fn goal_termination(
             *s = EpisodeStatus::Terminated;
         } else if original[t] == EpisodeStatus::Terminated && ends_original[t] {
             *s = EpisodeStatus::Truncated;
+        }
+    }
+}
+
+/// `hindsight.end_at_goal` for one piece: with `reached[t]` = the step's next achieved goal
+/// reaches its hindsight goal, the first step of each segment that reaches it terminates (its
+/// `status` becomes `Terminated`) and every later step of that segment is marked in `after`
+/// (the relabelled trajectory has ended: those samples are left out). A segment ends at a step
+/// with `closes[t]`, or at the piece's end. The other statuses are untouched.
+#[track_caller]
+pub fn end_at_goal(reached: &[bool], closes: &[bool], status: &mut [EpisodeStatus], after: &mut [bool]) {
+    let n = reached.len();
+    assert!(closes.len() == n && status.len() == n && after.len() == n, "end_at_goal: lengths");
+    let mut ended = false;
+    for t in 0..n {
+        after[t] = ended;
+        if !ended && reached[t] {
+            status[t] = EpisodeStatus::Terminated;
+            ended = true;
+        }
+        if closes[t] {
+            ended = false; // the next step starts a segment with a goal of its own
         }
     }
 }

@@ -33,6 +33,10 @@ pub struct GuardCounts {
     /// when the step began).
     #[serde(default)]
     pub dropped_achieved: usize,
+    /// Relabelled samples left out by `hindsight.end_at_goal` (their relabelled trajectory had
+    /// already reached its goal).
+    #[serde(default)]
+    pub dropped_after_goal: usize,
     /// Relabelled samples not made because their episode piece had reached its own goal
     /// (`hindsight.relabel_failed_only`).
     #[serde(default)]

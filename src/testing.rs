@@ -568,7 +568,7 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 /// - every relabelled reward is `reward(ag_{t+1}, g'_t)`, and every hindsight goal is an
 ///   achieved goal of the same episode at or after step `t + 1` (for `Spread`, of the episode: its
 ///   pool is drawn from the episode alone here, from the whole rollout in the trainer);
-/// - for `Segment` and `Final`: the goal is constant inside a segment and equals the achieved
+/// - for `Segment`, `Final` and `Closest`: the goal is constant inside a segment and equals the achieved
 ///   goal at the segment's end, where the step counts as a success;
 /// - the relabelled statuses keep every termination and never run past an episode's end.
 ///
@@ -583,6 +583,7 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 ///     GoalStrategy::Final,
 ///     GoalStrategy::Future { k: 2 },
 ///     GoalStrategy::Spread { k: 2, pool: 16 },
+///     GoalStrategy::Closest,
 /// ] {
 ///     check_relabelling(|| PointReach::new(RewardType::Sparse), strategy, &config).unwrap();
 /// }
@@ -607,8 +608,8 @@ fn relabel_case<E: GoalEnv>(
     config: &CheckConfig,
 ) -> Result<(), String> {
     use crate::relabel::{
-        GoalStrategy, SegmentEnd, constant_goals, final_goals, future_goals, relabel_rewards, relabelled_status,
-        segment_goals, spread_goals,
+        GoalStrategy, SegmentEnd, closest_goals, constant_goals, final_goals, future_goals, relabel_rewards,
+        relabelled_status, segment_goals, spread_goals,
     };
     let mut env = make_env();
     let spec = env.spec().clone();
@@ -663,6 +664,7 @@ fn relabel_case<E: GoalEnv>(
                 let i = rng.random_range(0..pool.len() / gd);
                 constant_goals(&pool[i * gd..(i + 1) * gd], ends, &mut goals, &mut closes)
             }
+            GoalStrategy::Closest => closest_goals(&next_ag, &desired, gd, ends, &mut goals, &mut closes),
             GoalStrategy::Original => unreachable!("handled above"),
         }
         let from_anywhere = matches!(strategy, GoalStrategy::Spread { .. });

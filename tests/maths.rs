@@ -11,8 +11,8 @@ use hippo_rl::ppo::{
     SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss,
 };
 use hippo_rl::relabel::{
-    SegmentEnd, constant_goals, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status,
-    segment_goals, spread_goals,
+    SegmentEnd, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
+    relabel_rewards, relabelled_status, segment_goals, spread_goals,
 };
 use hippo_rl::schedule::adapt_to_kl;
 use proptest::prelude::*;
@@ -239,6 +239,52 @@ proptest! {
         for t in 0..s.len() {
             let expected = if s[t] == Terminated { Terminated } else if closes[t] { end.status() } else { s[t] };
             prop_assert_eq!(out[t], expected);
+        }
+    }
+
+    #[test]
+    fn closest_goals_are_the_nearest_later_achieved_goal_and_close_where_it_is_achieved(
+        len in 1usize..40, gd in 1usize..4, ends: bool, seed: u64,
+    ) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        // coarse values, so that ties happen
+        let mut draw = |n: usize| -> Vec<f64> { (0..n).map(|_| rand::RngExt::random_range(&mut rng, 0..4) as f64).collect() };
+        let (next, desired) = (draw(len * gd), draw(len * gd));
+        let (mut g, mut c) = (vec![f64::NAN; len * gd], vec![false; len]);
+        closest_goals(&next, &desired, gd, ends, &mut g, &mut c);
+        let row = |x: &[f64], u: usize| x[u * gd..(u + 1) * gd].to_vec();
+        let dist = |u: usize| -> f64 { row(&next, u).iter().zip(row(&desired, u)).map(|(a, d)| (a - d).powi(2)).sum() };
+        for t in 0..len {
+            // the first u >= t at the smallest distance, found by a plain scan
+            let mut u_best = t;
+            for u in t..len {
+                if dist(u) < dist(u_best) {
+                    u_best = u;
+                }
+            }
+            prop_assert_eq!(row(&g, t), row(&next, u_best), "step {}", t);
+            let closes = u_best == t && (t + 1 < len || ends);
+            prop_assert_eq!(c[t], closes, "step {}", t);
+        }
+    }
+
+    #[test]
+    fn end_at_goal_terminates_each_segment_at_its_first_success_and_leaves_out_the_rest(
+        s in prop::collection::vec(status(), 1..40), seed: u64,
+    ) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut bools = |p: f64| -> Vec<bool> { s.iter().map(|_| rand::RngExt::random_bool(&mut rng, p)).collect() };
+        let (reached, closes) = (bools(0.3), bools(0.25));
+        let mut out = s.clone();
+        let mut after = vec![true; s.len()];
+        end_at_goal(&reached, &closes, &mut out, &mut after);
+        for t in 0..s.len() {
+            // the segment of t starts after the last closing step before t
+            let start = (0..t).rev().find(|&u| closes[u]).map_or(0, |u| u + 1);
+            let earlier = (start..t).any(|u| reached[u]);
+            prop_assert_eq!(after[t], earlier, "step {}", t);
+            let expected = if reached[t] && !earlier { Terminated } else { s[t] };
+            prop_assert_eq!(out[t], expected, "step {}", t);
         }
     }
 

@@ -457,6 +457,36 @@ fn relabel_failed_only_relabels_exactly_the_pieces_that_missed_their_goal() {
 }
 
 #[test]
+fn end_at_goal_keeps_each_segment_up_to_its_first_success() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    cfg.hindsight.end_at_goal = true;
+    cfg.hindsight.strategy = GoalStrategy::Segment { horizon: 10 };
+    let trainer = |cfg: &HippoConfig, solved: bool| {
+        let (p, v) = models(cfg.seed);
+        let env = Judged(PointReach::new(RewardType::Sparse), solved);
+        Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap()
+    };
+    // every step reaches its goal: each segment keeps its first step only
+    for s in trainer(&cfg, true).run(2, &mut ()).unwrap() {
+        let (kept, after) = (s.samples_relabelled + s.guards.dropped_non_finite, s.guards.dropped_after_goal);
+        assert_eq!(kept + after, 256);
+        // 256 steps make at least 26 ten-step segments, a few more where episodes and the rollout cut them
+        assert!((26..60).contains(&kept), "{kept} segments");
+        assert!(s.policy_loss.is_finite());
+    }
+    // no step reaches it: nothing is left out for it
+    assert!(trainer(&cfg, false).run(2, &mut ()).unwrap().iter().all(|s| s.guards.dropped_after_goal == 0));
+    // with `Future` goals every step is its own segment: nothing comes after a success
+    cfg.hindsight.strategy = GoalStrategy::Future { k: 1 };
+    assert!(trainer(&cfg, true).run(2, &mut ()).unwrap().iter().all(|s| s.guards.dropped_after_goal == 0));
+    // off (the default): nothing is left out for it
+    cfg.hindsight.strategy = GoalStrategy::Segment { horizon: 10 };
+    cfg.hindsight.end_at_goal = false;
+    assert!(trainer(&cfg, true).run(2, &mut ()).unwrap().iter().all(|s| s.guards.dropped_after_goal == 0));
+}
+
+#[test]
 fn relabel_until_turns_hindsight_off_after_that_many_steps() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.max_goal_log_ratio = None;

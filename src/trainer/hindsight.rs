@@ -6,8 +6,8 @@ use crate::config::HindsightConfig;
 use crate::env::{EpisodeStatus, GoalEnv};
 use crate::importance::{Rejection, guard};
 use crate::relabel::{
-    GoalStrategy, constant_goals, final_goals, future_goals, goal_termination, relabel_rewards, relabelled_status,
-    segment_goals, spread_goals,
+    GoalStrategy, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
+    relabel_rewards, relabelled_status, segment_goals, spread_goals,
 };
 use crate::rollout::Rollout;
 use crate::stats::GuardCounts;
@@ -39,6 +39,7 @@ pub(super) fn hindsight_goals(
             GoalStrategy::Final => final_goals(next, gd, ends, g, c),
             GoalStrategy::Future { .. } => future_goals(next, gd, rng, g, c),
             GoalStrategy::Original => g.copy_from_slice(Rollout::rows(&r.desired, gd, p)),
+            GoalStrategy::Closest => closest_goals(next, Rollout::rows(&r.desired, gd, p), gd, ends, g, c),
             GoalStrategy::Spread { .. } if pool.is_empty() => final_goals(next, gd, ends, g, c),
             GoalStrategy::Spread { .. } => {
                 let i = rng.random_range(0..pool.len() / gd);
@@ -70,6 +71,27 @@ pub(super) fn relabelled_outcome<E: GoalEnv>(
     (rewards, status)
 }
 
+/// `hindsight.end_at_goal`: ends each relabelled trajectory at the first step that reaches its
+/// goal (in `status`, piece by piece) and returns the steps after it, which are left out.
+pub(super) fn ended_at_goal<E: GoalEnv>(
+    r: &Rollout,
+    pieces: &[Range<usize>],
+    goals: &[f64],
+    closes: &[bool],
+    env: &E,
+    status: &mut [EpisodeStatus],
+) -> Vec<bool> {
+    let gd = r.goal_dim;
+    let reached: Vec<bool> = (0..r.len())
+        .map(|t| env.is_success(&r.next_achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd]))
+        .collect();
+    let mut after = vec![false; r.len()];
+    for p in pieces {
+        end_at_goal(&reached[p.clone()], &closes[p.clone()], &mut status[p.clone()], &mut after[p.clone()]);
+    }
+    after
+}
+
 /// `hindsight.relabel_failed_only`: the steps of every piece that reached its own goal (they give no
 /// relabelled samples).
 pub(super) fn of_succeeded_pieces<E: GoalEnv>(r: &Rollout, pieces: &[Range<usize>], env: &E) -> Vec<bool> {
@@ -98,6 +120,8 @@ pub(super) enum LeftOut {
     Succeeded,
     /// Its goal was achieved when the step began (`drop_achieved_goals`).
     Achieved,
+    /// Its relabelled trajectory had already reached its goal (`end_at_goal`).
+    AfterGoal,
     /// A log-probability, log-ratio or weight was not finite.
     NonFinite,
     /// The action was far less likely under `g'` than under `g` (`max_goal_log_ratio`).
@@ -110,6 +134,7 @@ impl LeftOut {
         match self {
             LeftOut::Succeeded => c.skipped_succeeded += 1,
             LeftOut::Achieved => c.dropped_achieved += 1,
+            LeftOut::AfterGoal => c.dropped_after_goal += 1,
             LeftOut::NonFinite => c.dropped_non_finite += 1,
             LeftOut::LogRatio => c.dropped_log_ratio += 1,
         }
@@ -117,13 +142,14 @@ impl LeftOut {
 }
 
 /// What happens to one relabelled sample: the filters in order (its piece succeeded, its goal
-/// already achieved, the log-ratio guard, whose drop `h.guard_spares_positive` lifts for a
+/// already achieved, its trajectory already at its goal, the log-ratio guard, whose drop `h.guard_spares_positive` lifts for a
 /// positive advantage, then a non-finite weight). `Ok(spared)` keeps it, `spared` saying whether
 /// the guard was lifted for it.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn verdict(
     succeeded: bool,
     achieved: bool,
+    after_goal: bool,
     logp_goal: f64,
     logp_orig: f64,
     adv: f64,
@@ -135,6 +161,9 @@ pub(super) fn verdict(
     }
     if achieved {
         return Err((LeftOut::Achieved, false));
+    }
+    if after_goal {
+        return Err((LeftOut::AfterGoal, false));
     }
     let mut spared = false;
     let mut g = guard(logp_goal, logp_orig, h.max_goal_log_ratio);
@@ -162,32 +191,39 @@ mod tests {
     #[test]
     fn the_filters_apply_in_order_and_name_their_reason() {
         let plain = h(Some(1.0), false);
-        assert_eq!(verdict(false, false, -1.0, -1.5, 0.3, 1.0, &plain), Ok(false));
+        assert_eq!(verdict(false, false, false, -1.0, -1.5, 0.3, 1.0, &plain), Ok(false));
         // the first filter that applies gives the reason
-        assert_eq!(verdict(true, true, f64::NAN, 0.0, 1.0, f64::NAN, &plain), Err((LeftOut::Succeeded, false)));
-        assert_eq!(verdict(false, true, f64::NAN, 0.0, 1.0, f64::NAN, &plain), Err((LeftOut::Achieved, false)));
-        assert_eq!(verdict(false, false, f64::NAN, 0.0, 1.0, 1.0, &plain), Err((LeftOut::NonFinite, false)));
-        assert_eq!(verdict(false, false, -3.0, 0.0, 1.0, 1.0, &plain), Err((LeftOut::LogRatio, false)));
-        assert_eq!(verdict(false, false, -0.5, 0.0, 1.0, f64::INFINITY, &plain), Err((LeftOut::NonFinite, false)));
+        assert_eq!(verdict(true, true, false, f64::NAN, 0.0, 1.0, f64::NAN, &plain), Err((LeftOut::Succeeded, false)));
+        assert_eq!(verdict(false, true, false, f64::NAN, 0.0, 1.0, f64::NAN, &plain), Err((LeftOut::Achieved, false)));
+        assert_eq!(verdict(false, false, false, f64::NAN, 0.0, 1.0, 1.0, &plain), Err((LeftOut::NonFinite, false)));
+        assert_eq!(verdict(false, false, false, -3.0, 0.0, 1.0, 1.0, &plain), Err((LeftOut::LogRatio, false)));
+        assert_eq!(
+            verdict(false, false, false, -0.5, 0.0, 1.0, f64::INFINITY, &plain),
+            Err((LeftOut::NonFinite, false))
+        );
+        assert_eq!(verdict(false, false, true, f64::NAN, 0.0, 1.0, f64::NAN, &plain), Err((LeftOut::AfterGoal, false)));
+        assert_eq!(verdict(false, true, true, -1.0, -1.5, 0.3, 1.0, &plain), Err((LeftOut::Achieved, false)));
         // no bound: a very unlikely action stays
-        assert_eq!(verdict(false, false, -300.0, 0.0, -1.0, 1.0, &h(None, false)), Ok(false));
+        assert_eq!(verdict(false, false, false, -300.0, 0.0, -1.0, 1.0, &h(None, false)), Ok(false));
         // sparing lifts only the log-ratio drop, only for a positive advantage
         let spares = h(Some(1.0), true);
-        assert_eq!(verdict(false, false, -3.0, 0.0, 0.5, 1.0, &spares), Ok(true));
-        assert_eq!(verdict(false, false, -3.0, 0.0, -0.5, 1.0, &spares), Err((LeftOut::LogRatio, false)));
-        assert_eq!(verdict(false, false, -3.0, 0.0, 0.0, 1.0, &spares), Err((LeftOut::LogRatio, false)));
-        assert_eq!(verdict(false, false, f64::NAN, 0.0, 0.5, 1.0, &spares), Err((LeftOut::NonFinite, false)));
-        assert_eq!(verdict(false, false, -3.0, 0.0, 0.5, f64::NAN, &spares), Err((LeftOut::NonFinite, true)));
+        assert_eq!(verdict(false, false, false, -3.0, 0.0, 0.5, 1.0, &spares), Ok(true));
+        assert_eq!(verdict(false, false, false, -3.0, 0.0, -0.5, 1.0, &spares), Err((LeftOut::LogRatio, false)));
+        assert_eq!(verdict(false, false, false, -3.0, 0.0, 0.0, 1.0, &spares), Err((LeftOut::LogRatio, false)));
+        assert_eq!(verdict(false, false, false, f64::NAN, 0.0, 0.5, 1.0, &spares), Err((LeftOut::NonFinite, false)));
+        assert_eq!(verdict(false, false, false, -3.0, 0.0, 0.5, f64::NAN, &spares), Err((LeftOut::NonFinite, true)));
         // each reason has its own counter
         let mut c = GuardCounts::default();
-        for (i, r) in
-            [LeftOut::Succeeded, LeftOut::Achieved, LeftOut::NonFinite, LeftOut::LogRatio].into_iter().enumerate()
+        for (i, r) in [LeftOut::Succeeded, LeftOut::Achieved, LeftOut::NonFinite, LeftOut::LogRatio, LeftOut::AfterGoal]
+            .into_iter()
+            .enumerate()
         {
             for _ in 0..=i {
                 r.count(&mut c);
             }
         }
-        let got = (c.skipped_succeeded, c.dropped_achieved, c.dropped_non_finite, c.dropped_log_ratio);
-        assert_eq!(got, (1, 2, 3, 4));
+        let got =
+            (c.skipped_succeeded, c.dropped_achieved, c.dropped_non_finite, c.dropped_log_ratio, c.dropped_after_goal);
+        assert_eq!(got, (1, 2, 3, 4, 5));
     }
 }

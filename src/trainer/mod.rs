@@ -268,7 +268,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let norm_obs = self.normalized_obs(r);
         let pieces = r.pieces();
         let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, rng);
-        let (rewards, status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
+        let (rewards, mut status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
+        let after_goal = if h.end_at_goal {
+            hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status)
+        } else {
+            vec![false; n]
+        };
         // ratio recomputation and GAE under g'
         let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
@@ -292,7 +297,16 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let achieved = if h.drop_achieved_goals { hindsight::achieved_at_start(r, &goals, env) } else { no() };
         let (mut kept, mut wsum) = (0, 0.0);
         for t in 0..n {
-            match hindsight::verdict(succeeded[t], achieved[t], e.logp[t], logp_orig[t], e.adv[t], weights[t], h) {
+            match hindsight::verdict(
+                succeeded[t],
+                achieved[t],
+                after_goal[t],
+                e.logp[t],
+                logp_orig[t],
+                e.adv[t],
+                weights[t],
+                h,
+            ) {
                 Ok(spared) => {
                     counts.spared_log_ratio += spared as usize;
                     self.push(r, &norm_obs, &e, t, weights[t], true);
