@@ -68,6 +68,8 @@ Tasks:
   reproduce [ARGS]           PPO vs HIPPO on dense and sparse FetchReach over several seeds, and
                              the ablations: runs/reproduce/{results.md,figure.svg}
                              (`cargo xtask reproduce --help` for the presets and flags).
+  screens DIR                The table and figure of a folder of screening runs (each sub-folder a
+                             run with metrics.csv and config.json): DIR/screens.md, DIR/figure.svg.
   help                       Print this help.
 
 Environment:
@@ -87,6 +89,7 @@ mod manipulation;
 mod package_check;
 mod report;
 mod reproduce;
+mod screens;
 
 fn main() -> ExitCode {
     let mut args = std::env::args_os().skip(1);
@@ -113,6 +116,10 @@ fn main() -> ExitCode {
         Some("fetch-reach") => fetch_reach(&root, strip_dashdash(rest)),
         Some("fetch") => fetch(&root, strip_dashdash(rest)),
         Some("reproduce") => reproduce::run(&root, strip_dashdash(rest)),
+        Some("screens") => {
+            let args: Vec<String> = rest.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+            screens::run(&args).map(|()| ExitCode::SUCCESS)
+        }
         Some(other) => return usage_error(&format!("unknown task `{other}`")),
     };
     match result {
@@ -125,7 +132,9 @@ fn main() -> ExitCode {
 }
 
 fn usage_error(msg: &str) -> ExitCode {
-    eprintln!("xtask: error: {msg} (tasks: setup, test, api, fetch-reach, fetch, reproduce; see `cargo xtask --help`)");
+    eprintln!(
+        "xtask: error: {msg} (tasks: setup, test, api, fetch-reach, fetch, reproduce, screens; see `cargo xtask --help`)"
+    );
     ExitCode::from(2)
 }
 

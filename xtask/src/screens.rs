@@ -1,0 +1,157 @@
+//! `cargo xtask screens DIR`: the table and the figure of a folder of screening runs, from each
+//! run's own `metrics.csv` (and `config.json`, the `--config` it was started with). A run that was
+//! stopped before its end (no `summary.json`) is shown as far as it got, marked "stopped".
+//! Writes `DIR/screens.md` and `DIR/figure.svg`; the table is also printed.
+
+use crate::Result;
+use crate::report::{Run, tail_mean};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// One screening run: its folder name, its config overrides and its curves.
+struct Screen {
+    name: String,
+    config: String,
+    finished: bool,
+    run: Run,
+}
+
+fn read(dir: &Path) -> Result<Vec<Screen>> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| format!("cannot read {}: {e}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.join("metrics.csv").is_file())
+        .collect();
+    dirs.sort();
+    if dirs.is_empty() {
+        return Err(format!("{} has no run folders (sub-folders with a metrics.csv)", dir.display()));
+    }
+    dirs.iter()
+        .map(|d| {
+            let config = std::fs::read_to_string(d.join("config.json")).unwrap_or_default().trim().to_string();
+            Ok(Screen {
+                name: d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+                config: if config.is_empty() { "-".into() } else { config },
+                finished: d.join("summary.json").is_file(),
+                run: Run::read(&d.join("metrics.csv"))?,
+            })
+        })
+        .collect()
+}
+
+/// `x` with two decimals, or "-" where there is no value.
+fn f2(x: f64) -> String {
+    if x.is_finite() { format!("{x:.2}") } else { "-".into() }
+}
+
+fn table(screens: &[Screen]) -> String {
+    let mut w = String::new();
+    let _ = writeln!(
+        w,
+        "| run | env steps | best eval | final eval (last 5) | final training success (last 5) | entropy: start, end | largest KL of an update | `--config` |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
+    for s in screens {
+        let r = &s.run;
+        let steps = r.timesteps.last().copied().unwrap_or(0.0);
+        let best = r.eval.iter().map(|e| e.1).fold(f64::NAN, f64::max);
+        let ent = |x: Option<&f64>| x.copied().map_or("-".to_string(), f2);
+        let _ = writeln!(
+            w,
+            "| {}{} | {:.0} | {} | {} | {} | {}, {} | {} | `{}` |",
+            s.name,
+            if s.finished { "" } else { " (stopped)" },
+            steps,
+            f2(best),
+            f2(r.final_eval()),
+            f2(tail_mean(&r.success)),
+            ent(r.entropy.first()),
+            ent(r.entropy.last()),
+            if r.timesteps.is_empty() { "-".to_string() } else { format!("{:.3}", r.max_kl) },
+            s.config
+        );
+    }
+    w
+}
+
+fn draw(path: &Path, title: &str, screens: &[Screen]) -> std::result::Result<(), Box<dyn std::error::Error>> {
+    use plotters::prelude::*;
+    let root = SVGBackend::new(path, (1000, 480)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let max_x = screens.iter().filter_map(|s| s.run.timesteps.last().copied()).fold(1.0, f64::max);
+    // twice the highest evaluation, so that the legend (upper right) sits above the curves
+    let max_y = (screens.iter().flat_map(|s| s.run.eval.iter().map(|e| e.1)).fold(0.05, f64::max) * 2.0).min(1.02);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..max_x, 0.0..max_y)?;
+    chart
+        .configure_mesh()
+        .x_desc("env steps")
+        .y_desc("deterministic evaluation success")
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .draw()?;
+    for (i, s) in screens.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(s.run.eval.iter().copied(), color.stroke_width(2)))?
+            .label(s.name.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+pub fn run(args: &[String]) -> Result<()> {
+    let [dir] = args else {
+        return Err("usage: cargo xtask screens DIR (a folder of run folders, each with metrics.csv)".into());
+    };
+    let dir = Path::new(dir);
+    let screens = read(dir)?;
+    let t = table(&screens);
+    print!("{t}");
+    let title =
+        format!("Screening runs in {}", dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into()));
+    let figure = dir.join("figure.svg");
+    draw(&figure, &title, &screens).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
+    let md = format!(
+        "# {title}\n\nWritten by `cargo xtask screens` from each run's `metrics.csv` and `config.json`; do not edit by hand. \
+         \"final\" figures are the mean of the last 5 evaluations (or iterations); a stopped run is shown as far as it got.\n\n\
+         ![evaluation success of each run](figure.svg)\n\n{t}"
+    );
+    let out = dir.join("screens.md");
+    std::fs::write(&out, md).map_err(|e| format!("cannot write {}: {e}", out.display()))?;
+    println!("wrote {} and {}", out.display(), figure.display());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_table_takes_its_figures_from_the_runs_and_marks_missing_ones() {
+        let run = Run {
+            timesteps: vec![2048.0, 4096.0],
+            success: vec![0.0, 0.5],
+            entropy: vec![3.0, 2.5],
+            eval: vec![(2048.0, 0.2), (4096.0, 0.1)],
+            ..Default::default()
+        };
+        let screens = vec![
+            Screen { name: "a".into(), config: "{}".into(), finished: true, run },
+            Screen { name: "b".into(), config: "-".into(), finished: false, run: Run::default() },
+        ];
+        let t = table(&screens);
+        assert!(t.contains("| a | 4096 | 0.20 | 0.15 | 0.25 | 3.00, 2.50 | 0.000 | `{}` |"), "{t}");
+        assert!(t.contains("| b (stopped) | 0 | - | - | - | -, - | - | `-` |"), "{t}");
+    }
+}
