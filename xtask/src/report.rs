@@ -37,6 +37,8 @@ pub struct Run {
     pub dual_clipped: u64,
     pub log_ratio_clamped: u64,
     pub max_kl: f64,
+    /// The approximate KL of each iteration's update.
+    pub kl: Vec<f64>,
     pub max_clip_fraction: f64,
     pub wall_s: f64,
 }
@@ -91,6 +93,7 @@ impl Run {
             r.entropy.push(ent);
             r.non_finite |= ![pl, vl, kl, ent].iter().all(|x| x.is_finite());
             r.max_kl = r.max_kl.max(kl);
+            r.kl.push(kl);
             r.max_clip_fraction = r.max_clip_fraction.max(f(7));
             r.skipped_updates += u(8);
             r.dropped_log_ratio += u(9);

@@ -39,6 +39,13 @@ fn read(dir: &Path) -> Result<Vec<Screen>> {
         .collect()
 }
 
+/// The median of the finite values, if any.
+fn median(v: &[f64]) -> Option<f64> {
+    let mut f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    f.sort_by(f64::total_cmp);
+    (!f.is_empty()).then(|| if f.len() % 2 == 1 { f[f.len() / 2] } else { 0.5 * (f[f.len() / 2 - 1] + f[f.len() / 2]) })
+}
+
 /// `x` with two decimals, or "-" where there is no value.
 fn f2(x: f64) -> String {
     if x.is_finite() { format!("{x:.2}") } else { "-".into() }
@@ -48,7 +55,7 @@ fn table(screens: &[Screen]) -> String {
     let mut w = String::new();
     let _ = writeln!(
         w,
-        "| run | env steps | best eval | final eval (last 5) | final training success (last 5) | entropy: start, end | largest KL of an update | `--config` |"
+        "| run | env steps | best eval | final eval (last 5) | final training success (last 5) | entropy: start, end | median KL of an update | `--config` |"
     );
     let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
     for s in screens {
@@ -67,7 +74,7 @@ fn table(screens: &[Screen]) -> String {
             f2(tail_mean(&r.success)),
             ent(r.entropy.first()),
             ent(r.entropy.last()),
-            if r.timesteps.is_empty() { "-".to_string() } else { format!("{:.3}", r.max_kl) },
+            median(&r.kl).map_or("-".to_string(), |m| format!("{m:.3}")),
             s.config
         );
     }
@@ -144,6 +151,7 @@ mod tests {
             success: vec![0.0, 0.5],
             entropy: vec![3.0, 2.5],
             eval: vec![(2048.0, 0.2), (4096.0, 0.1)],
+            kl: vec![0.01, 0.5, f64::NAN, 0.02],
             ..Default::default()
         };
         let screens = vec![
@@ -151,7 +159,7 @@ mod tests {
             Screen { name: "b".into(), config: "-".into(), finished: false, run: Run::default() },
         ];
         let t = table(&screens);
-        assert!(t.contains("| a | 4096 | 0.20 | 0.15 | 0.25 | 3.00, 2.50 | 0.000 | `{}` |"), "{t}");
+        assert!(t.contains("| a | 4096 | 0.20 | 0.15 | 0.25 | 3.00, 2.50 | 0.020 | `{}` |"), "{t}");
         assert!(t.contains("| b (stopped) | 0 | - | - | - | -, - | - | `-` |"), "{t}");
     }
 }
