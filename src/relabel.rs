@@ -155,7 +155,7 @@ pub fn closest_goals(
     let mut best_d = f64::INFINITY;
     for t in (0..len).rev() {
         let d = dist2(t);
-        if d <= best_d || best_d.is_nan() {
+        if d <= best_d {
             (best, best_d) = (t, d);
         }
         goals[row(t)].copy_from_slice(&next_achieved[row(best)]);

@@ -142,8 +142,8 @@ impl LeftOut {
 }
 
 /// What happens to one relabelled sample: the filters in order (its piece succeeded, its goal
-/// already achieved, its trajectory already at its goal, the log-ratio guard, whose drop `h.guard_spares_positive` lifts for a
-/// positive advantage, then a non-finite weight). `Ok(spared)` keeps it, `spared` saying whether
+/// already achieved, its trajectory already at its goal, the log-ratio guard, whose drop
+/// `h.guard_spares_positive` lifts for a positive advantage, then a non-finite weight). `Ok(spared)` keeps it, `spared` saying whether
 /// the guard was lifted for it.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn verdict(

@@ -267,13 +267,11 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let h = &cfg.hindsight;
         let norm_obs = self.normalized_obs(r);
         let pieces = r.pieces();
+        let no = || vec![false; n];
         let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, rng);
         let (rewards, mut status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
-        let after_goal = if h.end_at_goal {
-            hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status)
-        } else {
-            vec![false; n]
-        };
+        let after_goal =
+            if h.end_at_goal { hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status) } else { no() };
         // ratio recomputation and GAE under g'
         let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
@@ -292,7 +290,6 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
         let mut weights = vec![1.0; n];
         importance_weights(h.importance, &log_ratio, &pieces, &r.episode_step, &mut weights);
-        let no = || vec![false; n];
         let succeeded = if h.relabel_failed_only { hindsight::of_succeeded_pieces(r, &pieces, env) } else { no() };
         let achieved = if h.drop_achieved_goals { hindsight::achieved_at_start(r, &goals, env) } else { no() };
         let (mut kept, mut wsum) = (0, 0.0);
