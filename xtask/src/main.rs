@@ -90,6 +90,7 @@ mod package_check;
 mod report;
 mod reproduce;
 mod screens;
+mod verdict;
 
 fn main() -> ExitCode {
     let mut args = std::env::args_os().skip(1);

@@ -1,7 +1,8 @@
 //! The report of `cargo xtask reproduce`: `results.md` and `figure.svg` from the runs'
 //! `metrics.csv`. Everything in them is computed here; nothing is written by hand.
 
-use crate::reproduce::{ABLATION_KINDS, RunSpec, ablation_variants};
+use crate::reproduce::{ABLATION_KINDS, LEGACY_HIDDEN, RunSpec, ablation_variants};
+use crate::verdict::{Decision, NOT_ENOUGH, Outcome, Verdict, complete, fig, knob_decision, on_mean, range};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -140,6 +141,11 @@ impl Run {
         self.eval.iter().rev().take(k).map(|e| e.1).sum::<f64>() / k as f64
     }
 
+    /// The highest evaluation; NaN without any.
+    pub fn best_eval(&self) -> f64 {
+        self.eval.iter().map(|e| e.1).fold(f64::NAN, f64::max)
+    }
+
     /// Mean of the last `WINDOW` iterations' mean episode reward.
     pub fn final_return(&self) -> f64 {
         tail_mean(&self.mean_return)
@@ -151,11 +157,133 @@ impl Run {
     }
 }
 
-/// Reads a number field of a run's `config.json` (a `HippoConfig` subset), if there.
-fn config_number(out: &Path, r: &RunSpec, field: &str) -> Option<u64> {
-    let text = std::fs::read_to_string(out.join("runs").join(&r.name).join("config.json")).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    v.get(field)?.as_u64()
+/// A finished run's own records: its `config.json` (the overrides it was started with) and its
+/// `summary.json` (the resolved config and the example's metadata).
+#[derive(Clone, Debug, Default)]
+pub struct Recorded {
+    pub config: Option<String>,
+    pub summary: serde_json::Value,
+}
+
+impl Recorded {
+    pub fn read(dir: &Path) -> Recorded {
+        let summary = std::fs::read_to_string(dir.join("summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(serde_json::Value::Null);
+        let config = std::fs::read_to_string(dir.join("config.json")).ok().map(|c| c.trim().to_string());
+        Recorded { config, summary }
+    }
+
+    /// A field of the resolved config (`summary.json`'s `config`), e.g. `eval_episodes`.
+    pub fn setting(&self, field: &str) -> Option<&serde_json::Value> {
+        self.summary["config"].get(field)
+    }
+
+    /// One of the example's metadata entries (`summary.json`'s `metadata`), e.g. `hidden`.
+    pub fn metadata(&self, key: &str) -> Option<&str> {
+        self.summary["metadata"].get(key)?.as_str()
+    }
+}
+
+/// The records of the finished runs of `runs`, by name.
+pub fn read_recorded(out: &Path, runs: &[&RunSpec]) -> BTreeMap<String, Recorded> {
+    let mut m = BTreeMap::new();
+    for r in runs {
+        let dir = out.join("runs").join(&r.name);
+        if dir.join("summary.json").is_file() {
+            m.entry(r.name.clone()).or_insert_with(|| Recorded::read(&dir));
+        }
+    }
+    m
+}
+
+/// One setting as a set of runs record it: the value they share, `varies (a, b)` where they
+/// differ, "not enough runs" where none records it.
+pub fn agreed(values: impl IntoIterator<Item = String>) -> String {
+    let mut distinct: Vec<String> = Vec::new();
+    for v in values {
+        if !distinct.contains(&v) {
+            distinct.push(v);
+        }
+    }
+    match distinct.len() {
+        0 => NOT_ENOUGH.to_string(),
+        1 => distinct.remove(0),
+        _ => format!("varies ({})", distinct.join(", ")),
+    }
+}
+
+/// How often the runs evaluate, in words: `on 10 fresh episodes after every iteration`, `on 50
+/// fresh episodes every 8 iterations`, from their resolved configs.
+pub fn eval_schedule(recs: &[&Recorded]) -> String {
+    if recs.is_empty() {
+        return format!("({NOT_ENOUGH} to tell how often)");
+    }
+    let episodes = agreed(recs.iter().filter_map(|r| r.setting("eval_episodes")).map(|v| v.to_string()));
+    let every = agreed(
+        recs.iter()
+            .filter_map(|r| r.setting("eval_every")?.as_u64())
+            .map(|k| if k == 1 { "after every iteration".to_string() } else { format!("every {k} iterations") }),
+    );
+    format!("on {episodes} fresh episodes {every}")
+}
+
+/// The runs' evaluation episodes, for titles: `50`.
+pub fn eval_episodes(recs: &[&Recorded]) -> String {
+    agreed(recs.iter().filter_map(|r| r.setting("eval_episodes")).map(|v| v.to_string()))
+}
+
+/// The PPO settings the runs record, in words: `2048 steps per iteration, 10 epochs, 32
+/// minibatches, lr 3e-4 annealed, clip 0.2`.
+pub fn ppo_settings(recs: &[&Recorded]) -> String {
+    let each = |f: &dyn Fn(&Recorded) -> Option<String>| agreed(recs.iter().filter_map(|r| f(r)));
+    let minibatch = each(&|r| {
+        let m = r.setting("minibatch")?;
+        match (m.get("Count"), m.get("Size")) {
+            (Some(n), _) => Some(format!("{n} minibatches")),
+            (_, Some(n)) => Some(format!("minibatches of {n}")),
+            _ => None,
+        }
+    });
+    format!(
+        "{} steps per iteration, {} epochs, {minibatch}, lr {}, clip {}",
+        each(&|r| r.setting("n_steps").map(|v| v.to_string())),
+        each(&|r| r.setting("n_epochs").map(|v| v.to_string())),
+        each(&|r| {
+            let lr = r.setting("learning_rate")?.as_f64()?;
+            let annealed = r.setting("anneal_lr")?.as_bool()?;
+            Some(format!("{lr:e}{}", if annealed { " annealed" } else { "" }))
+        }),
+        each(&|r| r.setting("clip_range").map(|v| v.to_string())),
+    )
+}
+
+/// The networks' widths as the runs record them, `64 x 64`; a run that does not record them ran
+/// [`LEGACY_HIDDEN`], which the words then say.
+pub fn networks(recs: &[&Recorded]) -> String {
+    let unrecorded = recs.iter().filter(|r| r.metadata("hidden").is_none()).count();
+    let widths = agreed(recs.iter().map(|r| r.metadata("hidden").unwrap_or(LEGACY_HIDDEN).replace(',', " x ")));
+    if unrecorded == 0 {
+        widths
+    } else {
+        format!(
+            "{widths} ({unrecorded} of {} runs do not record their widths: {}, as every grid ran before runs recorded them)",
+            recs.len(),
+            LEGACY_HIDDEN.replace(',', " x ")
+        )
+    }
+}
+
+/// The `config.json` the runs were started with, or `planned` where none finished.
+pub fn started_with(recs: &[&Recorded], planned: &str) -> String {
+    let c = agreed(recs.iter().filter_map(|r| r.config.clone()));
+    if recs.is_empty() { planned.trim().to_string() } else { c }
+}
+
+/// How many actors the runs ran (`n_envs`).
+pub fn actors(recs: &[&Recorded]) -> String {
+    agreed(recs.iter().map(|r| r.metadata("n_envs").unwrap_or("1").to_string()))
 }
 
 /// gymnasium's env name of a task (`push` -> `FetchPush`).
@@ -176,15 +304,19 @@ fn num(x: f64) -> serde_json::Value {
 /// `ppo_final_reward` is the final training reward of the PPO run of the same env, reward and seed
 /// (dense runs), for `steps_to_ppo_final_reward`.
 pub fn record(out: &Path, grid: &str, r: &RunSpec, d: &Run, ppo_final_reward: Option<f64>) -> serde_json::Value {
-    let eval_episodes = config_number(out, r, "eval_episodes").unwrap_or(10);
+    let rec = Recorded::read(&out.join("runs").join(&r.name));
+    let eval_episodes = rec.setting("eval_episodes").cloned().unwrap_or(serde_json::Value::Null);
+    let ablation = r.ablation.as_ref().map(|(k, l)| format!("{k}: {l}"));
     serde_json::json!({
         "grid": grid,
+        "grids": [grid],
         "name": r.name,
         "env": r.env(),
         "algo": r.algo,
         "reward": r.reward,
         "seed": r.seed,
-        "ablation": r.ablation.as_ref().map(|(k, l)| format!("{k}: {l}")),
+        "ablation": ablation,
+        "ablations": ablation.iter().collect::<Vec<_>>(),
         "config": serde_json::from_str::<serde_json::Value>(&r.config).unwrap_or(serde_json::Value::Null),
         "extra_args": r.extra,
         "planned_timesteps": r.steps,
@@ -208,14 +340,60 @@ pub fn record(out: &Path, grid: &str, r: &RunSpec, d: &Run, ppo_final_reward: Op
     })
 }
 
-/// Writes `records` as `OUT/results.json`.
+/// The format of `results.json`, version 2: `{"format": "hippo-rl results", "version": 2,
+/// "generated_by", "commit" (a grid's own file) or "generated_by": {GRID: {"command", "commit"}}
+/// (the merged `docs/results.json`), "records": [...]}`, one record per run (by name and env):
+/// `grids` lists the grids it belongs to, `ablations` the ablation variants (`"kind: label"`) that
+/// share it. `grid` (the first of `grids`) and `ablation` (the first of `ablations`, or null) are
+/// kept for readers of version 1, which listed a run once per grid row and ablation variant.
+/// Figures a run does not have (no evaluations) are null, never 0.
+pub const RESULTS_VERSION: u64 = 2;
+
+/// Folds records of the same run (name and env) into one, joining their `grids` and `ablations`;
+/// records of version 1 (without the lists) are read as lists of their `grid` and `ablation`.
+pub fn fold_records(records: Vec<serde_json::Value>) -> Vec<serde_json::Value> {
+    let list = |r: &serde_json::Value, many: &str, one: &str| -> Vec<serde_json::Value> {
+        match r.get(many).and_then(|v| v.as_array()) {
+            Some(a) => a.clone(),
+            None => r.get(one).filter(|v| !v.is_null()).cloned().into_iter().collect(),
+        }
+    };
+    let mut out: Vec<serde_json::Value> = Vec::new();
+    for r in records {
+        let (grids, ablations) = (list(&r, "grids", "grid"), list(&r, "ablations", "ablation"));
+        let same = out.iter_mut().find(|o| o["name"] == r["name"] && o["env"] == r["env"]);
+        let o = match same {
+            Some(o) => o,
+            None => {
+                let mut r = r;
+                r["grids"] = serde_json::json!([]);
+                r["ablations"] = serde_json::json!([]);
+                out.push(r);
+                out.last_mut().expect("just pushed")
+            }
+        };
+        for (key, items) in [("grids", grids), ("ablations", ablations)] {
+            let a = o[key].as_array_mut().expect("a list");
+            for i in items {
+                if !a.contains(&i) {
+                    a.push(i);
+                }
+            }
+        }
+        o["grid"] = o["grids"].get(0).cloned().unwrap_or(serde_json::Value::Null);
+        o["ablation"] = o["ablations"].get(0).cloned().unwrap_or(serde_json::Value::Null);
+    }
+    out
+}
+
+/// Writes `records` as `OUT/results.json` (see [`RESULTS_VERSION`]), one record per run.
 pub fn write_records(out: &Path, command: &str, commit: &str, records: Vec<serde_json::Value>) -> Result<PathBuf> {
     let doc = serde_json::json!({
         "format": "hippo-rl results",
-        "version": 1,
+        "version": RESULTS_VERSION,
         "generated_by": command,
         "commit": commit,
-        "records": records,
+        "records": fold_records(records),
     });
     let path = out.join("results.json");
     let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
@@ -224,27 +402,41 @@ pub fn write_records(out: &Path, command: &str, commit: &str, records: Vec<serde
 }
 
 /// Merges the records of `from` (one grid's `results.json`) into `into` (the committed
-/// `docs/results.json`), replacing that grid's earlier records and keeping the others'.
+/// `docs/results.json`), replacing that grid's earlier records and keeping the others'; a file of
+/// version 1 is rewritten as version 2.
 pub fn merge_records(from: &Path, into: &Path, grid: &str) -> Result<()> {
     let read = |p: &Path| -> Result<serde_json::Value> {
         let text = std::fs::read_to_string(p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
         serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))
     };
     let new = read(from)?;
-    let mut records: Vec<serde_json::Value> =
-        if into.is_file() { read(into)?["records"].as_array().cloned().unwrap_or_default() } else { Vec::new() };
-    records.retain(|r| r["grid"] != grid);
+    let old = if into.is_file() { read(into)? } else { serde_json::json!({}) };
+    // the grid's earlier records go; a run it shared with another grid stays for that one
+    let mut records: Vec<serde_json::Value> = Vec::new();
+    for mut r in fold_records(old["records"].as_array().cloned().unwrap_or_default()) {
+        let is_grid = |g: &serde_json::Value| g == grid;
+        let mut grids = r["grids"].as_array().cloned().unwrap_or_default();
+        if !grids.iter().any(is_grid) {
+            records.push(r);
+            continue;
+        }
+        grids.retain(|g| !is_grid(g));
+        if !grids.is_empty() {
+            r["grids"] = serde_json::Value::Array(grids);
+            records.push(r);
+        }
+    }
     records.extend(new["records"].as_array().cloned().unwrap_or_default());
-    let mut generated = if into.is_file() { read(into)?["generated_by"].clone() } else { serde_json::json!({}) };
+    let mut generated = old["generated_by"].clone();
     if !generated.is_object() {
         generated = serde_json::json!({});
     }
     generated[grid] = serde_json::json!({ "command": new["generated_by"], "commit": new["commit"] });
     let doc = serde_json::json!({
         "format": "hippo-rl results",
-        "version": 1,
+        "version": RESULTS_VERSION,
         "generated_by": generated,
-        "records": records,
+        "records": fold_records(records),
     });
     let text = serde_json::to_string_pretty(&doc).map_err(|e| e.to_string())?;
     std::fs::write(into, text + "\n").map_err(|e| format!("cannot write {}: {e}", into.display()))
@@ -266,7 +458,11 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
+/// Mean ± std over runs; `-` without runs or where a run has no figure.
 pub fn pm(v: &[f64], digits: usize) -> String {
+    if v.is_empty() || !v.iter().all(|x| x.is_finite()) {
+        return "-".into();
+    }
     let (m, s) = mean_std(v);
     format!("{m:.digits$} ± {s:.digits$}")
 }
@@ -428,7 +624,24 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let group = |algo: &str, reward: &str| -> Vec<&Run> {
         grid.iter().filter(|r| r.algo == algo && r.reward == reward).filter_map(|r| data.get(&r.name)).collect()
     };
+    let planned = |algo: &str, reward: &str| grid.iter().filter(|r| r.algo == algo && r.reward == reward).count();
+    // a claim comparing two groups of runs is decided only with every planned run of both
+    let gate = |reward: &str, verdict: String| -> String {
+        let (n, f) = (
+            planned("ppo", reward) + planned("hippo", reward),
+            group("ppo", reward).len() + group("hippo", reward).len(),
+        );
+        if complete(group("ppo", reward).len(), planned("ppo", reward))
+            && complete(group("hippo", reward).len(), planned("hippo", reward))
+        {
+            verdict
+        } else {
+            format!("{NOT_ENOUGH} ({f} of {n} {reward} runs finished)")
+        }
+    };
 
+    let recorded = read_recorded(out, &grid);
+    let grid_recs: Vec<&Recorded> = recorded.values().collect();
     let mut md = String::new();
     let w = &mut md;
     let _ = writeln!(w, "# Results: PPO and HIPPO on FetchReach-v4\n");
@@ -436,10 +649,12 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         w,
         "Generated by `{command}`{} at commit `{commit}`; do not edit by hand: rerun the command. \
          Env: FetchReach (MuJoCo 3.17, faithful to gymnasium-robotics `FetchReach-v4`), the paper's PPO \
-         settings (the crate's defaults: 2048 steps per iteration, 10 epochs, 32 minibatches, lr 3e-4 \
-         annealed, clip 0.2), 1 actor, evaluation of the deterministic policy on 10 fresh episodes after \
-         every iteration. Seeds {:?}, {} env steps per run. HIPPO's hindsight, as its runs record it: {}.\n",
+         settings (the crate's defaults: {}), {} actor, evaluation of the deterministic policy {}. Seeds {:?}, \
+         {} env steps per run. HIPPO's hindsight, as its runs record it: {}.\n",
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
+        ppo_settings(&grid_recs),
+        actors(&grid_recs),
+        eval_schedule(&grid_recs),
         seeds,
         grid.first().map_or(0, |r| r.steps),
         grid.iter()
@@ -462,7 +677,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let _ = writeln!(
         w,
         "\"final\" is the mean of the last {WINDOW} evaluations (success) or iterations (reward). \"collapsed\": \
-         after first reaching 0.9, the mean of {WINDOW} consecutive evaluations fell below 0.8.\n"
+         after first reaching 0.9, the mean of {WINDOW} consecutive evaluations fell below 0.8. \"-\": no \
+         figure (no evaluations or iterations to average).\n"
     );
     let _ = writeln!(
         w,
@@ -477,12 +693,12 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         let lows = d.lows_after_0_9().map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}"));
         let _ = writeln!(
             w,
-            "| {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {lows} | {} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {} | {} | {} | {lows} | {} | {} | {} | {:.0} |",
             r.name,
-            d.final_eval(),
-            d.final_return(),
-            tail_mean(&d.eval_return.iter().map(|e| e.1).collect::<Vec<_>>()),
-            tail_mean(&d.entropy),
+            fig(d.final_eval(), 2),
+            fig(d.final_return(), 2),
+            fig(d.final_eval_return(), 2),
+            fig(tail_mean(&d.entropy), 2),
             steps(d.first_eval_0_9()),
             if d.collapsed() { "**yes**" } else { "no" },
             if d.non_finite { "**yes**" } else { "no" },
@@ -493,7 +709,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
 
     // dense: speed-up to PPO's final reward
     let (ppo_d, hippo_d) = (group("ppo", "dense"), group("hippo", "dense"));
-    let mut claims = Vec::new();
+    let mut claims: Vec<(String, String)> = Vec::new();
     if !ppo_d.is_empty() && !hippo_d.is_empty() {
         let _ = writeln!(w, "\n## Dense reward: how fast HIPPO reaches PPO's final reward\n");
         let ppo_curve: Vec<(f64, f64)> = band(&ppo_d, returns).iter().map(|p| (p.0, p.1)).collect();
@@ -560,9 +776,10 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         let _ = writeln!(
             w,
             "The same measure on the deterministic evaluation return (the mean action, without exploration \
-             noise): PPO's final is {level_e:.3}; env steps to reach it: PPO {}, HIPPO {}; ratio {ratio_e}. \
+             noise): PPO's final is {}; env steps to reach it: PPO {}, HIPPO {}; ratio {ratio_e}. \
              Steps to evaluation success 0.9: PPO {}, HIPPO {}, a ratio of {} (per seed, mean ± std). \
              Final policy entropy: PPO {}, HIPPO {}.\n",
+            fig(level_e, 3),
             steps(ep),
             steps(eh),
             pm(&p90, 0),
@@ -589,28 +806,46 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             ),
             None => "not measurable (a curve never reached the level)".into(),
         };
-        claims.push(("Dense: HIPPO reaches PPO's final performance 3-4x faster".to_string(), verdict));
+        claims.push(("Dense: HIPPO reaches PPO's final performance 3-4x faster".to_string(), gate("dense", verdict)));
         let (pm_, ps) = mean_std(&pf);
         let (hm, hs) = mean_std(&hf);
         claims.push((
             "Dense: HIPPO then exceeds PPO".to_string(),
-            if hm > pm_ {
-                format!("held: final mean reward {hm:.3} against {pm_:.3}")
-            } else {
-                format!("did not hold: final mean reward {hm:.3} against PPO's {pm_:.3}")
-            },
+            gate(
+                "dense",
+                if !(hm.is_finite() && pm_.is_finite()) {
+                    format!("{NOT_ENOUGH} (a run without a final reward)")
+                } else if hm > pm_ {
+                    format!("held: final mean reward {hm:.3} against {pm_:.3}")
+                } else {
+                    format!("did not hold: final mean reward {hm:.3} against PPO's {pm_:.3}")
+                },
+            ),
         ));
         claims.push((
             "Dense: HIPPO has less variance across seeds".to_string(),
-            if pf.len() < 2 || hf.len() < 2 {
-                "not measurable with one seed".to_string()
-            } else if hs < ps {
-                format!("held: std of the final reward {hs:.3} against {ps:.3}")
-            } else {
-                format!("did not hold: std of the final reward {hs:.3} against PPO's {ps:.3}")
-            },
+            gate(
+                "dense",
+                if pf.len() < 2 || hf.len() < 2 {
+                    "not measurable with one seed".to_string()
+                } else if !(hs.is_finite() && ps.is_finite()) {
+                    format!("{NOT_ENOUGH} (a run without a final reward)")
+                } else if hs < ps {
+                    format!("held: std of the final reward {hs:.3} against {ps:.3}")
+                } else {
+                    format!("did not hold: std of the final reward {hs:.3} against PPO's {ps:.3}")
+                },
+            ),
         ));
-        claims.push(other_claim);
+        claims.push((other_claim.0, gate("dense", other_claim.1)));
+    } else if planned("ppo", "dense") + planned("hippo", "dense") > 0 {
+        for c in [
+            "Dense: HIPPO reaches PPO's final performance 3-4x faster",
+            "Dense: HIPPO then exceeds PPO",
+            "Dense: HIPPO has less variance across seeds",
+        ] {
+            claims.push((c.to_string(), gate("dense", String::new())));
+        }
     }
 
     // sparse: success at the budget
@@ -627,30 +862,39 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         }
         let pe: Vec<f64> = ppo_s.iter().map(|r| r.final_eval()).collect();
         let he: Vec<f64> = hippo_s.iter().map(|r| r.final_eval()).collect();
-        let (pm_, _) = mean_std(&pe);
-        let (hm, _) = mean_std(&he);
         let learned = ppo_s.iter().filter(|r| r.first_eval_0_9().is_some()).count();
+        // a PPO seed that reached 0.9 decides "flat" on its own; the mean needs every seed
+        let flat = if learned > 0 { Verdict::DidNotHold } else { on_mean(&pe, planned("ppo", "sparse"), |m| m <= 0.1) };
         claims.push((
             "Sparse: PPO stays flat".to_string(),
-            if pm_ <= 0.1 && learned == 0 {
-                format!("held: PPO's final eval success {}", pm(&pe, 2))
-            } else {
-                format!(
+            match flat {
+                Verdict::Held => format!("held: PPO's final eval success {}", pm(&pe, 2)),
+                Verdict::DidNotHold => format!(
                     "did not hold: PPO's final eval success {}, {learned} of {} seeds reached 0.9",
                     pm(&pe, 2),
                     ppo_s.len()
-                )
+                ),
+                Verdict::NotEnoughRuns => {
+                    format!("{NOT_ENOUGH} ({} of {} PPO runs finished)", ppo_s.len(), planned("ppo", "sparse"))
+                }
             },
         ));
         claims.push((
             "Sparse: HIPPO learns".to_string(),
-            if hm >= 0.9 {
-                format!("held: final eval success {}", pm(&he, 2))
-            } else {
-                format!("did not hold: {}", pm(&he, 2))
+            match on_mean(&he, planned("hippo", "sparse"), |m| m >= 0.9) {
+                Verdict::Held => format!("held: final eval success {}", pm(&he, 2)),
+                Verdict::DidNotHold => format!("did not hold: {}", pm(&he, 2)),
+                Verdict::NotEnoughRuns => {
+                    format!("{NOT_ENOUGH} ({} of {} HIPPO runs finished)", hippo_s.len(), planned("hippo", "sparse"))
+                }
             },
         ));
+    } else if planned("ppo", "sparse") + planned("hippo", "sparse") > 0 {
+        for c in ["Sparse: PPO stays flat", "Sparse: HIPPO learns"] {
+            claims.push((c.to_string(), gate("sparse", String::new())));
+        }
     }
+    let data_in_grid = grid.iter().filter(|r| data.contains_key(&r.name)).count();
     let stable: Vec<String> = grid
         .iter()
         .filter_map(|r| data.get(&r.name).map(|d| (r, d)))
@@ -659,8 +903,10 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         .collect();
     claims.push((
         "Stability (the spec's target): no run goes non-finite or collapses after reaching 0.9".to_string(),
-        if stable.is_empty() {
+        if stable.is_empty() && complete(data_in_grid, grid.len()) {
             "held for every run above".into()
+        } else if stable.is_empty() {
+            format!("{NOT_ENOUGH} ({data_in_grid} of {} runs finished, none collapsed)", grid.len())
         } else {
             format!("did not hold: {}", stable.join(", "))
         },
@@ -710,9 +956,9 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
                 let lows = d.lows_after_0_9().map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}"));
                 let _ = writeln!(
                     w,
-                    "| {label} | {} | {:.2} | {lows} | {} | {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.0} |",
+                    "| {label} | {} | {} | {lows} | {} | {} | {} | {} | {} | {} | {:.3} | {:.2} | {:.0} |",
                     steps(d.first_eval_0_9()),
-                    d.final_eval(),
+                    fig(d.final_eval(), 2),
                     if d.collapsed() { "**yes**" } else { "no" },
                     if d.non_finite { "**yes**" } else { "no" },
                     d.skipped_updates,
@@ -752,7 +998,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         ("PPO sparse", group("ppo", "sparse"), plotters::style::RGBColor(44, 160, 44)),
         ("HIPPO sparse", group("hippo", "sparse"), plotters::style::RGBColor(255, 127, 14)),
     ];
-    draw(&figure, &curves).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
+    draw(&figure, &curves, &eval_episodes(&grid_recs)).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
     let mut records = Vec::new();
     for r in plan {
         let Some(d) = data.get(&r.name) else { continue };
@@ -798,11 +1044,11 @@ fn precision_table(w: &mut String, rows: &[&&RunSpec], data: &BTreeMap<String, R
         let ratio = at.zip(ppo_at).map_or("-".into(), |(a, p)| format!("{:.2}", a / p));
         let _ = writeln!(
             w,
-            "| {label} | {:.3} | {} | {ratio} | {:.3} | {:.2} | {} | {} | {} | {:.0} |",
-            d.final_return(),
+            "| {label} | {} | {} | {ratio} | {} | {} | {} | {} | {} | {:.0} |",
+            fig(d.final_return(), 3),
             if level.is_some() { steps(at) } else { "-".into() },
-            d.final_eval_return(),
-            tail_mean(&d.entropy),
+            fig(d.final_eval_return(), 3),
+            fig(tail_mean(&d.entropy), 2),
             steps(d.first_eval_0_9()),
             if d.collapsed() { "**yes**" } else { "no" },
             if d.non_finite { "**yes**" } else { "no" },
@@ -818,16 +1064,17 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
     let _ = writeln!(
         w,
         "For each knob: the crate's default, and the alternatives that did better on this evidence, i.e. \
-         reached 0.9 sooner without collapsing and without ending lower. A default is kept when no alternative \
-         did better; with one seed, a faster alternative by less than 2 iterations (4,096 steps) is not counted.\n"
+         reached 0.9 sooner without collapsing and without ending lower. A default is kept when every alternative \
+         finished and none did better (\"{NOT_ENOUGH}\" until they have); with one seed, a faster alternative by \
+         less than 2 iterations (4,096 steps) is not counted.\n"
     );
     let _ = writeln!(w, "| knob | default | default's result | alternatives that did better | decision |");
     let _ = writeln!(w, "|---|---|---|---|---|");
     let summary = |d: &Run| {
         format!(
-            "0.9 at {}, final {:.2}{}",
+            "0.9 at {}, final {}{}",
             steps(d.first_eval_0_9()),
-            d.final_eval(),
+            fig(d.final_eval(), 2),
             if d.collapsed() { ", collapsed" } else { "" }
         )
     };
@@ -835,51 +1082,72 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
         if kind == "controls" || kind == "precision" {
             continue;
         }
-        let rows: Vec<(&str, &Run)> = abl
+        // every planned variant of the kind, finished or not
+        let rows: Vec<(&str, Option<&Run>)> = abl
             .iter()
             .filter_map(|r| {
                 let a = r.ablation.as_ref()?;
-                (a.0 == kind).then(|| data.get(&r.name).map(|d| (a.1.as_str(), d)))?
+                (a.0 == kind).then(|| (a.1.as_str(), data.get(&r.name)))
             })
             .collect();
         let Some(&(dlabel, d)) = rows.iter().find(|(l, _)| l.ends_with("(default)")) else { continue };
-        let better: Vec<String> = rows
-            .iter()
-            .filter(|(l, _)| !l.ends_with("(default)"))
-            .filter(|(_, a)| {
-                let faster = match (a.first_eval_0_9(), d.first_eval_0_9()) {
-                    (Some(x), Some(y)) => x + 4096.0 < y,
-                    (Some(_), None) => true,
-                    _ => false,
-                };
-                faster && !a.collapsed() && !a.non_finite && a.final_eval() >= d.final_eval() - 0.05
-                    || (d.collapsed() && !a.collapsed() && a.first_eval_0_9().is_some())
-            })
-            .map(|(l, a)| format!("{l} ({})", summary(a)))
-            .collect();
-        let decision = if better.is_empty() { "kept" } else { "candidate to change: confirm on more seeds" };
+        let alternatives: Vec<(&str, Option<&Run>)> =
+            rows.iter().copied().filter(|(l, _)| !l.ends_with("(default)")).collect();
+        let outcomes: Vec<Option<Outcome>> = alternatives.iter().map(|(_, a)| a.map(outcome)).collect();
+        let decision = knob_decision(d.map(outcome).as_ref(), &outcomes);
+        let finished = outcomes.iter().flatten().count();
+        let (better, decision) = match &decision {
+            Decision::Kept => ("none".to_string(), "kept".to_string()),
+            Decision::Candidate(ix) => (
+                ix.iter()
+                    .filter_map(|&i| alternatives[i].1.map(|a| format!("{} ({})", alternatives[i].0, summary(a))))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                "candidate to change: confirm on more seeds".to_string(),
+            ),
+            Decision::NotEnoughRuns => (
+                if finished == 0 { "-".to_string() } else { format!("none of the {finished} finished") },
+                format!(
+                    "{NOT_ENOUGH}: {} of {} alternatives finished{}",
+                    finished,
+                    alternatives.len(),
+                    if d.is_none() { ", the default not" } else { "" }
+                ),
+            ),
+        };
         let _ = writeln!(
             w,
-            "| {kind} | {} | {} | {} | {decision} |",
+            "| {kind} | {} | {} | {better} | {decision} |",
             dlabel.trim_end_matches(" (default)"),
-            summary(d),
-            if better.is_empty() { "none".into() } else { better.join("; ") }
+            d.map_or_else(|| "not finished".to_string(), summary),
         );
     }
     let _ = writeln!(w);
-    // what the table means for the defaults
-    let hippo_rows: Vec<(&str, &Run)> = abl
+    // what the table means for the defaults: only with every HIPPO variant of the table finished
+    let planned: Vec<(&str, Option<&Run>)> = abl
         .iter()
         .filter(|r| r.algo == "hippo" && r.ablation.as_ref().is_some_and(|a| a.0 != "controls" && a.0 != "precision"))
-        .filter_map(|r| data.get(&r.name).map(|d| (r.ablation.as_ref().map_or("", |a| a.1.as_str()), d)))
+        .map(|r| (r.ablation.as_ref().map_or("", |a| a.1.as_str()), data.get(&r.name)))
         .collect();
-    let Some(default) = hippo_rows.iter().find(|(l, _)| l.ends_with("(default)")).map(|p| p.1) else { return };
+    let hippo_rows: Vec<(&str, &Run)> = planned.iter().filter_map(|(l, d)| d.map(|d| (*l, d))).collect();
+    let default = hippo_rows.iter().find(|(l, _)| l.ends_with("(default)")).map(|p| p.1);
     let bad: Vec<&str> = hippo_rows.iter().filter(|(_, d)| d.collapsed() || d.non_finite).map(|p| p.0).collect();
-    let firsts: Vec<f64> = hippo_rows.iter().filter_map(|(_, d)| d.first_eval_0_9()).collect();
-    let (fmin, fmax) = firsts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+    let steps_all = abl.first().map_or(0, |r| r.steps);
+    let Some(default) = default.filter(|_| complete(hippo_rows.len(), planned.len())) else {
+        if !planned.is_empty() {
+            let _ = writeln!(
+                w,
+                "On the defaults' stability: {NOT_ENOUGH} ({} of {} HIPPO variants finished{}).\n",
+                hippo_rows.len(),
+                planned.len(),
+                if bad.is_empty() { String::new() } else { format!("; collapsed or non-finite: {}", bad.join(", ")) }
+            );
+        }
+        return;
+    };
+    let firsts: Vec<Option<f64>> = hippo_rows.iter().map(|(_, d)| d.first_eval_0_9()).collect();
     let (kl_max, kl_label) =
         hippo_rows.iter().map(|(l, d)| (d.max_kl, *l)).fold((0.0, ""), |acc, x| if x.0 > acc.0 { x } else { acc });
-    let steps_all = abl.first().map_or(0, |r| r.steps);
     if bad.is_empty() {
         let sooner: Vec<&str> = hippo_rows
             .iter()
@@ -895,10 +1163,18 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
             .collect();
         let sooner =
             if sooner.is_empty() { "no variant sooner".to_string() } else { format!("sooner: {}", sooner.join(", ")) };
+        let reached = firsts.iter().flatten().count();
+        let between = match range(&firsts) {
+            Some((lo, hi)) if reached == firsts.len() => format!("They reached 0.9 between {lo:.0} and {hi:.0} steps"),
+            Some((lo, hi)) => {
+                format!("{reached} of {} reached 0.9, between {lo:.0} and {hi:.0} steps", firsts.len())
+            }
+            None => format!("{reached} of {} reached 0.9 ({NOT_ENOUGH} for a range)", firsts.len()),
+        };
         let _ = writeln!(
             w,
-            "No HIPPO variant collapsed or went non-finite within {steps_all} steps. They reached 0.9 between \
-             {fmin:.0} and {fmax:.0} steps; the default at {}, {sooner}. On stability this evidence does \
+            "No HIPPO variant collapsed or went non-finite within {steps_all} steps. {between}; the default at {}, \
+             {sooner}. On stability this evidence does \
              not separate the knobs on sparse FetchReach, so the stability guards stay as chosen on the longer \
              runs of [experiments.md](experiments.md): there the paper-faithful setting collapsed on PointReach \
              after about 356k steps, and the relabel guard (on by default) or `Terminal` segment ends prevented it. \
@@ -918,9 +1194,19 @@ fn defaults_section(w: &mut String, abl: &[&RunSpec], data: &BTreeMap<String, Ru
     }
 }
 
+/// What the defaults table compares of a run.
+fn outcome(d: &Run) -> Outcome {
+    Outcome {
+        first_0_9: d.first_eval_0_9(),
+        final_eval: d.final_eval(),
+        collapsed: d.collapsed(),
+        non_finite: d.non_finite,
+    }
+}
+
 type Curve<'a> = (&'a str, Vec<&'a Run>, plotters::style::RGBColor);
 
-fn draw(path: &Path, curves: &[Curve<'_>]) -> std::result::Result<(), Box<dyn std::error::Error>> {
+fn draw(path: &Path, curves: &[Curve<'_>], episodes: &str) -> std::result::Result<(), Box<dyn std::error::Error>> {
     use plotters::prelude::*;
     let root = SVGBackend::new(path, (900, 900)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -928,10 +1214,11 @@ fn draw(path: &Path, curves: &[Curve<'_>]) -> std::result::Result<(), Box<dyn st
     let max_x = curves.iter().flat_map(|c| c.1.iter()).filter_map(|r| r.timesteps.last().copied()).fold(1.0, f64::max);
     let bands_r: Vec<Vec<(f64, f64, f64, f64)>> = curves.iter().map(|c| band(&c.1, returns)).collect();
     let bands_e: Vec<Vec<(f64, f64, f64, f64)>> = curves.iter().map(|c| band(&c.1, evals)).collect();
+    let eval_title = format!("FetchReach: deterministic evaluation success ({episodes} episodes)");
     let min_y = bands_r.iter().flatten().map(|p| p.2).fold(0.0, f64::min).floor();
     for (area, bands, y0, y1, ylabel, title) in [
         (&top, &bands_r, min_y, 0.5, "mean episode reward", "FetchReach: mean episode reward of the training episodes"),
-        (&bottom, &bands_e, 0.0, 1.02, "success rate", "FetchReach: deterministic evaluation success (10 episodes)"),
+        (&bottom, &bands_e, 0.0, 1.02, "success rate", &eval_title),
     ] {
         let mut chart = ChartBuilder::on(area)
             .caption(title, ("sans-serif", 18))
@@ -1035,6 +1322,58 @@ mod tests {
         assert_eq!((r.skipped_updates, r.dropped_log_ratio, r.dual_clipped), (2, 7, 1));
         assert_eq!((r.max_kl, r.max_clip_fraction, r.wall_s), (0.02, 0.3, 3.0));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_run_shared_by_the_grid_and_its_ablations_is_one_record() {
+        let rec = |ablation: Option<&str>| serde_json::json!({"grid": "reach", "name": "hippo-sparse-s1", "env": "FetchReach", "ablation": ablation});
+        // as version 1 wrote them: once for the grid, once per ablation variant that shares it
+        let v1 = vec![rec(None), rec(Some("h: h = 10 (default)")), rec(Some("n: n = 0 (default)"))];
+        let other =
+            serde_json::json!({"grid": "reach", "name": "ppo-sparse-s1", "env": "FetchReach", "ablation": null});
+        let folded = fold_records([v1, vec![other]].concat());
+        assert_eq!(folded.len(), 2);
+        assert_eq!(folded[0]["grids"], serde_json::json!(["reach"]));
+        assert_eq!(folded[0]["ablations"], serde_json::json!(["h: h = 10 (default)", "n: n = 0 (default)"]));
+        assert_eq!(
+            (&folded[0]["grid"], &folded[0]["ablation"]),
+            (&serde_json::json!("reach"), &serde_json::json!("h: h = 10 (default)"))
+        );
+        assert_eq!(folded[1]["ablations"], serde_json::json!([]));
+        // merging a version 1 file folds it too
+        let dir = std::env::temp_dir().join(format!("hippo-xtask-fold-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let docs = dir.join("docs.json");
+        let old = serde_json::json!({"version": 1, "generated_by": {}, "records": [rec(None), rec(Some("h: h = 10 (default)"))]});
+        std::fs::write(&docs, old.to_string()).unwrap();
+        let b = write_records(
+            &dir,
+            "cmd",
+            "c",
+            vec![serde_json::json!({"grid": "bit-flip", "name": "bits16-ppo-s1", "env": "BitFlip16"})],
+        )
+        .unwrap();
+        merge_records(&b, &docs, "bit-flip").unwrap();
+        let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&docs).unwrap()).unwrap();
+        assert_eq!(doc["version"], RESULTS_VERSION);
+        let names: Vec<&str> = doc["records"].as_array().unwrap().iter().map(|r| r["name"].as_str().unwrap()).collect();
+        assert_eq!(names, ["hippo-sparse-s1", "bits16-ppo-s1"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn settings_are_read_from_the_runs_records() {
+        let rec = |s: serde_json::Value| Recorded { config: None, summary: s };
+        let a = rec(
+            serde_json::json!({"config": {"eval_episodes": 50, "eval_every": 8}, "metadata": {"hidden": "256,256"}}),
+        );
+        let b = rec(serde_json::json!({"config": {"eval_episodes": 50, "eval_every": 1}}));
+        assert_eq!(eval_schedule(&[&a]), "on 50 fresh episodes every 8 iterations");
+        assert_eq!(eval_schedule(&[&a, &b]), "on 50 fresh episodes varies (every 8 iterations, after every iteration)");
+        assert_eq!(eval_schedule(&[]), "(not enough runs to tell how often)");
+        assert_eq!(networks(&[&a]), "256 x 256");
+        assert!(networks(&[&a, &b]).starts_with("varies (256 x 256, 64 x 64) (1 of 2 runs do not record"));
+        assert_eq!(agreed(["x".to_string(), "x".to_string()]), "x");
     }
 
     #[test]

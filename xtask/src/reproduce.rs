@@ -137,7 +137,7 @@ impl RunSpec {
 
 /// The hidden widths of a run that does not record them: every grid ran 64 x 64 networks before
 /// runs named their widths (in `summary.json`'s `metadata`, and the checkpoint's `user.hidden`).
-const LEGACY_HIDDEN: &str = "64,64";
+pub const LEGACY_HIDDEN: &str = "64,64";
 
 /// The hidden widths a run folder was started with: from its `summary.json` when finished, else
 /// from its checkpoint's metadata; `None` when the folder says nothing (not started, or stopped
