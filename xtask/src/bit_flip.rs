@@ -4,7 +4,7 @@
 //! are quoted with their sources.
 
 use crate::report::{self, Report, Run, pm, steps};
-use crate::reproduce::{BIT_FLIP_CONFIG, LEGACY_HIDDEN, RunSpec, bit_flip_budget};
+use crate::reproduce::{LEGACY_HIDDEN, RunSpec, bit_flip_budget};
 use crate::verdict::{NOT_ENOUGH, Verdict, fig, on_mean, on_seeds};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -72,7 +72,10 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         nets = report::networks(&recs),
         hidden = report::agreed(recs.iter().map(|r| r.metadata("hidden").unwrap_or(LEGACY_HIDDEN).to_string())),
         actors = report::actors(&recs),
-        config = report::started_with(&recs, plan.first().map_or(BIT_FLIP_CONFIG, |r| r.config.as_str())),
+        config = report::started_with(
+            &recs,
+            &plan.first().map_or_else(crate::reproduce::bit_flip_config, |r| r.config.clone())
+        ),
         schedule = report::eval_schedule(&recs),
         every_steps = every_steps(&recs),
     );

@@ -4,7 +4,7 @@
 //! published figures of other methods, which are quoted with their sources.
 
 use crate::report::{self, Report, Run, pm, steps, tail_mean};
-use crate::reproduce::{MANIPULATION_ARGS, MANIPULATION_CONFIG, RunSpec};
+use crate::reproduce::{MANIPULATION_ARGS, RunSpec};
 use crate::verdict::{NOT_ENOUGH, Verdict, fig, on_mean, on_seeds};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -79,7 +79,10 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         report::actors(&recs),
         report::networks(&recs),
         if plan.iter().any(|r| r.algo == "ppo") { "Both algorithms" } else { "HIPPO's runs" },
-        report::started_with(&recs, plan.first().map_or(MANIPULATION_CONFIG, |r| r.config.as_str())),
+        report::started_with(
+            &recs,
+            &plan.first().map_or_else(crate::reproduce::manipulation_config, |r| r.config.clone())
+        ),
         plan.first().map_or_else(|| MANIPULATION_ARGS.join(" "), |r| r.extra.join(" ")),
         report::eval_schedule(&recs),
     );

@@ -12,6 +12,7 @@
 //! stopped goes on where it was with the same command.
 
 use crate::report;
+use hippo_rl::config::HippoConfig;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, Stdio};
@@ -225,7 +226,7 @@ pub fn ablation_variants(kind: &str) -> Vec<(String, &'static str, String)> {
         // controls that found the cause (run on the paper's hindsight, where they were first run)
         "precision" => vec![
             hippo("Truncated + Bootstrap (default)", "{}"),
-            hippo("paper's hindsight (Terminal, no correction)", PAPER_HINDSIGHT),
+            hippo("paper's hindsight (Terminal, no correction)", &config_json(&HippoConfig::paper())),
             hippo("Truncated alone (Terminal ends)", r#"{"hindsight": {"segment_end": "Terminal"}}"#),
             hippo("Bootstrap alone (no correction)", r#"{"hindsight": {"importance": "None"}}"#),
             hippo(
@@ -273,23 +274,67 @@ fn slug(label: &str) -> String {
     s.trim_matches('-').to_string()
 }
 
-/// The HIPPO settings of the manipulation grid (a `HippoConfig` subset; PPO runs the same config,
-/// whose hindsight fields it ignores): `HippoConfig::fetch_manipulation()`, i.e. the paper's
-/// hindsight (`Terminal` segment ends, no importance correction) with HER's `future` goals with
-/// k = 4, relabelled steps whose goal was already achieved dropped, and 50 evaluation episodes every
-/// 8 iterations.
-pub const MANIPULATION_CONFIG: &str = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Terminal", "importance": "None", "drop_achieved_goals": true}}"#;
+/// The `--config` JSON of a preset: the fields of `preset` that differ from
+/// `HippoConfig::default()` (whole where an enum's variant is involved), which the examples read
+/// over the defaults back into `preset`.
+pub fn config_json(preset: &HippoConfig) -> String {
+    fn diff(a: &serde_json::Value, base: &serde_json::Value) -> serde_json::Value {
+        let mut m = serde_json::Map::new();
+        let (Some(a), Some(base)) = (a.as_object(), base.as_object()) else { return a.clone() };
+        for (k, v) in a {
+            match base.get(k) {
+                Some(b) if b == v => {}
+                // a struct (lower-case keys) goes field by field; an enum's `{"Variant": ...}` whole
+                Some(b)
+                    if b.is_object()
+                        && v.as_object().is_some_and(|o| o.keys().all(|k| k.starts_with(char::is_lowercase))) =>
+                {
+                    m.insert(k.clone(), diff(v, b));
+                }
+                _ => {
+                    m.insert(k.clone(), v.clone());
+                }
+            }
+        }
+        serde_json::Value::Object(m)
+    }
+    let value = |c: &HippoConfig| serde_json::to_value(c).expect("a HippoConfig serialises");
+    diff(&value(preset), &value(&HippoConfig::default())).to_string()
+}
 
-/// The paper's hindsight (`HippoConfig::paper()`), as a config: `Terminal` segment ends and no
-/// importance correction, where the crate's defaults have `Bootstrap` and `Truncated { max: 1 }`.
-pub const PAPER_HINDSIGHT: &str = r#"{"hindsight": {"segment_end": "Terminal", "importance": "None"}}"#;
+/// The config a `--config` JSON gives a run: the JSON read over `HippoConfig::default()`, as the
+/// examples read it; `None` where it is not one.
+fn resolve(config: &str) -> Option<HippoConfig> {
+    serde_json::from_str(config).ok()
+}
+
+/// Whether two `--config` JSONs give a run the same settings (however they are spelled: a kept
+/// run's `config.json` from before the presets were taken from the crate is the same run as the
+/// preset's now, while the crate's defaults stay what they were); two texts that are not configs
+/// are compared as text.
+pub fn same_config(a: &str, b: &str) -> bool {
+    match (resolve(a), resolve(b)) {
+        (Some(x), Some(y)) => x == y,
+        _ => a.trim() == b.trim(),
+    }
+}
+
+/// The HIPPO settings of the manipulation grid (PPO runs the same config, whose hindsight fields
+/// it ignores): `HippoConfig::fetch_manipulation()`.
+pub fn manipulation_config() -> String {
+    config_json(&HippoConfig::fetch_manipulation())
+}
+
+/// The settings of the bit-flip grid: `HippoConfig::bit_flip()` (PPO runs the same config, whose
+/// hindsight fields it ignores).
+pub fn bit_flip_config() -> String {
+    config_json(&HippoConfig::bit_flip())
+}
+
 /// The example flags of the manipulation grid: the policy's initial log-std.
 pub const MANIPULATION_ARGS: [&str; 2] = ["--log-std-init", "-0.5"];
 /// The task name of the bit-flip grid's runs (the `bit_flip` example).
 pub const BIT_FLIP_TASK: &str = "bit-flip";
-/// The settings of the bit-flip grid: `HippoConfig::bit_flip()` as JSON (PPO runs the same config,
-/// whose hindsight fields it ignores).
-pub const BIT_FLIP_CONFIG: &str = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05, "goal_input": "Relative"}"#;
 /// The networks of the bit-flip grid (the `bit_flip` example's default, given explicitly).
 pub const BIT_FLIP_HIDDEN: &str = "256,256";
 /// The bit-flip sizes the issue names, each with its step budget; other sizes get 10k steps a bit.
@@ -540,7 +585,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                             seed,
                             steps,
                             ablation: None,
-                            config: BIT_FLIP_CONFIG.into(),
+                            config: bit_flip_config(),
                         });
                     }
                 }
@@ -562,7 +607,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                         seed,
                         steps,
                         ablation: None,
-                        config: MANIPULATION_CONFIG.into(),
+                        config: manipulation_config(),
                     });
                 }
             }
@@ -624,14 +669,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
 
 /// Whether a variant's JSON only restates the crate's defaults (so it can share the baseline run).
 fn config_is_default(config: &str) -> bool {
-    matches!(
-        config,
-        "{}" | r#"{"hindsight": {"strategy": {"Segment": {"horizon": 10}}}}"#
-            | r#"{"hindsight": {"replay_iterations": 0}}"#
-            | r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#
-            | r#"{"hindsight": {"segment_end": "Bootstrap"}}"#
-            | r#"{"minibatch": {"Count": 32}}"#
-    )
+    same_config(config, "{}")
 }
 
 fn done(dir: &Path) -> bool {
@@ -648,7 +686,7 @@ fn is_run_of(dir: &Path, r: &RunSpec) -> bool {
     if !done(dir) {
         return false;
     }
-    let same_config = std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() == r.config.trim())
+    let same_config = std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| same_config(&c, &r.config))
         && run_hidden(dir).as_deref() == Some(r.hidden())
         && run_precision(dir).as_deref() == Some(r.precision());
     let steps = std::fs::read_to_string(dir.join("summary.json"))
@@ -664,7 +702,7 @@ fn stale_runs(out: &Path, runs: &[&RunSpec]) -> Vec<String> {
     runs.iter()
         .filter(|r| {
             let dir = out.join("runs").join(&r.name);
-            std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| c.trim() != r.config.trim())
+            std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| !same_config(&c, &r.config))
                 || run_hidden(&dir).is_some_and(|h| h != r.hidden())
                 || run_precision(&dir).is_some_and(|p| p != r.precision())
         })
@@ -1109,7 +1147,7 @@ mod tests {
         assert_eq!((o.seeds, o.steps), (3, 2_000_000));
         let runs = plan(&o);
         assert_eq!(runs.len(), 3 * 2 * 3);
-        assert!(runs.iter().all(|r| r.reward == "sparse" && r.config == MANIPULATION_CONFIG && r.ablation.is_none()));
+        assert!(runs.iter().all(|r| r.reward == "sparse" && r.config == manipulation_config() && r.ablation.is_none()));
         assert!(runs.iter().any(|r| r.name == "pick-and-place-hippo-sparse-s3" && r.task == "pick-and-place"));
         let push = plan(&opts(&["--grid", "manipulation", "--tasks", "push", "--seeds", "1"]));
         assert_eq!(
@@ -1127,7 +1165,7 @@ mod tests {
         assert!(parse(&["--grid", "manipulation", "--task-budget", "slide=3"].map(OsString::from)).is_err());
         assert!(parse(&["--grid", "manipulation", "--tasks", "reach"].map(OsString::from)).is_err());
         // the config is one the crate accepts
-        let v: serde_json::Value = serde_json::from_str(MANIPULATION_CONFIG).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&manipulation_config()).unwrap();
         assert_eq!(v["hindsight"]["drop_achieved_goals"], true);
         // the FetchReach grid keeps its names, on task reach
         assert!(plan(&opts(&[])).iter().all(|r| r.task == "reach" && r.extra.is_empty()));
@@ -1137,7 +1175,9 @@ mod tests {
     fn the_bit_flip_grid_runs_each_size_with_its_budget_from_both_starts() {
         let runs = plan(&opts(&["--grid", "bit-flip"]));
         assert_eq!(runs.len(), 3 * 2 * 2 * 3, "3 sizes x 2 starts x 2 algos x 3 seeds");
-        assert!(runs.iter().all(|r| r.example() == "bit_flip" && r.config == BIT_FLIP_CONFIG && r.reward == "sparse"));
+        assert!(
+            runs.iter().all(|r| r.example() == "bit_flip" && r.config == bit_flip_config() && r.reward == "sparse")
+        );
         let r = runs.iter().find(|r| r.name == "bits32-fixed-hippo-s2").unwrap();
         assert_eq!(
             (r.bits(), r.fixed_start(), r.steps, r.env().as_str()),
@@ -1171,7 +1211,7 @@ mod tests {
         }
         // the Fetch runs keep their example and env names
         assert!(plan(&opts(&[])).iter().all(|r| r.example() == "fetch" && r.env() == "FetchReach"));
-        let v: serde_json::Value = serde_json::from_str(BIT_FLIP_CONFIG).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&bit_flip_config()).unwrap();
         assert_eq!(v["normalize_inputs"], false);
         // a resumed bit-flip run is told its size and start again; a Fetch run is not
         let bits = plan(&opts(&["--grid", "bit-flip", "--bits", "32", "--starts", "fixed"]));
@@ -1259,8 +1299,8 @@ mod tests {
             std::fs::write(dir.join("summary.json"), summary).unwrap();
         };
         // the PPO run is finished as planned; the HIPPO run ran with another budget
-        write(&out.join("runs/push-ppo-sparse-s1"), MANIPULATION_CONFIG, 2_000_000);
-        write(&out.join("runs/push-hippo-sparse-s1"), MANIPULATION_CONFIG, 1_000);
+        write(&out.join("runs/push-ppo-sparse-s1"), &manipulation_config(), 2_000_000);
+        write(&out.join("runs/push-hippo-sparse-s1"), &manipulation_config(), 1_000);
         std::fs::write(out.join("start_solved-push.json"), "{}").unwrap();
         assert_eq!(keep_runs(&out, &kept, &refs).unwrap(), 1);
         assert!(kept.join("push-ppo-sparse-s1/metrics.csv").is_file());
@@ -1286,7 +1326,7 @@ mod tests {
         let bits = plan(&opts(&["--grid", "bit-flip", "--bits", "16", "--starts", "fixed", "--seeds", "1"]));
         let bit_refs: Vec<&RunSpec> = bits.iter().collect();
         let dir = out.join("runs").join(&bits[0].name);
-        write(&dir, BIT_FLIP_CONFIG, bits[0].steps);
+        write(&dir, &bit_flip_config(), bits[0].steps);
         assert_eq!(stale_runs(&out, &bit_refs), vec![bits[0].name.clone()], "a summary without widths is 64 x 64");
         assert!(!is_run_of(&dir, &bits[0]));
         let summary = |hidden: &str| {
@@ -1303,6 +1343,34 @@ mod tests {
         assert_eq!(run_hidden(&dir).as_deref(), Some("64,64"));
         assert_eq!(stale_runs(&out, &bit_refs), vec![bits[0].name.clone()]);
         std::fs::remove_dir_all(&tmp).unwrap();
+    }
+
+    #[test]
+    fn the_presets_come_from_the_crate_and_the_kept_runs_are_still_theirs() {
+        for preset in [HippoConfig::fetch_manipulation(), HippoConfig::bit_flip(), HippoConfig::paper()] {
+            assert_eq!(resolve(&config_json(&preset)), Some(preset));
+        }
+        assert_eq!(config_json(&HippoConfig::default()), "{}");
+        assert!(config_is_default(r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#));
+        assert!(!config_is_default(r#"{"hindsight": {"importance": "None"}}"#));
+        // every run kept in docs/runs/ for the published grids is a run of the grid as planned now,
+        // but the three 50-bit HIPPO runs from all zeros kept from an earlier preset
+        let kept = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs");
+        let earlier = ["bits50-fixed-hippo-s1", "bits50-fixed-hippo-s2", "bits50-fixed-hippo-s3"];
+        for (grid, args) in [("manipulation", &["--grid", "manipulation"][..]), ("bit-flip", &["--grid", "bit-flip"])] {
+            let runs = plan(&opts(args));
+            for r in &runs {
+                let dir = kept.join(grid).join(&r.name);
+                assert_eq!(is_run_of(&dir, r), !earlier.contains(&r.name.as_str()), "{grid}/{}", r.name);
+            }
+            let refs: Vec<&RunSpec> = runs.iter().collect();
+            let tmp = std::env::temp_dir().join(format!("hippo-xtask-kept-{grid}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&tmp);
+            let n = reuse_runs(&tmp, &kept.join(grid), &refs).unwrap();
+            assert_eq!(n, runs.len() - if grid == "bit-flip" { earlier.len() } else { 0 });
+            assert!(stale_runs(&tmp, &refs).is_empty());
+            std::fs::remove_dir_all(&tmp).unwrap();
+        }
     }
 
     #[test]
