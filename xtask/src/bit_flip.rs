@@ -3,8 +3,10 @@
 //! computed here; nothing is written by hand, except the published figures of other methods, which
 //! are quoted with their sources.
 
-use crate::report::{self, Report, Run, pm, steps};
-use crate::reproduce::{LEGACY_HIDDEN, RunSpec, bit_flip_budget};
+use crate::grid::{LEGACY_HIDDEN, RunSpec, bit_flip_budget, bit_flip_config};
+use crate::metrics::{Run, pm, steps, tail_mean};
+use crate::records::{self, Recorded};
+use crate::render::{self, Report};
 use crate::verdict::{NOT_ENOUGH, Verdict, fig, on_mean, on_seeds};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -28,8 +30,8 @@ const PUBLISHED: [(&str, &str, &str, &str); 2] = [
 ];
 
 /// The env steps between evaluations, ` (2,048 steps)`, where the runs agree on it.
-fn every_steps(recs: &[&report::Recorded]) -> String {
-    let steps = report::agreed(recs.iter().filter_map(|r| {
+fn every_steps(recs: &[&Recorded]) -> String {
+    let steps = records::agreed(recs.iter().filter_map(|r| {
         let n = r.setting("eval_every")?.as_u64()? * r.setting("n_steps")?.as_u64()?;
         Some(if n >= 1000 { format!("{},{:03}", n / 1000, n % 1000) } else { n.to_string() })
     }));
@@ -40,7 +42,7 @@ fn every_steps(recs: &[&report::Recorded]) -> String {
 type Cell = (usize, bool, &'static str);
 
 pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritten: bool) -> Result<Report> {
-    let (data, missing) = report::read_runs(out, plan)?;
+    let (data, missing) = render::read_runs(out, plan)?;
     let mut cells: Vec<Cell> = Vec::new();
     for r in plan {
         let c = (r.bits().unwrap_or(0), r.fixed_start(), r.algo);
@@ -54,8 +56,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let group = |c: Cell| -> Vec<&Run> { planned(c).iter().filter_map(|r| data.get(&r.name)).collect() };
     let start_name = |fixed: bool| if fixed { "all zeros" } else { "random" };
 
-    let recorded = report::read_recorded(out, &plan.iter().collect::<Vec<_>>());
-    let recs: Vec<&report::Recorded> = recorded.values().collect();
+    let recorded = records::read_recorded(out, &plan.iter().collect::<Vec<_>>());
+    let recs: Vec<&Recorded> = recorded.values().collect();
     let mut md = String::new();
     let w = &mut md;
     let _ = writeln!(w, "# Results: PPO and HIPPO on bit flipping\n");
@@ -69,18 +71,15 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
          (PPO ignores the hindsight fields; `goal_input` `Relative` gives both networks the goal's offset from \
          the state, which `BitFlip`'s period-2 bits make `g XOR s`, the bits still to flip). Evaluation: the most likely action, {schedule}{every_steps}.\n",
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
-        nets = report::networks(&recs),
-        hidden = report::agreed(recs.iter().map(|r| r.metadata("hidden").unwrap_or(LEGACY_HIDDEN).to_string())),
-        actors = report::actors(&recs),
-        config = report::started_with(
-            &recs,
-            &plan.first().map_or_else(crate::reproduce::bit_flip_config, |r| r.config.clone())
-        ),
-        schedule = report::eval_schedule(&recs),
+        nets = records::networks(&recs),
+        hidden = records::agreed(recs.iter().map(|r| r.metadata("hidden").unwrap_or(LEGACY_HIDDEN).to_string())),
+        actors = records::actors(&recs),
+        config = records::started_with(&recs, &plan.first().map_or_else(bit_flip_config, |r| r.config.clone())),
+        schedule = records::eval_schedule(&recs),
         every_steps = every_steps(&recs),
     );
     let _ = writeln!(w, "![PPO and HIPPO on bit flipping](figure-bit-flip.svg)\n");
-    report::write_missing(w, missing, plan.len());
+    render::write_missing(w, missing, plan.len());
 
     let _ = writeln!(w, "## Summary per size\n");
     let _ = writeln!(w, "\"final\" is the mean of the last 5 evaluations (\"-\": no evaluations).\n");
@@ -147,8 +146,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             d.timesteps.last().map_or(0, |&t| t as u64),
             fig(d.final_eval(), 2),
             steps(d.first_eval_0_9()),
-            fig(report::tail_mean(&d.success), 2),
-            fig(report::tail_mean(&d.entropy), 2),
+            fig(tail_mean(&d.success), 2),
+            fig(tail_mean(&d.entropy), 2),
             if d.collapsed() { "**yes**" } else { "no" },
             if d.non_finite { "**yes**" } else { "no" },
             d.wall_s
@@ -189,7 +188,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         let _ = writeln!(w, "| {bits} | {} | {} | {hippo} | {ppo} |", start_name(fixed), steps(Some(budget)));
     }
 
-    report::write_published(
+    render::write_published(
         w,
         "Other papers' figures with their own step counting and evaluation; they place the numbers above, \
          they are not a same-machine comparison. Note which start each used.",
@@ -212,18 +211,18 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             format!(
                 "{bits} bits, {} start: evaluation success ({} episodes)",
                 start_name(fixed),
-                report::eval_episodes(&recs)
+                records::eval_episodes(&recs)
             ),
             group((bits, fixed, "ppo")),
             group((bits, fixed, "hippo")),
         ));
     }
-    crate::report::draw_eval_panels(&figure, &panels, 2, false)
+    render::draw_eval_panels(&figure, &panels, 2, false)
         .map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
     let records: Vec<serde_json::Value> = plan
         .iter()
-        .filter_map(|r| data.get(&r.name).map(|d| crate::report::record(out, "bit-flip", r, d, None)))
+        .filter_map(|r| data.get(&r.name).map(|d| crate::records::record(out, "bit-flip", r, d, None)))
         .collect();
-    let json = crate::report::write_records(out, command, commit, records)?;
+    let json = crate::records::write_records(out, command, commit, records)?;
     Ok(Report { results, figure, json, missing })
 }

@@ -6,6 +6,14 @@
 //! - `fetch-reach`: setup when needed, then train HIPPO on FetchReach;
 //! - `fetch`: the same for any Fetch task (`--task reach|push|slide|pick-and-place`).
 //!
+//! The report generator of `cargo xtask reproduce` imports in one direction only, from the leaves
+//! up: [`grid`] (runs, presets, ablations) and [`metrics`] (a run's curves) and [`verdict`] (pure
+//! verdict functions) import no other module; [`records`] (what a run folder records,
+//! `results.json`) imports those three; [`render`] (what every report shares) imports `grid` and
+//! `metrics`; the grids' reports [`report`] (FetchReach), [`manipulation`] and [`bit_flip`] import
+//! the modules below them and never each other; [`reproduce`] (the command line and the
+//! scheduling) imports them all, and nothing imports it. [`screens`] uses `metrics` only.
+//!
 //! Only std: the downloads go through `python3 -m pip download`, the unpacking through
 //! python3's zipfile module.
 
@@ -85,8 +93,12 @@ type Result<T> = std::result::Result<T, String>;
 
 mod api;
 mod bit_flip;
+mod grid;
 mod manipulation;
+mod metrics;
 mod package_check;
+mod records;
+mod render;
 mod report;
 mod reproduce;
 mod screens;

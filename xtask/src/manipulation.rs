@@ -3,8 +3,10 @@
 //! solved starts. Everything in them is computed here; nothing is written by hand, except the
 //! published figures of other methods, which are quoted with their sources.
 
-use crate::report::{self, Report, Run, pm, steps, tail_mean};
-use crate::reproduce::{MANIPULATION_ARGS, RunSpec};
+use crate::grid::{MANIPULATION_ARGS, RunSpec, env_name, manipulation_config};
+use crate::metrics::{Run, pm, steps, tail_mean};
+use crate::records::{self, Recorded};
+use crate::render::{self, Report};
 use crate::verdict::{NOT_ENOUGH, Verdict, fig, on_mean, on_seeds};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -56,15 +58,15 @@ fn start_share(out: &Path, task: &str) -> Option<(f64, u64)> {
 }
 
 pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritten: bool) -> Result<Report> {
-    let (data, missing) = report::read_runs(out, plan)?;
+    let (data, missing) = render::read_runs(out, plan)?;
     let mut tasks: Vec<&str> = plan.iter().map(|r| r.task).collect();
     tasks.dedup();
     let group = |task: &str, algo: &str| -> Vec<&Run> {
         plan.iter().filter(|r| r.task == task && r.algo == algo).filter_map(|r| data.get(&r.name)).collect()
     };
 
-    let recorded = report::read_recorded(out, &plan.iter().collect::<Vec<_>>());
-    let recs: Vec<&report::Recorded> = recorded.values().collect();
+    let recorded = records::read_recorded(out, &plan.iter().collect::<Vec<_>>());
+    let recs: Vec<&Recorded> = recorded.values().collect();
     let mut md = String::new();
     let w = &mut md;
     let _ = writeln!(w, "# Results: PPO and HIPPO on sparse Fetch manipulation\n");
@@ -76,18 +78,15 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
          run the manipulation preset: `--config` `{}` and `{}` (PPO ignores the hindsight \
          fields), otherwise the crate's defaults. Evaluation: the deterministic policy {}.\n",
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
-        report::actors(&recs),
-        report::networks(&recs),
+        records::actors(&recs),
+        records::networks(&recs),
         if plan.iter().any(|r| r.algo == "ppo") { "Both algorithms" } else { "HIPPO's runs" },
-        report::started_with(
-            &recs,
-            &plan.first().map_or_else(crate::reproduce::manipulation_config, |r| r.config.clone())
-        ),
+        records::started_with(&recs, &plan.first().map_or_else(manipulation_config, |r| r.config.clone())),
         plan.first().map_or_else(|| MANIPULATION_ARGS.join(" "), |r| r.extra.join(" ")),
-        report::eval_schedule(&recs),
+        records::eval_schedule(&recs),
     );
     let _ = writeln!(w, "![PPO and HIPPO on sparse Fetch manipulation](figure-manipulation.svg)\n");
-    report::write_missing(w, missing, plan.len());
+    render::write_missing(w, missing, plan.len());
 
     let _ = writeln!(w, "## Summary per task\n");
     let _ = writeln!(
@@ -114,7 +113,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
                 let _ = writeln!(
                     w,
                     "| {} | {share} | {algo} | {budget} | 0 of {planned_runs} | not run | | | | |",
-                    report::env_name(task)
+                    env_name(task)
                 );
                 continue;
             }
@@ -126,7 +125,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             let _ = writeln!(
                 w,
                 "| {} | {share} | {algo} | {budget} | {} of {planned_runs} | {} | {} | {collapsed} | {nf} | {} |",
-                report::env_name(task),
+                env_name(task),
                 g.len(),
                 pm(&fe, 2),
                 firsts.join(", "),
@@ -206,7 +205,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         }
     );
 
-    report::write_published(
+    render::write_published(
         w,
         "These are other papers' figures on the older `-v1` envs (mujoco-py), with their own step counting and \
          evaluation; they place the numbers above, they are not a same-machine comparison.",
@@ -228,18 +227,18 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         .map(|&t| {
             let title = format!(
                 "sparse {}: deterministic evaluation success ({} episodes)",
-                report::env_name(t),
-                report::eval_episodes(&recs)
+                env_name(t),
+                records::eval_episodes(&recs)
             );
             (title, group(t, "ppo"), group(t, "hippo"))
         })
         .collect();
-    report::draw_eval_panels(&figure, &panels, 1, true)
+    render::draw_eval_panels(&figure, &panels, 1, true)
         .map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
     let records: Vec<serde_json::Value> = plan
         .iter()
-        .filter_map(|r| data.get(&r.name).map(|d| report::record(out, "manipulation", r, d, None)))
+        .filter_map(|r| data.get(&r.name).map(|d| records::record(out, "manipulation", r, d, None)))
         .collect();
-    let json = report::write_records(out, command, commit, records)?;
+    let json = records::write_records(out, command, commit, records)?;
     Ok(Report { results, figure, json, missing })
 }

@@ -4,7 +4,7 @@
 //! Writes `DIR/screens.md` and `DIR/figure.svg`; the table is also printed.
 
 use crate::Result;
-use crate::report::{Run, tail_mean};
+use crate::metrics::{Run, tail_mean};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
