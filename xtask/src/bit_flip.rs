@@ -3,31 +3,38 @@
 //! computed here; nothing is written by hand, except the published figures of other methods, which
 //! are quoted with their sources.
 
-use crate::grid::{LEGACY_HIDDEN, RunSpec, bit_flip_budget, bit_flip_config};
+use crate::grid::{BitFlipSeries, LEGACY_HIDDEN, RunSpec, bit_flip_budget, bit_flip_config};
 use crate::metrics::{Run, pm, steps, tail_mean};
 use crate::records::{self, Recorded};
 use crate::render::{self, Report};
 use crate::verdict::{NOT_ENOUGH, Verdict, fig, on_mean, on_seeds};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
 type Result<T> = std::result::Result<T, String>;
 
-/// Published results of other methods, quoted (not measured here): (method, task, figure, source).
-const PUBLISHED: [(&str, &str, &str, &str); 2] = [
+/// Published results of other methods, quoted (not measured here): (method, task, its networks'
+/// input, figure, source). Both feed the state and the goal as they are.
+const PUBLISHED: [(&str, &str, &str, &str, &str); 2] = [
     (
         "DQN + HER (off-policy)",
         "bit flipping, random start and goal",
+        "state and goal as given",
         "solves up to about 50 bits, fails beyond",
         "Andrychowicz et al., Hindsight Experience Replay, NeurIPS 2017",
     ),
     (
         "HTRPO (on-policy, hindsight TRPO)",
         "bit flipping to a random goal, 4 to 100 bits",
+        "state and goal as given",
         "every size solved in under 0.1M steps",
         "Zhang et al., Hindsight Trust Region Policy Optimization, arXiv:1907.12439 (IJCAI 2021); its public code starts every episode from all zeros",
     ),
 ];
+
+/// The lines of the grid, in the order the report shows them.
+const SERIES: [BitFlipSeries; 3] = [BitFlipSeries::Ppo, BitFlipSeries::HippoOffset, BitFlipSeries::HippoGoal];
 
 /// The env steps between evaluations, ` (2,048 steps)`, where the runs agree on it.
 fn every_steps(recs: &[&Recorded]) -> String {
@@ -38,20 +45,20 @@ fn every_steps(recs: &[&Recorded]) -> String {
     if steps.starts_with(|c: char| c.is_ascii_digit()) { format!(" ({steps} steps)") } else { String::new() }
 }
 
-/// A cell of the grid: bits, start, algo.
-type Cell = (usize, bool, &'static str);
+/// A cell of the grid: bits, start, line.
+type Cell = (usize, bool, BitFlipSeries);
 
 pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritten: bool) -> Result<Report> {
     let (data, missing) = render::read_runs(out, plan)?;
     let mut cells: Vec<Cell> = Vec::new();
     for r in plan {
-        let c = (r.bits().unwrap_or(0), r.fixed_start(), r.algo);
+        let c = (r.bits().unwrap_or(0), r.fixed_start(), BitFlipSeries::of(r));
         if !cells.contains(&c) {
             cells.push(c);
         }
     }
     let planned = |c: Cell| -> Vec<&RunSpec> {
-        plan.iter().filter(|r| (r.bits().unwrap_or(0), r.fixed_start(), r.algo) == c).collect()
+        plan.iter().filter(|r| (r.bits().unwrap_or(0), r.fixed_start(), BitFlipSeries::of(r)) == c).collect()
     };
     let group = |c: Cell| -> Vec<&Run> { planned(c).iter().filter_map(|r| data.get(&r.name)).collect() };
     let start_name = |fixed: bool| if fixed { "all zeros" } else { "random" };
@@ -69,7 +76,11 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
          zeros (`--fixed-start`, HTRPO's), with a random goal. A categorical policy, {nets} networks (`--hidden {hidden}`), {actors} actor. \
          Both algorithms run the bit-flip preset (`HippoConfig::bit_flip()`): `--config` `{config}` \
          (PPO ignores the hindsight fields; `goal_input` `Relative` gives both networks the goal's offset from \
-         the state, which `BitFlip`'s period-2 bits make `g XOR s`, the bits still to flip). Evaluation: the most likely action, {schedule}{every_steps}.\n",
+         the state, which `BitFlip`'s period-2 bits make `g XOR s`, the bits still to flip). HIPPO also runs with \
+         the goal as given (`\"goal_input\": \"Desired\"`, the preset otherwise unchanged): that is the input of HER \
+         and HTRPO, and the offset, which tells the networks which bits to flip, makes the task nearly linear. \
+         Rows marked \"offset\" and \"goal as given\" are different inputs, not a same-input comparison. \
+         Evaluation: the most likely action, {schedule}{every_steps}.\n",
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
         nets = records::networks(&recs),
         hidden = records::agreed(recs.iter().map(|r| r.metadata("hidden").unwrap_or(LEGACY_HIDDEN).to_string())),
@@ -85,11 +96,12 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let _ = writeln!(w, "\"final\" is the mean of the last 5 evaluations (\"-\": no evaluations).\n");
     let _ = writeln!(
         w,
-        "| bits | start | algo | seeds x env steps | runs finished | final eval success | first eval >= 0.9 at (per seed) | collapsed after 0.9 | non-finite | wall s per run |"
+        "| bits | start | line | seeds x env steps | runs finished | final eval success | first eval >= 0.9 at (per seed) | collapsed after 0.9 | non-finite | wall s per run |"
     );
     let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|");
     for &c in &cells {
-        let (bits, fixed, algo) = c;
+        let (bits, fixed, series) = c;
+        let algo = series.label();
         let p = planned(c);
         let budget = format!("{} x {}", p.len(), p.first().map_or(0, |r| r.steps));
         let g = group(c);
@@ -158,10 +170,15 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let _ = writeln!(
         w,
         "HIPPO reaches evaluation success 0.9 within the size's budget on every seed, and does not collapse \
-         after; PPO stays near 0 (final success at most 0.1) for 16 bits and more.\n"
+         after; PPO stays near 0 (final success at most 0.1) for 16 bits and more. The target is set for the \
+         preset (the offset input); the goal-as-given column is measured by the same rule, and its 50-bit \
+         random-start row is the issue's goal beyond (0.9 within 500k steps on 3 seeds).\n"
     );
-    let _ = writeln!(w, "| bits | start | budget | HIPPO: seeds at 0.9 in budget | PPO stays near 0 |");
-    let _ = writeln!(w, "|---|---|---|---|---|");
+    let _ = writeln!(
+        w,
+        "| bits | start | budget | HIPPO, offset: seeds at 0.9 in budget | HIPPO, goal as given: seeds at 0.9 in budget | PPO stays near 0 |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|");
     let mut seen = Vec::new();
     for &(bits, fixed, _) in &cells {
         if seen.contains(&(bits, fixed)) {
@@ -169,31 +186,46 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         }
         seen.push((bits, fixed));
         let budget = bit_flip_budget(bits) as f64;
-        let h = group((bits, fixed, "hippo"));
-        let hp = planned((bits, fixed, "hippo")).len();
-        let ok = h
-            .iter()
-            .filter(|r| r.first_eval_0_9().is_some_and(|t| t <= budget) && !r.collapsed() && !r.non_finite)
-            .count();
-        // on every planned seed, and at least 3: a miss on any finished seed decides
-        let hippo =
-            format!("{}: {ok} of {} finished ({hp} planned)", on_seeds(ok, h.len(), hp, hp.max(3)).words(), h.len());
-        let p = group((bits, fixed, "ppo"));
-        let pp = planned((bits, fixed, "ppo")).len();
+        let hippo = |series: BitFlipSeries| -> String {
+            let h = group((bits, fixed, series));
+            let hp = planned((bits, fixed, series)).len();
+            if hp == 0 {
+                return "not planned".into();
+            }
+            let ok = h
+                .iter()
+                .filter(|r| r.first_eval_0_9().is_some_and(|t| t <= budget) && !r.collapsed() && !r.non_finite)
+                .count();
+            // on every planned seed, and at least 3: a miss on any finished seed decides
+            format!("{}: {ok} of {} finished ({hp} planned)", on_seeds(ok, h.len(), hp, hp.max(3)).words(), h.len())
+        };
+        let (offset, given) = (hippo(BitFlipSeries::HippoOffset), hippo(BitFlipSeries::HippoGoal));
+        let p = group((bits, fixed, BitFlipSeries::Ppo));
+        let pp = planned((bits, fixed, BitFlipSeries::Ppo)).len();
         let fe: Vec<f64> = p.iter().map(|r| r.final_eval()).collect();
         let ppo = match on_mean(&fe, pp, |m| m <= 0.1) {
             Verdict::NotEnoughRuns => format!("{NOT_ENOUGH}: {} of {pp} finished", p.len()),
             v => format!("{}: final eval success {}", v.words(), pm(&fe, 2)),
         };
-        let _ = writeln!(w, "| {bits} | {} | {} | {hippo} | {ppo} |", start_name(fixed), steps(Some(budget)));
+        let _ =
+            writeln!(w, "| {bits} | {} | {} | {offset} | {given} | {ppo} |", start_name(fixed), steps(Some(budget)));
     }
 
-    render::write_published(
+    inputs_side_by_side(w, &seen, &data, &planned);
+
+    let _ = writeln!(w, "\n## Published results of other methods (quoted, not run here)\n");
+    let _ = writeln!(
         w,
         "Other papers' figures with their own step counting and evaluation; they place the numbers above, \
-         they are not a same-machine comparison. Note which start each used.",
-        &PUBLISHED,
+         they are not a same-machine comparison. Both fed their networks the state and the goal as given: \
+         compare them with the \"goal as given\" rows. Against the \"offset\" rows (the preset) they are not \
+         a same-input comparison. Note which start each used.\n"
     );
+    let _ = writeln!(w, "| method | task | input | reported | source | same input as |");
+    let _ = writeln!(w, "|---|---|---|---|---|---|");
+    for (m, t, i, f, src) in PUBLISHED {
+        let _ = writeln!(w, "| {m} | {t} | {i} | {f} | {src} | HIPPO, goal as given (not the offset rows) |");
+    }
     let _ = writeln!(
         w,
         "\nEvery run's `metrics.csv`, `summary.json`, `config.json` and `log.txt` are in `{}/runs/` after the command; \
@@ -205,7 +237,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let results = out.join("results-bit-flip.md");
     std::fs::write(&results, md).map_err(|e| format!("cannot write {}: {e}", results.display()))?;
     let figure = out.join("figure-bit-flip.svg");
-    let mut panels: Vec<(String, Vec<&Run>, Vec<&Run>)> = Vec::new();
+    let mut panels: Vec<render::Panel<'_>> = Vec::new();
     for &(bits, fixed) in &seen {
         panels.push((
             format!(
@@ -213,8 +245,11 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
                 start_name(fixed),
                 records::eval_episodes(&recs)
             ),
-            group((bits, fixed, "ppo")),
-            group((bits, fixed, "hippo")),
+            SERIES
+                .iter()
+                .filter(|&&s| !planned((bits, fixed, s)).is_empty())
+                .map(|&s| (s.label(), group((bits, fixed, s))))
+                .collect(),
         ));
     }
     render::draw_eval_panels(&figure, &panels, 2, false)
@@ -225,4 +260,41 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         .collect();
     let json = crate::records::write_records(out, command, commit, records)?;
     Ok(Report { results, figure, json, missing })
+}
+
+/// The two inputs of HIPPO side by side, per size and start: the final evaluation (mean ± std over
+/// the finished seeds, "not enough runs" without any) and the first evaluation at 0.9 of each
+/// planned seed.
+fn inputs_side_by_side<'a>(
+    w: &mut String,
+    cells: &[(usize, bool)],
+    data: &BTreeMap<String, Run>,
+    planned: &dyn Fn(Cell) -> Vec<&'a RunSpec>,
+) {
+    let _ = writeln!(w, "\n## HIPPO's two inputs side by side\n");
+    let _ = writeln!(
+        w,
+        "The same preset but for what the networks get in the goal slot: the offset `g XOR s` (the preset) or \
+         the goal as given (HER's and HTRPO's input). \"final\": the mean ± std over the finished seeds of each \
+         run's last 5 evaluations; then the first evaluation at or above 0.9, per planned seed.\n"
+    );
+    let _ = writeln!(
+        w,
+        "| bits | start | offset: final eval | offset: first 0.9 at | goal as given: final eval | goal as given: first 0.9 at |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|");
+    for &(bits, fixed) in cells {
+        let line = |s: BitFlipSeries| -> (String, String) {
+            let p = planned((bits, fixed, s));
+            let finals: Vec<f64> = p.iter().filter_map(|r| data.get(&r.name)).map(|d| d.final_eval()).collect();
+            let fin = if finals.is_empty() { NOT_ENOUGH.to_string() } else { pm(&finals, 2) };
+            let firsts: Vec<String> =
+                p.iter().map(|r| data.get(&r.name).map_or("not run".into(), |d| steps(d.first_eval_0_9()))).collect();
+            (fin, if firsts.is_empty() { "not planned".into() } else { firsts.join(", ") })
+        };
+        let (of, ofirst) = line(BitFlipSeries::HippoOffset);
+        let (gf, gfirst) = line(BitFlipSeries::HippoGoal);
+        let start = if fixed { "all zeros" } else { "random" };
+        let _ = writeln!(w, "| {bits} | {start} | {of} | {ofirst} | {gf} | {gfirst} |");
+    }
 }

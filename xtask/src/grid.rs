@@ -2,7 +2,7 @@
 //! `HippoConfig` presets), the ablation variants, the tasks, sizes and budgets. A leaf of xtask:
 //! it imports no other module of it.
 
-use hippo_rl::config::HippoConfig;
+use hippo_rl::config::{GoalInput, HippoConfig};
 
 /// One run of the grid or of an ablation.
 #[derive(Clone, Debug)]
@@ -223,6 +223,45 @@ pub fn bit_flip_config() -> String {
 
 /// The example flags of the manipulation grid: the policy's initial log-std.
 pub const MANIPULATION_ARGS: [&str; 2] = ["--log-std-init", "-0.5"];
+/// The bit-flip preset with the goal as given (`goal_input: Desired`), the input of HER's and
+/// HTRPO's bit flipping: the config of the grid's "goal as given" HIPPO runs, beside the preset's
+/// offset (`g XOR s`).
+pub fn bit_flip_goal_config() -> String {
+    config_json(&HippoConfig { goal_input: GoalInput::Desired, ..HippoConfig::bit_flip() })
+}
+
+/// One line of the bit-flip grid: the algorithm and what its networks get in the goal slot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum BitFlipSeries {
+    /// PPO on the preset (the offset input; no hindsight).
+    Ppo,
+    /// HIPPO on the preset: the goal's offset from the state (`g XOR s`).
+    HippoOffset,
+    /// HIPPO with the goal as given, as HER and HTRPO feed it.
+    HippoGoal,
+}
+
+impl BitFlipSeries {
+    /// The series of a planned run, from its algorithm and its config's `goal_input`.
+    pub fn of(r: &RunSpec) -> BitFlipSeries {
+        let given = resolve(&r.config).is_some_and(|c| c.goal_input == GoalInput::Desired);
+        match (r.algo, given) {
+            ("ppo", _) => BitFlipSeries::Ppo,
+            (_, true) => BitFlipSeries::HippoGoal,
+            _ => BitFlipSeries::HippoOffset,
+        }
+    }
+
+    /// How the report names it.
+    pub fn label(self) -> &'static str {
+        match self {
+            BitFlipSeries::Ppo => "PPO",
+            BitFlipSeries::HippoOffset => "HIPPO, offset",
+            BitFlipSeries::HippoGoal => "HIPPO, goal as given",
+        }
+    }
+}
+
 /// The task name of the bit-flip grid's runs (the `bit_flip` example).
 pub const BIT_FLIP_TASK: &str = "bit-flip";
 /// The networks of the bit-flip grid (the `bit_flip` example's default, given explicitly).

@@ -222,7 +222,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let results = out.join("results-manipulation.md");
     std::fs::write(&results, md).map_err(|e| format!("cannot write {}: {e}", results.display()))?;
     let figure = out.join("figure-manipulation.svg");
-    let panels: Vec<(String, Vec<&Run>, Vec<&Run>)> = tasks
+    let panels: Vec<render::Panel<'_>> = tasks
         .iter()
         .map(|&t| {
             let title = format!(
@@ -230,7 +230,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
                 env_name(t),
                 records::eval_episodes(&recs)
             );
-            (title, group(t, "ppo"), group(t, "hippo"))
+            (title, vec![("PPO", group(t, "ppo")), ("HIPPO", group(t, "hippo"))])
         })
         .collect();
     render::draw_eval_panels(&figure, &panels, 1, true)

@@ -60,12 +60,22 @@ pub fn write_published(w: &mut String, intro: &str, rows: &[(&str, &str, &str, &
     }
 }
 
-/// Panels of evaluation success, PPO against HIPPO (seed mean and min-max band), `cols` to a
-/// row; each panel is `(title, PPO runs, HIPPO runs)`. The legend goes in the upper left corner,
-/// or the lower right one (for curves that climb to 1).
+/// One panel of [`draw_eval_panels`]: its title, and its lines as (label, runs).
+pub type Panel<'a> = (String, Vec<(&'a str, Vec<&'a Run>)>);
+
+/// The lines' colours, in order: PPO's green, HIPPO's orange, then blue.
+const PALETTE: [plotters::style::RGBColor; 3] = [
+    plotters::style::RGBColor(44, 160, 44),
+    plotters::style::RGBColor(255, 127, 14),
+    plotters::style::RGBColor(31, 119, 180),
+];
+
+/// Panels of evaluation success (seed mean and min-max band of each line), `cols` to a row; each
+/// panel is `(title, [(label, runs)])`, its lines coloured in order from PPO's green. The legend
+/// goes in the upper left corner, or the lower right one (for curves that climb to 1).
 pub fn draw_eval_panels(
     path: &Path,
-    panels: &[(String, Vec<&Run>, Vec<&Run>)],
+    panels: &[Panel<'_>],
     cols: usize,
     legend_upper_left: bool,
 ) -> std::result::Result<(), Box<dyn std::error::Error>> {
@@ -76,8 +86,9 @@ pub fn draw_eval_panels(
         SVGBackend::new(path, (if cols == 1 { 900 } else { 600 * cols as u32 }, 330 * rows as u32)).into_drawing_area();
     root.fill(&WHITE)?;
     let areas = root.split_evenly((rows, cols));
-    for (area, (title, ppo, hippo)) in areas.iter().zip(panels) {
-        let max_x = ppo.iter().chain(hippo).filter_map(|r| r.timesteps.last().copied()).fold(1.0, f64::max);
+    for (area, (title, lines)) in areas.iter().zip(panels) {
+        let max_x =
+            lines.iter().flat_map(|l| l.1.iter()).filter_map(|r| r.timesteps.last().copied()).fold(1.0, f64::max);
         let mut chart = ChartBuilder::on(area)
             .caption(title, ("sans-serif", 17))
             .margin(12)
@@ -90,7 +101,7 @@ pub fn draw_eval_panels(
             .y_desc("success rate")
             .x_label_formatter(&|x| format!("{x:.0}"))
             .draw()?;
-        for (label, runs, color) in [("PPO", ppo, RGBColor(44, 160, 44)), ("HIPPO", hippo, RGBColor(255, 127, 14))] {
+        for ((label, runs), &color) in lines.iter().zip(PALETTE.iter().cycle()) {
             let b = band(runs, evals);
             if b.is_empty() {
                 continue;

@@ -41,7 +41,8 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
   --task-budget LIST with --grid manipulation: seeds and steps per task instead of --seeds and
                      --steps, e.g. `slide=1x300000,pick-and-place=1x300000`
   --grid bit-flip    instead: {ppo, hippo} x seeds on bit flipping with the bit-flip preset
-                     (`HippoConfig::bit_flip()`, see docs/results-bit-flip.md), 3 seeds, 16, 32 and
+                     (`HippoConfig::bit_flip()`, see docs/results-bit-flip.md), and HIPPO with the
+                     goal as given (the preset with `goal_input: Desired`), 3 seeds, 16, 32 and
                      50 bits with 100k, 300k and 500k steps (10k steps a bit for other sizes), from
                      random and from all-zero starts, into runs/reproduce-bit-flip; writes
                      results-bit-flip.md, figure-bit-flip.svg and results.json (no MuJoCo needed)
@@ -295,7 +296,13 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
             let steps = if o.steps_given { o.steps } else { bit_flip_budget(bits) };
             for &start in &o.starts {
                 let fixed = start == "fixed";
-                for algo in ["ppo", "hippo"] {
+                // PPO and HIPPO on the preset (the offset input), and HIPPO with the goal as given
+                let lines = [
+                    ("ppo", "", bit_flip_config()),
+                    ("hippo", "", bit_flip_config()),
+                    ("hippo", "-goal", bit_flip_goal_config()),
+                ];
+                for (algo, suffix, config) in lines {
                     for seed in 1..=o.seeds {
                         let mut extra = vec!["--bits".to_string(), bits.to_string()];
                         if fixed {
@@ -303,7 +310,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                         }
                         extra.extend(["--hidden".to_string(), BIT_FLIP_HIDDEN.to_string()]);
                         runs.push(RunSpec {
-                            name: format!("bits{bits}{}-{algo}-s{seed}", if fixed { "-fixed" } else { "" }),
+                            name: format!("bits{bits}{}-{algo}{suffix}-s{seed}", if fixed { "-fixed" } else { "" }),
                             task: BIT_FLIP_TASK,
                             extra,
                             algo,
@@ -311,7 +318,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                             seed,
                             steps,
                             ablation: None,
-                            config: bit_flip_config(),
+                            config: config.clone(),
                         });
                     }
                 }
@@ -900,10 +907,23 @@ mod tests {
     #[test]
     fn the_bit_flip_grid_runs_each_size_with_its_budget_from_both_starts() {
         let runs = plan(&opts(&["--grid", "bit-flip"]));
-        assert_eq!(runs.len(), 3 * 2 * 2 * 3, "3 sizes x 2 starts x 2 algos x 3 seeds");
-        assert!(
-            runs.iter().all(|r| r.example() == "bit_flip" && r.config == bit_flip_config() && r.reward == "sparse")
-        );
+        assert_eq!(runs.len(), 3 * 2 * 3 * 3, "3 sizes x 2 starts x 3 lines x 3 seeds");
+        assert!(runs.iter().all(|r| r.example() == "bit_flip" && r.reward == "sparse"));
+        // PPO and HIPPO run the preset (the offset input); the "-goal" runs differ only in the goal input
+        for r in &runs {
+            let goal = r.name.contains("-hippo-goal-");
+            assert_eq!(r.config, if goal { bit_flip_goal_config() } else { bit_flip_config() }, "{}", r.name);
+            let series = BitFlipSeries::of(r);
+            let want = match (r.algo, goal) {
+                ("ppo", _) => BitFlipSeries::Ppo,
+                (_, true) => BitFlipSeries::HippoGoal,
+                _ => BitFlipSeries::HippoOffset,
+            };
+            assert_eq!(series, want, "{}", r.name);
+        }
+        let (offset, given) = (resolve(&bit_flip_config()).unwrap(), resolve(&bit_flip_goal_config()).unwrap());
+        assert_eq!(offset.goal_input, hippo_rl::config::GoalInput::Relative);
+        assert_eq!(HippoConfig { goal_input: offset.goal_input, ..given }, offset, "only the goal input differs");
         let r = runs.iter().find(|r| r.name == "bits32-fixed-hippo-s2").unwrap();
         assert_eq!(
             (r.bits(), r.fixed_start(), r.steps, r.env().as_str()),
@@ -917,12 +937,14 @@ mod tests {
             [
                 ("bits8-fixed-ppo-s1", 80_000),
                 ("bits8-fixed-hippo-s1", 80_000),
+                ("bits8-fixed-hippo-goal-s1", 80_000),
                 ("bits16-fixed-ppo-s1", 100_000),
-                ("bits16-fixed-hippo-s1", 100_000)
+                ("bits16-fixed-hippo-s1", 100_000),
+                ("bits16-fixed-hippo-goal-s1", 100_000)
             ]
         );
         let again = plan(&opts(&["--grid", "bit-flip", "--bits", "8,8", "--starts", "fixed,fixed", "--seeds", "1"]));
-        assert_eq!(again.len(), 2, "repeated sizes and starts plan their runs once");
+        assert_eq!(again.len(), 3, "repeated sizes and starts plan their runs once");
         let given = plan(&opts(&["--grid", "bit-flip", "--steps", "5000"]));
         assert!(given.iter().all(|r| r.steps == 5_000));
         assert!(plan(&opts(&["--grid", "bit-flip", "--quick"])).iter().all(|r| r.steps == 20_000 && r.seed == 1));
@@ -978,13 +1000,15 @@ mod tests {
         let (kept, out) = (tmp.join("docs/runs/bit-flip"), tmp.join("out"));
         let all16 = plan(&opts(&["--grid", "bit-flip", "--bits", "16"]));
         for r in &all16 {
+            // the goal-as-given line has no kept runs yet: its offset runs' metrics stand in
+            let source = committed.join(r.name.replace("-hippo-goal-", "-hippo-"));
             let mut dirs = vec![kept.join(&r.name)];
             // the output folder has made only the all-zero starts
             if r.fixed_start() {
                 dirs.push(out.join("runs").join(&r.name));
             }
             for dir in dirs {
-                copy_files(&committed.join(&r.name), &dir, &KEPT).unwrap();
+                copy_files(&source, &dir, &KEPT).unwrap();
                 std::fs::write(dir.join("config.json"), format!("{}\n", r.config)).unwrap();
             }
         }
@@ -1003,8 +1027,8 @@ mod tests {
                 *m.entry(r["env"].as_str().unwrap().to_string()).or_default() += 1;
                 m
             });
-        assert_eq!(envs.get("BitFlip16"), Some(&6), "the random starts kept in docs/ stay: {envs:?}");
-        assert_eq!(envs.get("BitFlip16FixedStart"), Some(&6), "{envs:?}");
+        assert_eq!(envs.get("BitFlip16"), Some(&9), "the random starts kept in docs/ stay: {envs:?}");
+        assert_eq!(envs.get("BitFlip16FixedStart"), Some(&9), "{envs:?}");
         let report = std::fs::read_to_string(tmp.join("docs/results-bit-flip.md")).unwrap();
         assert!(report.contains("cargo xtask reproduce --grid bit-flip --docs"), "the whole grid's command");
         std::fs::remove_dir_all(&tmp).unwrap();
@@ -1085,15 +1109,25 @@ mod tests {
         let earlier = ["bits50-fixed-hippo-s1", "bits50-fixed-hippo-s2", "bits50-fixed-hippo-s3"];
         for (grid, args) in [("manipulation", &["--grid", "manipulation"][..]), ("bit-flip", &["--grid", "bit-flip"])] {
             let runs = plan(&opts(args));
+            // the bit-flip grid's goal-as-given line is new: a run of it is checked once it is kept
+            let not_yet = |r: &RunSpec| {
+                r.task == BIT_FLIP_TASK
+                    && BitFlipSeries::of(r) == BitFlipSeries::HippoGoal
+                    && !kept.join(grid).join(&r.name).is_dir()
+            };
+            let mut expected = 0;
             for r in &runs {
                 let dir = kept.join(grid).join(&r.name);
-                assert_eq!(is_run_of(&dir, r), !earlier.contains(&r.name.as_str()), "{grid}/{}", r.name);
+                let theirs = !earlier.contains(&r.name.as_str()) && !not_yet(r);
+                assert_eq!(is_run_of(&dir, r), theirs, "{grid}/{}", r.name);
+                expected += theirs as usize;
             }
+            assert!(expected >= 12, "{grid}: {expected} kept runs");
             let refs: Vec<&RunSpec> = runs.iter().collect();
             let tmp = std::env::temp_dir().join(format!("hippo-xtask-kept-{grid}-{}", std::process::id()));
             let _ = std::fs::remove_dir_all(&tmp);
             let n = reuse_runs(&tmp, &kept.join(grid), &refs).unwrap();
-            assert_eq!(n, runs.len() - if grid == "bit-flip" { earlier.len() } else { 0 });
+            assert_eq!(n, expected);
             assert!(stale_runs(&tmp, &refs).is_empty());
             std::fs::remove_dir_all(&tmp).unwrap();
         }
