@@ -136,6 +136,16 @@ pub enum TrainError {
     /// Envs disagree on their spec or do not fit the models.
     #[error("setup: {0}")]
     Setup(String),
+    /// A collective operation between the ranks of a data-parallel run failed (see
+    /// [`crate::Trainer::with_collective`]).
+    #[error("collective operation in iteration {iteration}: {source}")]
+    Collective {
+        /// Iteration (1-based; 0 before the first).
+        iteration: usize,
+        /// What went wrong.
+        #[source]
+        source: crate::collective::CollectiveError,
+    },
     /// Writing an output failed.
     #[error("i/o on {path}: {source}")]
     Io {

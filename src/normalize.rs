@@ -73,6 +73,21 @@ impl InputNorm {
         }
     }
 
+    /// Merges a batch of observations given by its moments (see
+    /// [`RunningNorm::update_from_moments`]), when normalisation is on.
+    pub(crate) fn merge_obs_moments(&mut self, mean: &[f64], var: &[f64], count: f64) {
+        if self.enabled {
+            self.obs.update_from_moments(mean, var, count);
+        }
+    }
+
+    /// Merges a batch of goals given by its moments, when normalisation is on.
+    pub(crate) fn merge_goal_moments(&mut self, mean: &[f64], var: &[f64], count: f64) {
+        if self.enabled {
+            self.goal.update_from_moments(mean, var, count);
+        }
+    }
+
     /// Normalises observation rows.
     pub fn normalize_obs(&self, x: &[f64], out: &mut [f64]) {
         if self.enabled { self.obs.normalize(x, out) } else { out.copy_from_slice(x) }

@@ -27,6 +27,17 @@
 //! A burn, candle or tch implementation keeps the graph (or the gradients) between steps 1 and 4;
 //! see `examples/custom_env.rs` and `docs/algorithm.md`.
 //!
+//! # Data-parallel training: the flat gradient
+//!
+//! A trainer with a [`crate::collective::Collective`] of more than one rank averages the kept
+//! gradient over the ranks between `backward` and `apply_gradients`. For that a model implements
+//! three more methods, on both traits: `gradient_len` (the number of parameters, `Some(n)`),
+//! `read_gradient` (the kept gradient as `n` `f64` values, zeros where none is kept) and
+//! `write_gradient` (replace the kept gradient by `n` values, keeping one if there was none, so
+//! that the next `apply_gradients` steps with it). The layout is the model's own, but it must be
+//! the same on every rank. The defaults say `None`, and a trainer refuses such a model for a group
+//! of more than one rank; with one rank nothing is read or written.
+//!
 //! # Errors
 //!
 //! Every call that computes returns `Result<_, Self::Error>`, an error type of the model's own
@@ -159,6 +170,36 @@ pub trait Policy {
         let _ = (min, max);
         Ok(0)
     }
+
+    /// Length of the flat gradient [`Policy::read_gradient`] and [`Policy::write_gradient`]
+    /// speak, or `None` (the default) when the policy cannot take part in data-parallel training
+    /// (see [the module documentation](self#data-parallel-training-the-flat-gradient)).
+    fn gradient_len(&self) -> Option<usize> {
+        None
+    }
+
+    /// Writes the kept gradient (after [`Policy::backward`], before [`Policy::apply_gradients`])
+    /// into `out` (`gradient_len()` values; zeros when none is kept).
+    ///
+    /// # Panics
+    ///
+    /// The default panics: it is only called on a policy whose `gradient_len` is `Some`.
+    fn read_gradient(&self, out: &mut [f64]) -> Result<(), Self::Error> {
+        let _ = out;
+        unimplemented!("Policy::read_gradient: implement gradient_len, read_gradient and write_gradient")
+    }
+
+    /// Replaces the kept gradient by `g` (`gradient_len()` values, in the layout of
+    /// [`Policy::read_gradient`]); with no gradient kept, keeps `g`, so that the next
+    /// [`Policy::apply_gradients`] steps with it.
+    ///
+    /// # Panics
+    ///
+    /// The default panics: it is only called on a policy whose `gradient_len` is `Some`.
+    fn write_gradient(&mut self, g: &[f64]) -> Result<(), Self::Error> {
+        let _ = g;
+        unimplemented!("Policy::write_gradient: implement gradient_len, read_gradient and write_gradient")
+    }
 }
 
 /// A universal value function `V(s, g)`.
@@ -181,4 +222,30 @@ pub trait ValueFn {
 
     /// Drops the kept gradient without touching the weights.
     fn discard_gradients(&mut self) {}
+
+    /// Length of the flat gradient of [`ValueFn::read_gradient`] and [`ValueFn::write_gradient`],
+    /// or `None` (the default): as [`Policy::gradient_len`].
+    fn gradient_len(&self) -> Option<usize> {
+        None
+    }
+
+    /// The kept gradient into `out`: as [`Policy::read_gradient`].
+    ///
+    /// # Panics
+    ///
+    /// The default panics: it is only called on a critic whose `gradient_len` is `Some`.
+    fn read_gradient(&self, out: &mut [f64]) -> Result<(), Self::Error> {
+        let _ = out;
+        unimplemented!("ValueFn::read_gradient: implement gradient_len, read_gradient and write_gradient")
+    }
+
+    /// Replaces (or sets) the kept gradient: as [`Policy::write_gradient`].
+    ///
+    /// # Panics
+    ///
+    /// The default panics: it is only called on a critic whose `gradient_len` is `Some`.
+    fn write_gradient(&mut self, g: &[f64]) -> Result<(), Self::Error> {
+        let _ = g;
+        unimplemented!("ValueFn::write_gradient: implement gradient_len, read_gradient and write_gradient")
+    }
 }

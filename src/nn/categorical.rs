@@ -384,6 +384,22 @@ impl<T: Real> Policy for CategoricalPolicy<T> {
         self.logits.zero_grads();
         self.has_grad = false;
     }
+
+    /// [`CategoricalPolicy::num_params`]: the layout of [`CategoricalPolicy::params`].
+    fn gradient_len(&self) -> Option<usize> {
+        Some(self.num_params())
+    }
+
+    fn read_gradient(&self, out: &mut [f64]) -> Result<(), Infallible> {
+        super::read_flat(&[self.logits.grads()], out);
+        Ok(())
+    }
+
+    fn write_gradient(&mut self, g: &[f64]) -> Result<(), Infallible> {
+        super::write_flat(g, &mut [self.logits.grads_mut()]);
+        self.has_grad = true;
+        Ok(())
+    }
 }
 
 /// Tensors `{prefix}logits.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.

@@ -469,6 +469,22 @@ impl<T: Real> Policy for GaussianPolicy<T> {
         self.has_grad = false;
     }
 
+    /// [`GaussianPolicy::num_params`]: the layout of [`GaussianPolicy::params`].
+    fn gradient_len(&self) -> Option<usize> {
+        Some(self.num_params())
+    }
+
+    fn read_gradient(&self, out: &mut [f64]) -> Result<(), Infallible> {
+        super::read_flat(&[self.mean.grads(), &self.log_std_grad], out);
+        Ok(())
+    }
+
+    fn write_gradient(&mut self, g: &[f64]) -> Result<(), Infallible> {
+        super::write_flat(g, &mut [self.mean.grads_mut(), &mut self.log_std_grad]);
+        self.has_grad = true;
+        Ok(())
+    }
+
     /// With a state-dependent log-std: sets the clamp bounds of the network's log-std outputs and
     /// returns how many of the last training forward's values lay outside them.
     fn bound_log_std(&mut self, min: f64, max: f64) -> Result<usize, Infallible> {

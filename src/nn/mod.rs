@@ -60,3 +60,25 @@ fn fill_inputs<T: Real>(inputs: Inputs<'_>, mut x: MatMut<'_, T>) {
         fill(inputs.goals, gd, od);
     }
 }
+
+/// Writes `parts`, one after another, into `out` as `f64` (the flat gradient of
+/// [`crate::policy::Policy::read_gradient`]); panics unless the lengths add up.
+#[track_caller]
+fn read_flat<T: Real>(parts: &[&[T]], out: &mut [f64]) {
+    let n: usize = parts.iter().map(|p| p.len()).sum();
+    assert_eq!(out.len(), n, "the flat gradient holds {n} values");
+    for (o, &x) in out.iter_mut().zip(parts.iter().flat_map(|p| p.iter())) {
+        *o = x.to_f64();
+    }
+}
+
+/// Overwrites `parts`, one after another, from `g`, rounded to the network's precision (the
+/// inverse of [`read_flat`]); panics unless the lengths add up.
+#[track_caller]
+fn write_flat<T: Real>(g: &[f64], parts: &mut [&mut [T]]) {
+    let n: usize = parts.iter().map(|p| p.len()).sum();
+    assert_eq!(g.len(), n, "the flat gradient holds {n} values");
+    for (p, &x) in parts.iter_mut().flat_map(|p| p.iter_mut()).zip(g) {
+        *p = T::from_f64(x);
+    }
+}

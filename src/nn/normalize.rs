@@ -73,9 +73,18 @@ impl RunningNorm {
     pub fn update(&mut self, rows: &[f64]) {
         let d = self.dim();
         assert_eq!(rows.len() % d, 0, "rows length {} is not a multiple of {d}", rows.len());
+        let (mean, var, k) = Self::batch_moments(rows, d);
+        if k > 0.0 {
+            self.update_from_moments(&mean, &var, k);
+        }
+    }
+
+    /// The mean, population variance and number of the `d`-wide rows `rows` (zeros for none):
+    /// what [`RunningNorm::update`] merges.
+    pub(crate) fn batch_moments(rows: &[f64], d: usize) -> (Vec<f64>, Vec<f64>, f64) {
         let k = rows.len() / d;
         if k == 0 {
-            return;
+            return (vec![0.0; d], vec![0.0; d], 0.0);
         }
         let mut mean = vec![0.0; d];
         for row in rows.chunks_exact(d) {
@@ -91,7 +100,7 @@ impl RunningNorm {
             }
         }
         var.iter_mut().for_each(|v| *v /= k as f64);
-        self.update_from_moments(&mean, &var, k as f64);
+        (mean, var, k as f64)
     }
 
     /// Merges a batch given by its mean, population variance and size.

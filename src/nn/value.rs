@@ -185,6 +185,22 @@ impl<T: Real> ValueFn for ValueNet<T> {
         self.net.zero_grads();
         self.has_grad = false;
     }
+
+    /// The network's [`Mlp::num_params`], in the layout of [`Mlp::params`].
+    fn gradient_len(&self) -> Option<usize> {
+        Some(self.net.num_params())
+    }
+
+    fn read_gradient(&self, out: &mut [f64]) -> Result<(), Infallible> {
+        super::read_flat(&[self.net.grads()], out);
+        Ok(())
+    }
+
+    fn write_gradient(&mut self, g: &[f64]) -> Result<(), Infallible> {
+        super::write_flat(g, &mut [self.net.grads_mut()]);
+        self.has_grad = true;
+        Ok(())
+    }
 }
 
 /// Tensors `{prefix}net.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.

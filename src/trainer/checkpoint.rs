@@ -342,7 +342,7 @@ where
         for (i, ((env, saved), (obs, actions))) in envs.iter_mut().zip(state.actors).zip(saved_obs).enumerate() {
             actors.push(restore_actor(env, i, saved, obs, actions, &spec)?);
         }
-        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None };
+        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None, group: None };
         let mut t = Trainer::assemble(cfg, envs, actors, eval_env, learner, state.rng, state.eval_rng);
         t.replay = replay;
         t.iteration = state.iteration;

@@ -4,6 +4,7 @@
 //! each step is a well-named function in this module or a pure one in [`crate::gae`],
 //! [`crate::relabel`], [`crate::importance`] and [`crate::ppo`].
 
+use crate::collective::Collective;
 use crate::config::{Algo, CheckedConfig};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
@@ -13,8 +14,7 @@ use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
 use crate::ppo::{
-    SurrogateParams, clipped_surrogate, entropy_loss, explained_variance, log_std_push, normalize_advantages,
-    normalize_advantages_by_group, value_loss,
+    SurrogateParams, SurrogateStats, clipped_surrogate, entropy_loss, explained_variance, log_std_push, value_loss,
 };
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
 use crate::stats::{GuardCounts, IterationStats};
@@ -22,10 +22,13 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 mod checkpoint;
+mod data_parallel;
 mod hindsight;
 mod run;
+use data_parallel::{GradientExchange, MinibatchFigures};
 pub use run::{Checkpointing, RunEnd, RunOptions, StopFlag, StopWhen};
 use std::time::Instant;
 
@@ -133,6 +136,8 @@ struct Learner<P, V> {
     spec: EnvSpec,
     /// `None`: everything on the calling thread.
     pool: Option<std::sync::Arc<rayon::ThreadPool>>,
+    /// The data-parallel group (see [`Trainer::with_collective`]); `None`: this process alone.
+    group: Option<Arc<dyn Collective + Send + Sync>>,
 }
 
 /// Runs `a` and `b`, on two of `pool`'s threads when there is a pool. The two never share
@@ -336,7 +341,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         }
     }
 
-    /// `K` epochs of minibatch updates on the batch.
+    /// `K` epochs of minibatch updates on the batch. Returns the number of samples the update
+    /// was over, job-wide (the batch's own length without a collective).
     fn update(
         &mut self,
         cfg: &CheckedConfig,
@@ -345,15 +351,16 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         it: usize,
         rng: &mut dyn Rng,
         st: &mut IterationStats,
-    ) -> Result<(), TrainError> {
+    ) -> Result<usize, TrainError> {
         let n = self.batch.len();
-        if n == 0 {
-            return Ok(());
+        let plan = self.minibatch_plan(cfg, n, it)?;
+        if plan.total == 0 {
+            return Ok(0);
         }
         let policy_err = |call| move |e| TrainError::model(ModelRole::Policy, call, it, e);
         let critic_err = |call| move |e| TrainError::model(ModelRole::Critic, call, it, e);
         let (od, gd, ad) = (self.spec.obs_dim, self.spec.goal_dim, self.spec.action_dim());
-        let mb = cfg.minibatch.size_for(n);
+        let mb = plan.local_size();
         let params = SurrogateParams {
             clip_range: cfg.clip_range,
             dual_clip: cfg.guards.dual_clip,
@@ -361,26 +368,24 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         };
         let mut order: Vec<usize> = (0..n).collect();
         let mut m = Batch::default();
+        let mut exchange = GradientExchange::default();
         // the spread push of each group (see `IterationStats::log_std_push_original`)
         let gaussian = matches!(self.spec.action_space, crate::env::ActionSpace::Box { .. });
         let (mut push, mut push_seen, mut updates) = ([0.0f64; 2], [false; 2], 0usize);
         let (mut logp, mut ent, mut v) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
         let (mut dlogp, mut dent, mut dv) = (vec![0.0; mb], vec![0.0; mb], vec![0.0; mb]);
         let (mut sum_pl, mut sum_vl, mut sum_ent, mut sum_kl, mut clipped, mut seen) =
-            (0.0, 0.0, 0.0, 0.0, 0usize, 0usize);
+            (0.0, 0.0, 0.0, 0.0, 0.0, 0usize);
         st.epochs = 0;
         for _epoch in 0..cfg.n_epochs {
             order.shuffle(rng);
             let (mut epoch_kl, mut epoch_mbs) = (0.0, 0usize);
-            for chunk in order.chunks(mb) {
+            for j in 0..plan.count {
+                let chunk = plan.chunk(&order, j);
                 let k = chunk.len();
                 m.gather(&self.batch, chunk, (od, gd, ad));
                 if cfg.normalize_advantages {
-                    if cfg.hindsight.normalize_relabelled_apart {
-                        normalize_advantages_by_group(&mut m.adv, &m.relabelled);
-                    } else {
-                        normalize_advantages(&mut m.adv);
-                    }
+                    self.normalize_minibatch_advantages(&mut m, cfg.hindsight.normalize_relabelled_apart, it)?;
                 }
                 let inputs = Inputs::new(&m.obs, &m.goals, od, gd);
                 let (lp, en, vv) = (&mut logp[..k], &mut ent[..k], &mut v[..k]);
@@ -389,40 +394,57 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 let (policy, value) = (&mut self.policy, &mut self.value);
                 let (m_act, m_lpo, m_adv, m_w, m_vo, m_ret) =
                     (&m.actions, &m.logp_old, &m.adv, &m.weight, &m.values_old, &m.returns);
-                let (pol, val) = join(
-                    self.pool.as_deref(),
-                    || {
-                        policy.forward_train(inputs, m_act, lp, en).map_err(policy_err("forward_train"))?;
-                        let s = clipped_surrogate(lp, m_lpo, m_adv, m_w, &params, dlp);
-                        let el = entropy_loss(en, ent_coef, den);
-                        let finite = s.loss.is_finite() && el.is_finite() && s.approx_kl.is_finite();
-                        let g =
-                            if finite { policy.backward(dlp, den).map_err(policy_err("backward"))? } else { f64::NAN };
-                        Ok((s, g))
-                    },
-                    || {
-                        value.forward_train(inputs, vv).map_err(critic_err("forward_train"))?;
-                        let vl = value_loss(vv, m_vo, m_ret, cfg.clip_range_vf, cfg.vf_coef, dvv);
-                        let g = if vl.is_finite() {
-                            value.backward(dvv).map_err(critic_err("backward"))?
-                        } else {
-                            f64::NAN
-                        };
-                        Ok::<_, TrainError>((vl, g))
-                    },
-                );
+                // a rank with no sample in this minibatch still takes part in the exchange
+                let (pol, val) = if k == 0 {
+                    (Ok((SurrogateStats::default(), 0.0)), Ok((0.0, 0.0)))
+                } else {
+                    join(
+                        self.pool.as_deref(),
+                        || {
+                            policy.forward_train(inputs, m_act, lp, en).map_err(policy_err("forward_train"))?;
+                            let s = clipped_surrogate(lp, m_lpo, m_adv, m_w, &params, dlp);
+                            let el = entropy_loss(en, ent_coef, den);
+                            let finite = s.loss.is_finite() && el.is_finite() && s.approx_kl.is_finite();
+                            let g = if finite {
+                                policy.backward(dlp, den).map_err(policy_err("backward"))?
+                            } else {
+                                f64::NAN
+                            };
+                            Ok((s, g))
+                        },
+                        || {
+                            value.forward_train(inputs, vv).map_err(critic_err("forward_train"))?;
+                            let vl = value_loss(vv, m_vo, m_ret, cfg.clip_range_vf, cfg.vf_coef, dvv);
+                            let g = if vl.is_finite() {
+                                value.backward(dvv).map_err(critic_err("backward"))?
+                            } else {
+                                f64::NAN
+                            };
+                            Ok::<_, TrainError>((vl, g))
+                        },
+                    )
+                };
                 let ((s, gp), (vl, gv)) = self.both_or_discard(pol, val)?;
                 st.guards.log_ratio_clamped += s.log_ratio_clamped;
                 st.guards.dual_clipped += s.dual_clipped;
-                let g2 = gp + gv;
-                if !g2.is_finite() {
-                    // nothing non-finite reaches the weights
+                let local = MinibatchFigures {
+                    loss: s.loss,
+                    value_loss: vl,
+                    approx_kl: s.approx_kl,
+                    entropy_sum: en.iter().sum::<f64>(),
+                    clipped: s.clipped as f64,
+                    g2: gp + gv,
+                };
+                let job = self.average_gradients(&mut exchange, &plan, j, local, it);
+                let job = self.both_or_discard(job, Ok(()))?.0;
+                if !job.g2.is_finite() {
+                    // nothing non-finite reaches the weights (on any rank: the decision is job-wide)
                     self.policy.discard_gradients();
                     self.value.discard_gradients();
                     st.guards.skipped_updates += 1;
                     continue;
                 }
-                let norm = g2.sqrt();
+                let norm = job.g2.sqrt();
                 let scale = if norm > cfg.max_grad_norm { cfg.max_grad_norm / norm } else { 1.0 };
                 let (policy, value) = (&mut self.policy, &mut self.value);
                 let (clamped, applied) = join(
@@ -437,20 +459,21 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 );
                 let (clamped, ()) = self.both_or_discard(clamped, applied)?;
                 st.guards.log_std_clamped += clamped;
-                if gaussian {
+                if gaussian && k > 0 {
                     for (i, &vic) in m.relabelled.iter().enumerate() {
                         push[vic as usize] += log_std_push(&dlp[i..=i], &lp[i..=i], &en[i..=i]);
                         push_seen[vic as usize] = true;
                     }
                     updates += 1;
                 }
-                sum_pl += s.loss * k as f64;
-                sum_vl += vl * k as f64;
-                sum_ent += en.iter().sum::<f64>();
-                sum_kl += s.approx_kl * k as f64;
-                clipped += s.clipped;
-                seen += k;
-                epoch_kl += s.approx_kl;
+                let job_k = plan.job_len(j);
+                sum_pl += job.loss * job_k as f64;
+                sum_vl += job.value_loss * job_k as f64;
+                sum_ent += job.entropy_sum;
+                sum_kl += job.approx_kl * job_k as f64;
+                clipped += job.clipped;
+                seen += job_k;
+                epoch_kl += job.approx_kl;
                 epoch_mbs += 1;
             }
             st.epochs += 1;
@@ -467,11 +490,11 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         st.value_loss = sum_vl / seen_f;
         st.entropy = sum_ent / seen_f;
         st.approx_kl = sum_kl / seen_f;
-        st.clip_fraction = clipped as f64 / seen_f;
+        st.clip_fraction = clipped / seen_f;
         st.explained_variance = explained_variance(&self.batch.values_old, &self.batch.returns);
         let mean_push = |g: usize| if push_seen[g] { push[g] / updates as f64 } else { f64::NAN };
         (st.log_std_push_original, st.log_std_push_relabelled) = (mean_push(0), mean_push(1));
-        Ok(())
+        Ok(plan.total)
     }
 }
 
@@ -592,7 +615,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let spec = check_setup(&envs, eval_env.as_ref(), &policy)?;
         let mut actors = Vec::with_capacity(envs.len());
         for (i, env) in envs.iter_mut().enumerate() {
-            let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 2 + i as u64));
+            let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, data_parallel::actor_stream(0, i)));
             actors.push(ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?);
         }
         let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs)
@@ -600,7 +623,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             .with_goal_periods(&spec.goal_periods);
         let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
         let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
-        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None };
+        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None, group: None };
         Ok(Self::assemble(cfg, envs, actors, eval_env, learner, rng, eval_rng))
     }
 
@@ -773,10 +796,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         st.collect_s = (t_learn - t0).as_secs_f64();
         self.timesteps += (cfg.n_steps * self.envs.len()) as u64;
         self.episodes += finished.len() as u64;
-        for r in &self.rollouts {
-            self.learner.norm.update(&r.obs, &r.desired);
-            self.learner.norm.update(&[], &r.next_achieved);
-        }
+        self.learner.update_input_norm(&self.rollouts, it)?;
 
         self.learn(&cfg, it, &mut st)?;
 
@@ -856,9 +876,9 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         st.learning_rate = lr;
         let ent_coef = self.ent_coef();
         st.ent_coef = ent_coef;
-        self.learner.update(cfg, lr, ent_coef, it, &mut self.rng, st)?;
+        let samples = self.learner.update(cfg, lr, ent_coef, it, &mut self.rng, st)?;
         if let Some(a) = &cfg.adaptive_lr
-            && self.learner.batch.len() > 0
+            && samples > 0
         {
             self.lr_base = crate::schedule::adapt_to_kl(self.lr_base, st.approx_kl, a, a.max_for(cfg.learning_rate));
         }

@@ -1,0 +1,411 @@
+//! The trainer's collective steps (see [`Trainer::with_collective`] and `docs/distributed.md`):
+//! each is a small function that, without a collective, does exactly what a lone trainer does.
+//!
+//! Every rank makes the same sequence of collective calls: one all-gather of the batch sizes per
+//! update, two sums per minibatch for the advantages (when they are normalised) and one for the
+//! gradients and the minibatch's figures, and one all-gather of the normaliser's moments per
+//! iteration.
+
+use super::{Batch, Learner, Trainer, stream_seed};
+use crate::collective::{Collective, CollectiveError};
+use crate::config::CheckedConfig;
+use crate::env::GoalEnv;
+use crate::error::{Location, ModelRole, TrainError};
+use crate::nn::RunningNorm;
+use crate::policy::{Policy, ValueFn};
+use crate::rollout::{ActorState, Rollout};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
+
+/// The stream index of actor `i` on rank `rank`: `2 + i` on rank 0 (a lone trainer's), and
+/// offset by `rank << 32` elsewhere, so that every actor of the job draws from its own stream.
+pub(super) fn actor_stream(rank: usize, i: usize) -> u64 {
+    2 + i as u64 + ((rank as u64) << 32)
+}
+
+fn collective_err(iteration: usize) -> impl Fn(CollectiveError) -> TrainError {
+    move |source| TrainError::Collective { iteration, source }
+}
+
+/// How an update's epochs split the job's samples into minibatches: the same number on every
+/// rank, each rank taking its share of every minibatch from its own batch.
+///
+/// A lone trainer's minibatch size `mb` is [`crate::config::Minibatch::size_for`] of its batch;
+/// in a group, `mb` is that of the job's samples `N`, and rank `r` with `n_r` samples takes
+/// `ceil(mb * n_r / N)` of them per minibatch (so with one rank, `mb` itself). The count is the
+/// most minibatches any rank needs; a rank that has run out takes part with empty ones.
+#[derive(Debug, Clone)]
+pub(super) struct MinibatchPlan {
+    /// Each rank's minibatch size.
+    sizes: Vec<usize>,
+    /// Each rank's batch length.
+    lens: Vec<usize>,
+    rank: usize,
+    /// Minibatches per epoch.
+    pub(super) count: usize,
+    /// Samples of the job.
+    pub(super) total: usize,
+}
+
+impl MinibatchPlan {
+    /// The plan for ranks with batches of `lens` samples, seen from rank `rank`.
+    pub(super) fn new(cfg: &CheckedConfig, lens: Vec<usize>, rank: usize) -> Self {
+        let total: usize = lens.iter().sum();
+        let mb = cfg.minibatch.size_for(total);
+        let sizes: Vec<usize> =
+            lens.iter().map(|&n| if total == 0 { 1 } else { (mb * n).div_ceil(total).max(1) }).collect();
+        let count = lens.iter().zip(&sizes).map(|(&n, &s)| n.div_ceil(s)).max().unwrap_or(0);
+        MinibatchPlan { sizes, lens, rank, count, total }
+    }
+
+    /// This rank's minibatch size.
+    pub(super) fn local_size(&self) -> usize {
+        self.sizes[self.rank]
+    }
+
+    fn range(&self, rank: usize, j: usize) -> std::ops::Range<usize> {
+        let (s, n) = (self.sizes[rank], self.lens[rank]);
+        (j * s).min(n)..((j + 1) * s).min(n)
+    }
+
+    /// This rank's rows of minibatch `j`, from the epoch's `order` (possibly none).
+    pub(super) fn chunk<'a>(&self, order: &'a [usize], j: usize) -> &'a [usize] {
+        &order[self.range(self.rank, j)]
+    }
+
+    /// Samples of minibatch `j` over every rank.
+    pub(super) fn job_len(&self, j: usize) -> usize {
+        (0..self.lens.len()).map(|r| self.range(r, j).len()).sum()
+    }
+
+    /// This rank's share of minibatch `j`, `k_r / K` (exactly 1 with one rank).
+    fn weight(&self, j: usize) -> f64 {
+        let job = self.job_len(j);
+        if job == 0 { 0.0 } else { self.range(self.rank, j).len() as f64 / job as f64 }
+    }
+}
+
+/// One minibatch's figures on one rank, or (after [`Learner::average_gradients`]) over the job.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct MinibatchFigures {
+    /// Policy loss (a mean over the minibatch).
+    pub(super) loss: f64,
+    /// Value loss (a mean).
+    pub(super) value_loss: f64,
+    /// Approximate KL (a mean).
+    pub(super) approx_kl: f64,
+    /// Sum of the samples' entropies.
+    pub(super) entropy_sum: f64,
+    /// Samples whose ratio was clipped.
+    pub(super) clipped: f64,
+    /// Squared norm of the gradient (non-finite: skip the minibatch).
+    pub(super) g2: f64,
+}
+
+/// The buffers of the gradient exchange, kept between minibatches.
+#[derive(Debug, Default)]
+pub(super) struct GradientExchange {
+    local: Vec<f64>,
+    sum: Vec<f64>,
+}
+
+/// Figures sent after the two gradients: weighted loss, value loss, KL; entropy sum, clipped
+/// count, and whether this rank's minibatch was non-finite.
+const FIGURES: usize = 6;
+
+impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
+    /// The minibatch plan of an update over this rank's `n` samples (one all-gather in a group).
+    pub(super) fn minibatch_plan(
+        &self,
+        cfg: &CheckedConfig,
+        n: usize,
+        it: usize,
+    ) -> Result<MinibatchPlan, TrainError> {
+        let Some(c) = self.group.as_deref() else { return Ok(MinibatchPlan::new(cfg, vec![n], 0)) };
+        let mut lens = vec![0.0; c.size()];
+        c.all_gather(&[n as f64], &mut lens).map_err(collective_err(it))?;
+        Ok(MinibatchPlan::new(cfg, lens.iter().map(|&l| l as usize).collect(), c.rank()))
+    }
+
+    /// Normalises the minibatch's advantages (per group with `apart`) to mean 0 and standard
+    /// deviation 1 over the job's minibatch: with one rank, [`crate::ppo::normalize_advantages`]
+    /// (or `normalize_advantages_by_group`) to the bit.
+    pub(super) fn normalize_minibatch_advantages(
+        &self,
+        m: &mut Batch,
+        apart: bool,
+        it: usize,
+    ) -> Result<(), TrainError> {
+        let Some(c) = self.group.as_deref() else {
+            if apart {
+                crate::ppo::normalize_advantages_by_group(&mut m.adv, &m.relabelled);
+            } else {
+                crate::ppo::normalize_advantages(&mut m.adv);
+            }
+            return Ok(());
+        };
+        let groups: &[Option<bool>] = if apart { &[Some(false), Some(true)] } else { &[None] };
+        let in_group = |g: Option<bool>, i: usize| g.is_none_or(|g| m.relabelled[i] == g);
+        // the same two passes as `normalize_advantages`, each sum completed over the job
+        let mut local = Vec::with_capacity(2 * groups.len());
+        for &g in groups {
+            let sum = m.adv.iter().enumerate().filter(|&(i, _)| in_group(g, i)).map(|(_, a)| a).sum::<f64>();
+            let count = (0..m.adv.len()).filter(|&i| in_group(g, i)).count();
+            local.extend([sum, count as f64]);
+        }
+        let mut job = vec![0.0; local.len()];
+        c.gather_sum_in_rank_order(&local, &mut job).map_err(collective_err(it))?;
+        let means: Vec<(f64, f64)> = job.chunks_exact(2).map(|s| (s[0] / s[1], s[1])).collect();
+        let local: Vec<f64> = groups
+            .iter()
+            .zip(&means)
+            .map(|(&g, &(mean, _))| {
+                let sq = m.adv.iter().enumerate().filter(|&(i, _)| in_group(g, i)).map(|(_, a)| (a - mean).powi(2));
+                sq.sum::<f64>()
+            })
+            .collect();
+        let mut job = vec![0.0; local.len()];
+        c.gather_sum_in_rank_order(&local, &mut job).map_err(collective_err(it))?;
+        for ((&g, &(mean, count)), &sq) in groups.iter().zip(&means).zip(&job) {
+            if count < 2.0 {
+                continue;
+            }
+            let inv = 1.0 / ((sq / count).sqrt() + 1e-8);
+            for (i, a) in m.adv.iter_mut().enumerate() {
+                if in_group(g, i) {
+                    *a = (*a - mean) * inv;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Replaces both models' kept gradients of minibatch `j` by their job-wide average
+    /// `sum_r (k_r / K) g_r` (the gradient of the loss over the job's minibatch) and returns the
+    /// job's figures: means weighted alike, sums summed, and the squared norm of the averaged
+    /// gradient, non-finite on every rank when any rank's minibatch was. Without a collective,
+    /// `local` as it is; with one rank, the gradients are left as they are (they are their own
+    /// average) and the figures come back to the bit.
+    pub(super) fn average_gradients(
+        &mut self,
+        ex: &mut GradientExchange,
+        plan: &MinibatchPlan,
+        j: usize,
+        local: MinibatchFigures,
+        it: usize,
+    ) -> Result<MinibatchFigures, TrainError> {
+        let Some(c) = self.group.clone() else { return Ok(local) };
+        let w = plan.weight(j);
+        let bad = !local.g2.is_finite();
+        let (np, nv) = if c.size() > 1 { self.gradient_lens()? } else { (0, 0) };
+        ex.local.clear();
+        ex.local.resize(np + nv + FIGURES, 0.0);
+        if np + nv > 0 && !bad && w > 0.0 {
+            let (gp, gv) = ex.local[..np + nv].split_at_mut(np);
+            self.policy.read_gradient(gp).map_err(|e| TrainError::model(ModelRole::Policy, "read_gradient", it, e))?;
+            self.value.read_gradient(gv).map_err(|e| TrainError::model(ModelRole::Critic, "read_gradient", it, e))?;
+            ex.local[..np + nv].iter_mut().for_each(|g| *g *= w);
+        }
+        let fig = &mut ex.local[np + nv..];
+        let (loss, vl, kl) = if bad { (0.0, 0.0, 0.0) } else { (local.loss, local.value_loss, local.approx_kl) };
+        fig.copy_from_slice(&[w * loss, w * vl, w * kl, local.entropy_sum, local.clipped, bad as u8 as f64]);
+        ex.sum.resize(ex.local.len(), 0.0);
+        c.gather_sum_in_rank_order(&ex.local, &mut ex.sum).map_err(collective_err(it))?;
+        let fig = &ex.sum[np + nv..];
+        let any_bad = fig[5] > 0.0;
+        let g2 = if any_bad {
+            f64::NAN
+        } else if c.size() == 1 {
+            local.g2
+        } else {
+            let (gp, gv) = ex.sum[..np + nv].split_at(np);
+            self.policy.write_gradient(gp).map_err(|e| TrainError::model(ModelRole::Policy, "write_gradient", it, e))?;
+            self.value.write_gradient(gv).map_err(|e| TrainError::model(ModelRole::Critic, "write_gradient", it, e))?;
+            gp.iter().chain(gv).map(|g| g * g).sum()
+        };
+        Ok(MinibatchFigures {
+            loss: fig[0],
+            value_loss: fig[1],
+            approx_kl: fig[2],
+            entropy_sum: fig[3],
+            clipped: fig[4],
+            g2,
+        })
+    }
+
+    /// The flat gradient lengths of the policy and the critic (checked when the group was given).
+    fn gradient_lens(&self) -> Result<(usize, usize), TrainError> {
+        match (self.policy.gradient_len(), self.value.gradient_len()) {
+            (Some(p), Some(v)) => Ok((p, v)),
+            _ => Err(TrainError::Setup(missing_gradient_methods())),
+        }
+    }
+
+    /// Folds this iteration's rollouts into the input normaliser: alone, as it always did; in a
+    /// group, every rank's batches in rank order (each rank's in its own order), so that every
+    /// rank holds the same statistics, those of all the job's samples.
+    pub(super) fn update_input_norm(&mut self, rollouts: &[Rollout], it: usize) -> Result<(), TrainError> {
+        let Some(c) = self.group.clone() else {
+            for r in rollouts {
+                self.norm.update(&r.obs, &r.desired);
+                self.norm.update(&[], &r.next_achieved);
+            }
+            return Ok(());
+        };
+        if !self.norm.enabled() {
+            return Ok(());
+        }
+        let (od, gd) = (self.spec.obs_dim, self.spec.goal_dim);
+        // this rank's batches: [count, mean.., var..] each, observations then goals
+        let obs: Vec<&[f64]> = rollouts.iter().map(|r| r.obs.as_slice()).collect();
+        let goals: Vec<&[f64]> = rollouts.iter().flat_map(|r| [r.desired.as_slice(), r.next_achieved.as_slice()]).collect();
+        let mut local = vec![obs.len() as f64, goals.len() as f64];
+        for (rows, d) in obs.iter().map(|r| (r, od)).chain(goals.iter().map(|r| (r, gd))) {
+            let (mean, var, k) = RunningNorm::batch_moments(rows, d);
+            local.push(k);
+            local.extend(mean);
+            local.extend(var);
+        }
+        // the ranks' lengths may differ (other numbers of envs): gather them, then pad
+        let mut lens = vec![0.0; c.size()];
+        c.all_gather(&[local.len() as f64], &mut lens).map_err(collective_err(it))?;
+        let width = lens.iter().fold(0.0f64, |a, &b| a.max(b)) as usize;
+        local.resize(width, 0.0);
+        let mut all = vec![0.0; width * c.size()];
+        c.all_gather(&local, &mut all).map_err(collective_err(it))?;
+        for part in all.chunks_exact(width.max(1)) {
+            let (n_obs, n_goals) = (part[0] as usize, part[1] as usize);
+            let mut at = 2;
+            for b in 0..n_obs + n_goals {
+                let d = if b < n_obs { od } else { gd };
+                let (k, mean, var) = (part[at], &part[at + 1..at + 1 + d], &part[at + 1 + d..at + 1 + 2 * d]);
+                at += 1 + 2 * d;
+                if k > 0.0 {
+                    if b < n_obs {
+                        self.norm.merge_obs_moments(mean, var, k);
+                    } else {
+                        self.norm.merge_goal_moments(mean, var, k);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The refusal of a model without the flat-gradient methods.
+fn missing_gradient_methods() -> String {
+    "data-parallel training needs the policy and the critic to implement `gradient_len`, \
+     `read_gradient` and `write_gradient` (of `Policy` and `ValueFn`); one of them returns None \
+     from `gradient_len`"
+        .into()
+}
+
+impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
+    /// Makes this trainer one rank of a data-parallel run over `group` (see
+    /// [`crate::collective`] and `docs/distributed.md`); call it on every rank, before the first
+    /// iteration, each on its own thread or process. Every rank runs the same config with the
+    /// same number of envs and models built alike (the same seed); then:
+    ///
+    /// - rank `r`'s actors draw from streams of their own (rank 0 keeps a lone trainer's), so
+    ///   every actor of the job is distinct;
+    /// - the input normaliser's statistics are those of every rank's samples;
+    /// - each minibatch step averages the policy's and the critic's gradients over the ranks,
+    ///   weighted by each rank's share of the minibatch, summed in rank order, so that it is the
+    ///   gradient of the loss over the job's minibatch, bit-identical on every rank; advantages
+    ///   are normalised over the job's minibatch, the gradient norm for clipping is the averaged
+    ///   gradient's, and a non-finite minibatch on any rank is skipped by every rank;
+    /// - the KL early stop, the adaptive learning rate and the logged losses, KL, entropy and
+    ///   clip fraction use the job's figures.
+    ///
+    /// So every rank keeps the same weights. With a group of one rank (e.g.
+    /// [`crate::collective::Local`]) the run is the lone trainer's, bit for bit.
+    ///
+    /// This is a collective call (it checks that the ranks agree). Errors with
+    /// [`TrainError::Setup`] after the first iteration, when the ranks' numbers of envs or model
+    /// sizes differ, or, in a group of more than one rank, when the policy or the critic does not
+    /// implement [`Policy::gradient_len`], [`Policy::read_gradient`] and
+    /// [`Policy::write_gradient`] (and the same of [`ValueFn`]).
+    pub fn with_collective(mut self, group: Arc<dyn Collective + Send + Sync>) -> Result<Self, TrainError> {
+        if self.iteration > 0 {
+            return Err(TrainError::Setup("with_collective must be called before the first iteration".into()));
+        }
+        let (policy_len, value_len) = (self.learner.policy.gradient_len(), self.learner.value.gradient_len());
+        if group.size() > 1 && (policy_len.is_none() || value_len.is_none()) {
+            return Err(TrainError::Setup(missing_gradient_methods()));
+        }
+        let mine = [self.envs.len() as f64, policy_len.unwrap_or(0) as f64, value_len.unwrap_or(0) as f64];
+        let mut all = vec![0.0; 3 * group.size()];
+        group.all_gather(&mine, &mut all).map_err(collective_err(0))?;
+        if let Some(r) = all.chunks_exact(3).position(|a| a != mine) {
+            return Err(TrainError::Setup(format!(
+                "rank {r} has (envs, policy gradient, critic gradient) = {:?}, rank {} has {mine:?}: every rank \
+                 needs the same number of envs and the same models",
+                &all[3 * r..3 * r + 3],
+                group.rank()
+            )));
+        }
+        let rank = group.rank();
+        if rank > 0 {
+            for (i, (env, actor)) in self.envs.iter_mut().zip(&mut self.actors).enumerate() {
+                let rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, actor_stream(rank, i)));
+                *actor = ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?;
+            }
+        }
+        self.learner.group = Some(group);
+        Ok(self)
+    }
+
+    /// The data-parallel group this trainer is a rank of, if any (see [`Trainer::with_collective`]).
+    pub fn collective(&self) -> Option<&(dyn Collective + Send + Sync)> {
+        self.learner.group.as_deref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{HippoConfig, Minibatch};
+
+    fn plan(minibatch: Minibatch, lens: &[usize], rank: usize) -> MinibatchPlan {
+        let cfg = HippoConfig { minibatch, ..HippoConfig::default() }.check().unwrap();
+        MinibatchPlan::new(&cfg, lens.to_vec(), rank)
+    }
+
+    #[test]
+    fn one_rank_keeps_the_lone_minibatches() {
+        for (minibatch, n) in [(Minibatch::Size(4), 9), (Minibatch::Count(4), 9), (Minibatch::Size(64), 10)] {
+            let p = plan(minibatch, &[n], 0);
+            let order: Vec<usize> = (0..n).collect();
+            let lone: Vec<&[usize]> = order.chunks(minibatch.size_for(n)).collect();
+            let planned: Vec<&[usize]> = (0..p.count).map(|j| p.chunk(&order, j)).collect();
+            assert_eq!(planned, lone, "{minibatch:?}");
+            assert!((0..p.count).all(|j| p.weight(j) == 1.0));
+        }
+    }
+
+    #[test]
+    fn ranks_share_every_minibatch_and_agree_on_the_count() {
+        // 30 and 10 samples, minibatches of 8: 5 minibatches of 6 + 2 samples
+        let p0 = plan(Minibatch::Size(8), &[30, 10], 0);
+        let p1 = plan(Minibatch::Size(8), &[30, 10], 1);
+        assert_eq!((p0.count, p1.count), (5, 5));
+        assert_eq!((p0.local_size(), p1.local_size()), (6, 2));
+        assert!((0..5).all(|j| p0.job_len(j) == 8 && p0.weight(j) + p1.weight(j) == 1.0));
+        // a rank with no samples takes part with empty minibatches
+        let p = plan(Minibatch::Count(4), &[0, 12], 0);
+        assert_eq!(p.count, 4);
+        assert!((0..4).all(|j| p.chunk(&[], j).is_empty() && p.weight(j) == 0.0));
+        // every sample of every rank is in exactly one minibatch
+        let (lens, p) = ([7usize, 3, 11], plan(Minibatch::Count(3), &[7, 3, 11], 2));
+        assert_eq!((0..p.count).map(|j| p.job_len(j)).sum::<usize>(), lens.iter().sum::<usize>());
+    }
+
+    #[test]
+    fn rank_zero_keeps_the_lone_streams_and_other_ranks_differ() {
+        assert_eq!(actor_stream(0, 3), 5);
+        assert_ne!(actor_stream(1, 0), actor_stream(0, 0));
+        assert_ne!(actor_stream(1, 3), actor_stream(2, 3));
+    }
+}
