@@ -54,7 +54,9 @@ pub enum CollectiveError {
         got: usize,
     },
     /// The ranks contributed buffers of different lengths (they are out of step).
-    #[error("{op}: rank {rank} contributed {got} values where rank 0 contributed {expected}: the ranks are out of step")]
+    #[error(
+        "{op}: rank {rank} contributed {got} values where rank 0 contributed {expected}: the ranks are out of step"
+    )]
     LengthMismatch {
         /// The operation.
         op: &'static str,

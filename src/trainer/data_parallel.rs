@@ -18,10 +18,19 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
-/// The stream index of actor `i` on rank `rank`: `2 + i` on rank 0 (a lone trainer's), and
-/// offset by `rank << 32` elsewhere, so that every actor of the job draws from its own stream.
-pub(super) fn actor_stream(rank: usize, i: usize) -> u64 {
-    2 + i as u64 + ((rank as u64) << 32)
+/// The stream index of the job's actor `i` (numbered over the ranks in rank order): `2 + i`, a
+/// lone trainer's, so that rank 0 keeps its streams and a job whose ranks have `N_r` envs draws
+/// what a lone trainer with `sum_r N_r` envs would.
+pub(super) fn actor_stream(i: usize) -> u64 {
+    2 + i as u64
+}
+
+/// A trainer's data-parallel group.
+#[derive(Debug, Clone)]
+pub(super) struct Group {
+    pub(super) c: Arc<dyn Collective + Send + Sync>,
+    /// Envs (actors) of the whole job.
+    pub(super) job_envs: usize,
 }
 
 fn collective_err(iteration: usize) -> impl Fn(CollectiveError) -> TrainError {
@@ -116,13 +125,8 @@ const FIGURES: usize = 6;
 
 impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     /// The minibatch plan of an update over this rank's `n` samples (one all-gather in a group).
-    pub(super) fn minibatch_plan(
-        &self,
-        cfg: &CheckedConfig,
-        n: usize,
-        it: usize,
-    ) -> Result<MinibatchPlan, TrainError> {
-        let Some(c) = self.group.as_deref() else { return Ok(MinibatchPlan::new(cfg, vec![n], 0)) };
+    pub(super) fn minibatch_plan(&self, cfg: &CheckedConfig, n: usize, it: usize) -> Result<MinibatchPlan, TrainError> {
+        let Some(c) = self.group.as_ref().map(|g| g.c.as_ref()) else { return Ok(MinibatchPlan::new(cfg, vec![n], 0)) };
         let mut lens = vec![0.0; c.size()];
         c.all_gather(&[n as f64], &mut lens).map_err(collective_err(it))?;
         Ok(MinibatchPlan::new(cfg, lens.iter().map(|&l| l as usize).collect(), c.rank()))
@@ -137,7 +141,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         apart: bool,
         it: usize,
     ) -> Result<(), TrainError> {
-        let Some(c) = self.group.as_deref() else {
+        let Some(c) = self.group.as_ref().map(|g| g.c.as_ref()) else {
             if apart {
                 crate::ppo::normalize_advantages_by_group(&mut m.adv, &m.relabelled);
             } else {
@@ -195,7 +199,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         local: MinibatchFigures,
         it: usize,
     ) -> Result<MinibatchFigures, TrainError> {
-        let Some(c) = self.group.clone() else { return Ok(local) };
+        let Some(c) = self.group.as_ref().map(|g| Arc::clone(&g.c)) else { return Ok(local) };
         let w = plan.weight(j);
         let bad = !local.g2.is_finite();
         let (np, nv) = if c.size() > 1 { self.gradient_lens()? } else { (0, 0) };
@@ -220,7 +224,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             local.g2
         } else {
             let (gp, gv) = ex.sum[..np + nv].split_at(np);
-            self.policy.write_gradient(gp).map_err(|e| TrainError::model(ModelRole::Policy, "write_gradient", it, e))?;
+            self.policy
+                .write_gradient(gp)
+                .map_err(|e| TrainError::model(ModelRole::Policy, "write_gradient", it, e))?;
             self.value.write_gradient(gv).map_err(|e| TrainError::model(ModelRole::Critic, "write_gradient", it, e))?;
             gp.iter().chain(gv).map(|g| g * g).sum()
         };
@@ -246,7 +252,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     /// group, every rank's batches in rank order (each rank's in its own order), so that every
     /// rank holds the same statistics, those of all the job's samples.
     pub(super) fn update_input_norm(&mut self, rollouts: &[Rollout], it: usize) -> Result<(), TrainError> {
-        let Some(c) = self.group.clone() else {
+        let Some(c) = self.group.as_ref().map(|g| Arc::clone(&g.c)) else {
             for r in rollouts {
                 self.norm.update(&r.obs, &r.desired);
                 self.norm.update(&[], &r.next_achieved);
@@ -259,7 +265,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let (od, gd) = (self.spec.obs_dim, self.spec.goal_dim);
         // this rank's batches: [count, mean.., var..] each, observations then goals
         let obs: Vec<&[f64]> = rollouts.iter().map(|r| r.obs.as_slice()).collect();
-        let goals: Vec<&[f64]> = rollouts.iter().flat_map(|r| [r.desired.as_slice(), r.next_achieved.as_slice()]).collect();
+        let goals: Vec<&[f64]> =
+            rollouts.iter().flat_map(|r| [r.desired.as_slice(), r.next_achieved.as_slice()]).collect();
         let mut local = vec![obs.len() as f64, goals.len() as f64];
         for (rows, d) in obs.iter().map(|r| (r, od)).chain(goals.iter().map(|r| (r, gd))) {
             let (mean, var, k) = RunningNorm::batch_moments(rows, d);
@@ -305,28 +312,32 @@ fn missing_gradient_methods() -> String {
 impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     /// Makes this trainer one rank of a data-parallel run over `group` (see
     /// [`crate::collective`] and `docs/distributed.md`); call it on every rank, before the first
-    /// iteration, each on its own thread or process. Every rank runs the same config with the
-    /// same number of envs and models built alike (the same seed); then:
+    /// iteration, each on its own thread or process. Every rank runs the same config with models
+    /// built alike (the same seed); then:
     ///
-    /// - rank `r`'s actors draw from streams of their own (rank 0 keeps a lone trainer's), so
-    ///   every actor of the job is distinct;
+    /// - the job's actors are numbered over the ranks in rank order and each draws from its own
+    ///   stream: rank 0 keeps a lone trainer's, and ranks with `N_r` envs collect what a lone
+    ///   trainer with `sum_r N_r` envs would;
     /// - the input normaliser's statistics are those of every rank's samples;
     /// - each minibatch step averages the policy's and the critic's gradients over the ranks,
-    ///   weighted by each rank's share of the minibatch, summed in rank order, so that it is the
-    ///   gradient of the loss over the job's minibatch, bit-identical on every rank; advantages
-    ///   are normalised over the job's minibatch, the gradient norm for clipping is the averaged
-    ///   gradient's, and a non-finite minibatch on any rank is skipped by every rank;
+    ///   weighted by each rank's share of the minibatch and summed in rank order, so that it is
+    ///   the gradient of the loss over the job's minibatch, bit-identical on every rank;
+    ///   advantages are normalised over the job's minibatch, the gradient norm for clipping is the
+    ///   averaged gradient's, and a non-finite minibatch on any rank is skipped by every rank;
     /// - the KL early stop, the adaptive learning rate and the logged losses, KL, entropy and
-    ///   clip fraction use the job's figures.
+    ///   clip fraction use the job's figures; [`Trainer::timesteps`] and the schedules count the
+    ///   job's env steps.
     ///
     /// So every rank keeps the same weights. With a group of one rank (e.g.
-    /// [`crate::collective::Local`]) the run is the lone trainer's, bit for bit.
+    /// [`crate::collective::Local`]) the run is the lone trainer's, bit for bit. (What stays
+    /// per rank: the rollout figures, such as `mean_return`, the guard counters other than
+    /// `skipped_updates` and `kl_early_stop`, `explained_variance` and the log-std pushes.)
     ///
-    /// This is a collective call (it checks that the ranks agree). Errors with
-    /// [`TrainError::Setup`] after the first iteration, when the ranks' numbers of envs or model
-    /// sizes differ, or, in a group of more than one rank, when the policy or the critic does not
-    /// implement [`Policy::gradient_len`], [`Policy::read_gradient`] and
-    /// [`Policy::write_gradient`] (and the same of [`ValueFn`]).
+    /// This is a collective call (the ranks exchange their sizes). Errors with
+    /// [`TrainError::Setup`] after the first iteration, when the ranks' model sizes differ, or, in
+    /// a group of more than one rank, when the policy or the critic does not implement
+    /// [`Policy::gradient_len`], [`Policy::read_gradient`] and [`Policy::write_gradient`] (and the
+    /// same of [`ValueFn`]); refusing before any exchange when the model itself lacks them.
     pub fn with_collective(mut self, group: Arc<dyn Collective + Send + Sync>) -> Result<Self, TrainError> {
         if self.iteration > 0 {
             return Err(TrainError::Setup("with_collective must be called before the first iteration".into()));
@@ -338,28 +349,36 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let mine = [self.envs.len() as f64, policy_len.unwrap_or(0) as f64, value_len.unwrap_or(0) as f64];
         let mut all = vec![0.0; 3 * group.size()];
         group.all_gather(&mine, &mut all).map_err(collective_err(0))?;
-        if let Some(r) = all.chunks_exact(3).position(|a| a != mine) {
+        if let Some(r) = all.chunks_exact(3).position(|a| a[1..] != mine[1..]) {
             return Err(TrainError::Setup(format!(
-                "rank {r} has (envs, policy gradient, critic gradient) = {:?}, rank {} has {mine:?}: every rank \
-                 needs the same number of envs and the same models",
-                &all[3 * r..3 * r + 3],
-                group.rank()
+                "rank {r} has gradients of (policy, critic) = {:?} values, rank {} has {:?}: every rank needs the \
+                 same models",
+                &all[3 * r + 1..3 * r + 3],
+                group.rank(),
+                &mine[1..]
             )));
         }
         let rank = group.rank();
-        if rank > 0 {
+        let first: usize = all.chunks_exact(3).take(rank).map(|a| a[0] as usize).sum();
+        let job_envs: usize = all.chunks_exact(3).map(|a| a[0] as usize).sum();
+        if first > 0 {
             for (i, (env, actor)) in self.envs.iter_mut().zip(&mut self.actors).enumerate() {
-                let rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, actor_stream(rank, i)));
+                let rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, actor_stream(first + i)));
                 *actor = ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?;
             }
         }
-        self.learner.group = Some(group);
+        self.learner.group = Some(Group { c: group, job_envs });
         Ok(self)
     }
 
     /// The data-parallel group this trainer is a rank of, if any (see [`Trainer::with_collective`]).
     pub fn collective(&self) -> Option<&(dyn Collective + Send + Sync)> {
-        self.learner.group.as_deref()
+        self.learner.group.as_ref().map(|g| g.c.as_ref())
+    }
+
+    /// Envs of the whole job: this trainer's, or every rank's in a group.
+    pub(super) fn job_envs(&self) -> usize {
+        self.learner.group.as_ref().map_or(self.envs.len(), |g| g.job_envs)
     }
 }
 
@@ -392,7 +411,7 @@ mod tests {
         let p1 = plan(Minibatch::Size(8), &[30, 10], 1);
         assert_eq!((p0.count, p1.count), (5, 5));
         assert_eq!((p0.local_size(), p1.local_size()), (6, 2));
-        assert!((0..5).all(|j| p0.job_len(j) == 8 && p0.weight(j) + p1.weight(j) == 1.0));
+        assert!((0..5).all(|j| p0.job_len(j) == 8 && p0.weight(j) == 0.75 && p1.weight(j) == 0.25));
         // a rank with no samples takes part with empty minibatches
         let p = plan(Minibatch::Count(4), &[0, 12], 0);
         assert_eq!(p.count, 4);
@@ -403,9 +422,7 @@ mod tests {
     }
 
     #[test]
-    fn rank_zero_keeps_the_lone_streams_and_other_ranks_differ() {
-        assert_eq!(actor_stream(0, 3), 5);
-        assert_ne!(actor_stream(1, 0), actor_stream(0, 0));
-        assert_ne!(actor_stream(1, 3), actor_stream(2, 3));
+    fn the_lone_streams_are_kept() {
+        assert_eq!(actor_stream(3), 5);
     }
 }

@@ -4,7 +4,6 @@
 //! each step is a well-named function in this module or a pure one in [`crate::gae`],
 //! [`crate::relabel`], [`crate::importance`] and [`crate::ppo`].
 
-use crate::collective::Collective;
 use crate::config::{Algo, CheckedConfig};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
@@ -22,7 +21,6 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
-use std::sync::Arc;
 
 mod checkpoint;
 mod data_parallel;
@@ -137,7 +135,7 @@ struct Learner<P, V> {
     /// `None`: everything on the calling thread.
     pool: Option<std::sync::Arc<rayon::ThreadPool>>,
     /// The data-parallel group (see [`Trainer::with_collective`]); `None`: this process alone.
-    group: Option<Arc<dyn Collective + Send + Sync>>,
+    group: Option<data_parallel::Group>,
 }
 
 /// Runs `a` and `b`, on two of `pool`'s threads when there is a pool. The two never share
@@ -615,7 +613,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let spec = check_setup(&envs, eval_env.as_ref(), &policy)?;
         let mut actors = Vec::with_capacity(envs.len());
         for (i, env) in envs.iter_mut().enumerate() {
-            let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, data_parallel::actor_stream(0, i)));
+            let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, data_parallel::actor_stream(i)));
             actors.push(ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?);
         }
         let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, cfg.input_clip, cfg.normalize_inputs)
@@ -728,7 +726,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
 
     /// Iterations the config's `total_timesteps` amounts to.
     pub fn planned_iterations(&self) -> usize {
-        let per = (self.cfg.n_steps * self.envs.len()) as u64;
+        let per = (self.cfg.n_steps * self.job_envs()) as u64;
         self.cfg.total_timesteps.div_ceil(per) as usize
     }
 
@@ -794,7 +792,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let finished: Vec<EpisodeRecord> = per_actor.into_iter().flatten().collect();
         let t_learn = Instant::now();
         st.collect_s = (t_learn - t0).as_secs_f64();
-        self.timesteps += (cfg.n_steps * self.envs.len()) as u64;
+        self.timesteps += (cfg.n_steps * self.job_envs()) as u64;
         self.episodes += finished.len() as u64;
         self.learner.update_input_norm(&self.rollouts, it)?;
 
