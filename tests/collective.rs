@@ -163,16 +163,19 @@ fn two_runs_of_a_job_are_identical() {
     }
 }
 
-/// A model that records the kept gradient each `apply_gradients` steps with.
+/// A model that records the kept gradient each `apply_gradients` steps with, and whose
+/// `backward` number `nan_at` (0-based) reports a non-finite norm.
 #[derive(Debug, Clone)]
 struct Recording<M> {
     inner: M,
     seen: Arc<Mutex<Vec<Vec<f64>>>>,
+    nan_at: Option<usize>,
+    backwards: usize,
 }
 
 impl<M> Recording<M> {
     fn new(inner: M) -> Self {
-        Recording { inner, seen: Arc::default() }
+        Recording { inner, seen: Arc::default(), nan_at: None, backwards: 0 }
     }
 }
 
@@ -200,7 +203,9 @@ impl<P: Policy> Policy for Recording<P> {
         self.inner.forward_train(i, a, l, h)
     }
     fn backward(&mut self, dl: &[f64], dh: &[f64]) -> Result<f64, P::Error> {
-        self.inner.backward(dl, dh)
+        let g2 = self.inner.backward(dl, dh)?;
+        self.backwards += 1;
+        Ok(if self.nan_at == Some(self.backwards - 1) { f64::NAN } else { g2 })
     }
     fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), P::Error> {
         let len = self.inner.gradient_len().unwrap();
@@ -311,6 +316,37 @@ fn the_averaged_gradient_is_the_gradient_of_the_union_of_the_ranks_samples() {
     }
     assert_eq!(ranks[0].0, ranks[1].0);
     assert_eq!(ranks[0].1, ranks[1].1);
+}
+
+#[test]
+fn a_non_finite_minibatch_on_one_rank_is_skipped_by_every_rank() {
+    let cfg = HippoConfig { n_epochs: 2, minibatch: Minibatch::Count(4), ..ppo() };
+    let cfg = &cfg;
+    let runs: Vec<_> = std::thread::scope(|s| {
+        let hs: Vec<_> = ThreadGroup::new(2)
+            .into_iter()
+            .map(|rank| {
+                s.spawn(move || {
+                    let (p, v) = models(cfg.seed);
+                    let mut p = Recording::new(p);
+                    // rank 1's third minibatch reports a NaN gradient norm
+                    p.nan_at = (rank.rank() == 1).then_some(2);
+                    let seen = Arc::clone(&p.seen);
+                    let env = PointReach::new(RewardType::Sparse);
+                    let t = Trainer::new(cfg.clone().check().unwrap(), vec![env], None, p, v).unwrap();
+                    let mut t = t.with_collective(Arc::new(rank)).unwrap();
+                    let st = t.train_iteration().unwrap();
+                    let steps = seen.lock().unwrap().len();
+                    (st.guards.skipped_updates, steps, t.policy().inner.params(), t.value_fn().params().to_vec())
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!((runs[0].0, runs[0].1), (1, 7), "rank 0 skips the minibatch too, and steps on the other 7");
+    assert_eq!((runs[1].0, runs[1].1), (1, 7));
+    assert_eq!(runs[0].2, runs[1].2);
+    assert_eq!(runs[0].3, runs[1].3);
 }
 
 /// A policy without the flat-gradient methods.
