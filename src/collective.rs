@@ -308,18 +308,17 @@ mod tests {
 
     #[test]
     fn the_sum_is_taken_in_rank_order_on_every_rank() {
-        // 1e16 + 1 - 1e16: in rank order (1e16 + 1) + -1e16 = 0, in another order it is 1
-        let vals = [1e16, 1.0, -1e16];
-        let sums = on_ranks(3, |g| {
+        // in rank order ((1 + 1e16) + 1) - 1e16 = 0; reversed it is 1, starting elsewhere 1 or 2
+        let vals = [1.0, 1e16, 1.0, -1e16];
+        let sums = on_ranks(4, |g| {
             let mut out = [0.0];
             g.gather_sum_in_rank_order(&[vals[g.rank()]], &mut out).unwrap();
             out[0]
         });
-        assert_eq!(sums, [0.0, 0.0, 0.0]);
+        assert_eq!(sums, [0.0; 4]);
         // the default method (all-gather, then the sum) agrees
         let mut out = [0.0];
-        let all = [1e16, 1.0, -1e16];
-        sum_in_rank_order(&all, &mut out);
+        sum_in_rank_order(&vals, &mut out);
         assert_eq!(out, [0.0]);
     }
 

@@ -141,14 +141,17 @@ fn a_group_of_one_is_the_lone_trainer_bit_for_bit() {
 
 #[test]
 fn every_rank_holds_the_same_weights_after_every_iteration() {
-    for (cfg, envs) in [(hippo(), [2, 1]), (ppo(), [1, 1])] {
-        let runs = job(&cfg, &envs, 3);
-        let (r0, r1) = (&runs[0], &runs[1]);
-        for it in 0..3 {
-            assert_eq!(r0.1[it], r1.1[it], "iteration {} of {:?}", it + 1, cfg.algo);
-            assert_eq!(job_wide(&r0.0[it]), job_wide(&r1.0[it]), "iteration {}", it + 1);
+    // three ranks too: a sum of two is the same in either order, one of three is not
+    for (cfg, envs) in [(hippo(), &[2, 1][..]), (ppo(), &[1, 1]), (hippo(), &[1, 2, 1])] {
+        let runs = job(&cfg, envs, 3);
+        let r0 = &runs[0];
+        for r in &runs[1..] {
+            for it in 0..3 {
+                assert_eq!(r0.1[it], r.1[it], "iteration {} of {:?} on {envs:?}", it + 1, cfg.algo);
+                assert_eq!(job_wide(&r0.0[it]), job_wide(&r.0[it]), "iteration {}", it + 1);
+            }
         }
-        // the other rank's samples count: the job is not rank 0 alone
+        // the other ranks' samples count: the job is not rank 0 alone
         assert_ne!(r0.1[0], lone(&cfg, envs[0], 1).1[0]);
     }
 }
