@@ -20,7 +20,7 @@
 //!
 //! // two ranks, each on its own thread, sum their buffers in rank order
 //! let sums: Vec<Vec<f64>> = std::thread::scope(|s| {
-//!     let handles: Vec<_> = ThreadGroup::new(2)
+//!     let handles: Vec<_> = ThreadGroup::ranks(2)
 //!         .into_iter()
 //!         .map(|rank| {
 //!             s.spawn(move || {
@@ -156,7 +156,7 @@ impl Collective for Local {
     }
 }
 
-/// `K` ranks inside one process, one per thread: [`ThreadGroup::new`] gives the ranks, each
+/// `K` ranks inside one process, one per thread: [`ThreadGroup::ranks`] gives the ranks, each
 /// thread takes one and uses it as its [`Collective`].
 ///
 /// Every operation meets all ranks at a barrier, so each rank must run on its own thread. When a
@@ -188,9 +188,9 @@ struct State {
 }
 
 impl ThreadGroup {
-    /// The `size` ranks of a new group, rank 0 first (`size` 0 is taken as 1).
-    #[allow(clippy::new_ret_no_self)]
-    pub fn new(size: usize) -> Vec<ThreadGroup> {
+    /// The `size` ranks of a new group, rank 0 first (`size` 0 is taken as 1): give each to its
+    /// own thread.
+    pub fn ranks(size: usize) -> Vec<ThreadGroup> {
         let size = size.max(1);
         let shared = Arc::new(Shared {
             size,
@@ -301,7 +301,7 @@ mod tests {
 
     fn on_ranks<R: Send>(size: usize, f: impl Fn(ThreadGroup) -> R + Sync) -> Vec<R> {
         std::thread::scope(|s| {
-            let hs: Vec<_> = ThreadGroup::new(size).into_iter().map(|g| s.spawn(|| f(g))).collect();
+            let hs: Vec<_> = ThreadGroup::ranks(size).into_iter().map(|g| s.spawn(|| f(g))).collect();
             hs.into_iter().map(|h| h.join().unwrap()).collect()
         })
     }

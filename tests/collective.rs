@@ -95,7 +95,7 @@ fn lone(cfg: &HippoConfig, n_envs: usize, iterations: usize) -> Run {
 /// One rank per entry of `envs` (its number of envs), each on its own thread.
 fn job(cfg: &HippoConfig, envs: &[usize], iterations: usize) -> Vec<Run> {
     std::thread::scope(|s| {
-        let ranks = ThreadGroup::new(envs.len()).into_iter().zip(envs);
+        let ranks = ThreadGroup::ranks(envs.len()).into_iter().zip(envs);
         let handles: Vec<_> = ranks
             .map(|(rank, &n)| {
                 s.spawn(move || {
@@ -299,7 +299,7 @@ fn the_averaged_gradient_is_the_gradient_of_the_union_of_the_ranks_samples() {
     let union = recorded(&cfg, 3, None);
     let cfg = &cfg;
     let ranks: Vec<Recorded> = std::thread::scope(|s| {
-        let hs: Vec<_> = ThreadGroup::new(2)
+        let hs: Vec<_> = ThreadGroup::ranks(2)
             .into_iter()
             .zip([2, 1])
             .map(|(r, n)| s.spawn(move || recorded(cfg, n, Some(r))))
@@ -326,7 +326,7 @@ fn a_non_finite_minibatch_on_one_rank_is_skipped_by_every_rank() {
     let cfg = HippoConfig { n_epochs: 2, minibatch: Minibatch::Count(4), ..ppo() };
     let cfg = &cfg;
     let runs: Vec<_> = std::thread::scope(|s| {
-        let hs: Vec<_> = ThreadGroup::new(2)
+        let hs: Vec<_> = ThreadGroup::ranks(2)
             .into_iter()
             .map(|rank| {
                 s.spawn(move || {
@@ -387,7 +387,7 @@ fn a_model_without_the_flat_gradient_is_refused_by_a_group_of_two() {
     let (p, v) = models(0);
     let env = PointReach::new(RewardType::Sparse);
     let t = Trainer::new(cfg.clone(), vec![env.clone()], None, Opaque(p.clone()), v.clone()).unwrap();
-    let rank = ThreadGroup::new(2).remove(0);
+    let rank = ThreadGroup::ranks(2).remove(0);
     match t.with_collective(Arc::new(rank)) {
         Err(TrainError::Setup(msg)) => {
             assert!(msg.contains("gradient_len") && msg.contains("write_gradient"), "{msg}")

@@ -84,6 +84,43 @@ pub(crate) fn scale_grads(
     Ok(())
 }
 
+/// Copies a kept gradient (flat, `None` for none kept) into `out`, zeros for none; errors unless
+/// the lengths agree.
+pub(crate) fn read_flat_gradient(kept: Option<Vec<f64>>, out: &mut [f64]) -> candle_core::Result<()> {
+    match kept {
+        Some(g) if g.len() == out.len() => out.copy_from_slice(&g),
+        Some(g) => {
+            return Err(candle_core::Error::msg(format!("a gradient of {} values read into {}", g.len(), out.len())));
+        }
+        None => out.fill(0.0),
+    }
+    Ok(())
+}
+
+/// Makes the gradients of `vars` in `grads` those of `flat` (the layout of the reference nets,
+/// `vars` one after another), starting a store when none is kept; errors unless the lengths agree.
+pub(crate) fn write_flat_gradient(
+    grads: &mut Option<candle_core::backprop::GradStore>,
+    vars: &[candle_core::Var],
+    flat: &[f64],
+) -> candle_core::Result<()> {
+    let like: Vec<candle_core::Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+    let values = flat::from_flat(flat, &like)?;
+    let mut store = match grads.take() {
+        Some(s) => s,
+        // candle makes a store only by a backward pass: that of a zero that depends on a variable
+        None => match vars.first() {
+            Some(v) => v.as_tensor().affine(0.0, 0.0)?.sum_all()?.backward()?,
+            None => return Ok(()),
+        },
+    };
+    for (v, g) in vars.iter().zip(values) {
+        store.insert(v.as_tensor(), g);
+    }
+    *grads = Some(store);
+    Ok(())
+}
+
 /// Row-major `[obs | goal]` rows of a batch, as one `n x (obs_dim + goal_dim)` tensor.
 pub(crate) fn input_tensor(
     inputs: hippo_rl::policy::Inputs<'_>,

@@ -1,7 +1,7 @@
 //! The Gaussian policy on candle.
 
 use crate::adam::CandleAdam;
-use crate::{CandleMlp, grad_sq_norm, input_tensor, no_forward, scale_grads};
+use crate::{CandleMlp, grad_sq_norm, input_tensor, no_forward, read_flat_gradient, scale_grads, write_flat_gradient};
 use candle_core::backprop::GradStore;
 use candle_core::{D, Device, Error, Result, Tensor, Var};
 use hippo_rl::checkpoint::{CheckpointError, Persist, Tensors};
@@ -246,6 +246,20 @@ impl Policy for CandleGaussianPolicy {
             self.log_std.set(&Tensor::from_vec(clamped, self.action_dim, &self.device)?)?;
         }
         Ok(n)
+    }
+
+    /// The parameter count, in the layout of [`CandleGaussianPolicy::params`].
+    fn gradient_len(&self) -> Option<usize> {
+        Some(self.vars().iter().map(|v| v.as_tensor().elem_count()).sum())
+    }
+
+    fn read_gradient(&self, out: &mut [f64]) -> Result<()> {
+        read_flat_gradient(self.gradient()?, out)
+    }
+
+    fn write_gradient(&mut self, g: &[f64]) -> Result<()> {
+        let vars = self.vars();
+        write_flat_gradient(&mut self.grads, &vars, g)
     }
 }
 

@@ -1,7 +1,7 @@
 //! The value network on candle.
 
 use crate::adam::CandleAdam;
-use crate::{CandleMlp, grad_sq_norm, input_tensor, no_forward, scale_grads};
+use crate::{CandleMlp, grad_sq_norm, input_tensor, no_forward, read_flat_gradient, scale_grads, write_flat_gradient};
 use candle_core::backprop::GradStore;
 use candle_core::{Device, Error, Result, Tensor};
 use hippo_rl::checkpoint::{CheckpointError, Persist, Tensors};
@@ -107,6 +107,20 @@ impl ValueFn for CandleValueNet {
     fn discard_gradients(&mut self) {
         self.grads = None;
         self.kept = None;
+    }
+
+    /// The parameter count, in the layout of [`CandleValueNet::params`].
+    fn gradient_len(&self) -> Option<usize> {
+        Some(self.net.vars().iter().map(|v| v.as_tensor().elem_count()).sum())
+    }
+
+    fn read_gradient(&self, out: &mut [f64]) -> Result<()> {
+        read_flat_gradient(self.gradient()?, out)
+    }
+
+    fn write_gradient(&mut self, g: &[f64]) -> Result<()> {
+        let vars = self.net.vars();
+        write_flat_gradient(&mut self.grads, &vars, g)
     }
 }
 

@@ -113,3 +113,108 @@ fn discarded_gradients_leave_the_weights_alone_and_log_std_bounds_hold() {
     assert_eq!(p.log_std().unwrap(), vec![1.0, 1.0]);
     assert_eq!(p.bound_log_std(-1.0, 1.0).unwrap(), 0);
 }
+
+#[test]
+fn the_flat_gradient_is_the_reference_one_and_writing_it_back_steps_alike() {
+    let (od, gd, ad, n) = (6, 3, 3, 9);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let reference = GaussianPolicy::new(od, gd, ad, &[16, 8], &mut rng).with_log_std_init(-0.3);
+    let value = ValueNet::new(od, gd, &[16, 8], &mut rng);
+    let (obs, goals, actions) = batch(&mut rng, n, od, gd, ad);
+    let inputs = Inputs::new(&obs, &goals, od, gd);
+    let dlogp: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let dent = vec![0.01; n];
+    let policy_backward = |p: &mut CandleGaussianPolicy| {
+        let (mut l, mut h) = (vec![0.0; n], vec![0.0; n]);
+        p.forward_train(inputs, &actions, &mut l, &mut h).unwrap();
+        p.backward(&dlogp, &dent).unwrap();
+    };
+    let value_backward = |v: &mut CandleValueNet| {
+        let mut out = vec![0.0; n];
+        v.forward_train(inputs, &mut out).unwrap();
+        v.backward(&dlogp).unwrap();
+    };
+    // the policy: its flat gradient is the reference net's, in the same layout
+    let mut r = reference.clone();
+    let (mut l, mut h) = (vec![0.0; n], vec![0.0; n]);
+    r.forward_train(inputs, &actions, &mut l, &mut h).unwrap();
+    r.backward(&dlogp, &dent).unwrap();
+    let mut want = vec![0.0; Policy::gradient_len(&r).unwrap()];
+    r.read_gradient(&mut want).unwrap();
+    let fresh = || CandleGaussianPolicy::from_reference(&reference).unwrap();
+    let mut plain = fresh();
+    assert_eq!(Policy::gradient_len(&plain), Some(want.len()));
+    policy_backward(&mut plain);
+    let mut g = vec![0.0; want.len()];
+    plain.read_gradient(&mut g).unwrap();
+    close("flat policy gradient", &g, &want);
+    // read and written back, doubled and stepped at half the scale, written with no backward:
+    // the same step, bit for bit
+    let (mut back, mut doubled, mut unkept) = (fresh(), fresh(), fresh());
+    policy_backward(&mut back);
+    back.write_gradient(&g).unwrap();
+    policy_backward(&mut doubled);
+    doubled.write_gradient(&g.iter().map(|x| 2.0 * x).collect::<Vec<_>>()).unwrap();
+    unkept.write_gradient(&g).unwrap();
+    for (m, scale) in [(&mut plain, 1.0), (&mut back, 1.0), (&mut doubled, 0.5), (&mut unkept, 1.0)] {
+        m.apply_gradients(scale, 1e-2).unwrap();
+    }
+    for m in [&back, &doubled, &unkept] {
+        assert_eq!(m.params().unwrap(), plain.params().unwrap());
+    }
+    assert!(plain.write_gradient(&g[1..]).is_err());
+
+    // the critic alike
+    let fresh = || CandleValueNet::from_reference(&value).unwrap();
+    let mut plain = fresh();
+    value_backward(&mut plain);
+    let mut g = vec![0.0; ValueFn::gradient_len(&plain).unwrap()];
+    plain.read_gradient(&mut g).unwrap();
+    let mut r = value.clone();
+    let mut out = vec![0.0; n];
+    r.forward_train(inputs, &mut out).unwrap();
+    r.backward(&dlogp).unwrap();
+    let mut want = vec![0.0; g.len()];
+    r.read_gradient(&mut want).unwrap();
+    close("flat critic gradient", &g, &want);
+    let (mut back, mut unkept) = (fresh(), fresh());
+    value_backward(&mut back);
+    back.write_gradient(&g).unwrap();
+    unkept.write_gradient(&g).unwrap();
+    for m in [&mut plain, &mut back, &mut unkept] {
+        m.apply_gradients(1.0, 1e-2).unwrap();
+    }
+    assert_eq!(back.params().unwrap(), plain.params().unwrap());
+    assert_eq!(unkept.params().unwrap(), plain.params().unwrap());
+}
+
+#[test]
+fn two_ranks_of_candle_nets_keep_the_same_weights() {
+    use hippo_rl::collective::ThreadGroup;
+    use hippo_rl::config::HippoConfig;
+    use hippo_rl::envs::{PointReach, RewardType};
+    use hippo_rl::trainer::Trainer;
+    use std::sync::Arc;
+    let cfg =
+        HippoConfig { n_steps: 64, total_timesteps: 256, n_epochs: 2, eval_episodes: 0, ..HippoConfig::default() };
+    let cfg = &cfg.check().unwrap();
+    let weights: Vec<(Vec<f64>, Vec<f64>)> = std::thread::scope(|s| {
+        let hs: Vec<_> = ThreadGroup::ranks(2)
+            .into_iter()
+            .map(|rank| {
+                s.spawn(move || {
+                    let mut rng = ChaCha8Rng::seed_from_u64(1);
+                    let policy = CandleGaussianPolicy::new(6, 3, 3, &[16], &mut rng).unwrap();
+                    let value = CandleValueNet::new(6, 3, &[16], &mut rng).unwrap();
+                    let env = PointReach::new(RewardType::Sparse);
+                    let t = Trainer::new(cfg.clone(), vec![env], None, policy, value).unwrap();
+                    let mut t = t.with_collective(Arc::new(rank)).unwrap();
+                    t.run(2, &mut ()).unwrap();
+                    (t.policy().params().unwrap(), t.value_fn().params().unwrap())
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!(weights[0], weights[1]);
+}
