@@ -50,16 +50,16 @@ type Cell = (usize, bool, BitFlipSeries);
 
 pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritten: bool) -> Result<Report> {
     let (data, missing) = render::read_runs(out, plan)?;
+    // each run's cell, worked out once (the line reads the run's config)
+    let cell_of: Vec<(Cell, &RunSpec)> =
+        plan.iter().map(|r| ((r.bits().unwrap_or(0), r.fixed_start(), BitFlipSeries::of(r)), r)).collect();
     let mut cells: Vec<Cell> = Vec::new();
-    for r in plan {
-        let c = (r.bits().unwrap_or(0), r.fixed_start(), BitFlipSeries::of(r));
+    for &(c, _) in &cell_of {
         if !cells.contains(&c) {
             cells.push(c);
         }
     }
-    let planned = |c: Cell| -> Vec<&RunSpec> {
-        plan.iter().filter(|r| (r.bits().unwrap_or(0), r.fixed_start(), BitFlipSeries::of(r)) == c).collect()
-    };
+    let planned = |c: Cell| -> Vec<&RunSpec> { cell_of.iter().filter(|x| x.0 == c).map(|x| x.1).collect() };
     let group = |c: Cell| -> Vec<&Run> { planned(c).iter().filter_map(|r| data.get(&r.name)).collect() };
     let start_name = |fixed: bool| if fixed { "all zeros" } else { "random" };
 
