@@ -133,6 +133,11 @@ pub struct HindsightConfig {
     /// own segment) only the first effect applies. `false` (the paper) lets the trajectory run on.
     #[serde(default)]
     pub end_at_goal: bool,
+    /// Train on the original samples (the rollout under its own goals) beside the relabelled ones.
+    /// `false` trains on the relabelled samples only, as HTRPO does (`using_original_data: False`
+    /// in its configs); the original samples still give the behaviour's log-probabilities, and
+    /// PPO, which has no relabelled samples, ignores the setting. `true` (the paper).
+    pub keep_original: bool,
 }
 
 impl HindsightConfig {
@@ -162,6 +167,7 @@ impl Default for HindsightConfig {
             normalize_relabelled_apart: false,
             guard_spares_positive: false,
             end_at_goal: false,
+            keep_original: true,
         }
     }
 }
@@ -540,6 +546,7 @@ impl HippoConfig {
                 at_least("hindsight.strategy.Spread.k", k, 1)?;
                 at_least("hindsight.strategy.Spread.pool", pool, 1)?;
             }
+            GoalStrategy::Shared { goals } => at_least("hindsight.strategy.Shared.goals", goals, 1)?,
             GoalStrategy::Final | GoalStrategy::Original | GoalStrategy::Closest => {}
         }
         if let ImportanceCorrection::Truncated { max } = h.importance {

@@ -44,6 +44,24 @@ pub fn importance_weights(
     episode_step: &[usize],
     weights: &mut [f64],
 ) {
+    let kept = vec![true; log_ratio.len()];
+    importance_weights_of_kept(correction, log_ratio, pieces, episode_step, &kept, weights)
+}
+
+/// [`importance_weights`] for a trajectory of which only the steps marked in `kept` enter the
+/// batch (the others left out by the hindsight filters: `end_at_goal`, `drop_achieved_goals`,
+/// `relabel_failed_only`). The per-decision products still run over every step, since every
+/// action was taken, but each episode step's normaliser is the mean over the kept steps only,
+/// as HTRPO masks its weights before it normalises them; a step not kept gets weight 0. The other
+/// corrections do not depend on `kept`. With every step kept this is [`importance_weights`].
+pub fn importance_weights_of_kept(
+    correction: ImportanceCorrection,
+    log_ratio: &[f64],
+    pieces: &[Range<usize>],
+    episode_step: &[usize],
+    kept: &[bool],
+    weights: &mut [f64],
+) {
     match correction {
         ImportanceCorrection::None => weights.fill(1.0),
         ImportanceCorrection::Truncated { max } => {
@@ -52,11 +70,19 @@ pub fn importance_weights(
                 *w = if lr.is_finite() { lr.min(log_max).exp() } else { 0.0 };
             }
         }
-        ImportanceCorrection::PerDecisionWeighted => per_decision_weighted(log_ratio, pieces, episode_step, weights),
+        ImportanceCorrection::PerDecisionWeighted => {
+            per_decision_weighted(log_ratio, pieces, episode_step, kept, weights)
+        }
     }
 }
 
-fn per_decision_weighted(log_ratio: &[f64], pieces: &[Range<usize>], episode_step: &[usize], weights: &mut [f64]) {
+fn per_decision_weighted(
+    log_ratio: &[f64],
+    pieces: &[Range<usize>],
+    episode_step: &[usize],
+    kept: &[bool],
+    weights: &mut [f64],
+) {
     // cumulative log-products along each piece
     let mut cum = vec![0.0; log_ratio.len()];
     for p in pieces {
@@ -70,13 +96,16 @@ fn per_decision_weighted(log_ratio: &[f64], pieces: &[Range<usize>], episode_ste
     let max_step = episode_step.iter().copied().max().unwrap_or(0);
     let mut peak = vec![f64::NEG_INFINITY; max_step + 1];
     for (t, &c) in cum.iter().enumerate() {
-        if c.is_finite() {
+        if c.is_finite() && kept[t] {
             peak[episode_step[t]] = peak[episode_step[t]].max(c);
         }
     }
     let mut sum = vec![0.0; max_step + 1];
     let mut count = vec![0usize; max_step + 1];
     for (t, &c) in cum.iter().enumerate() {
+        if !kept[t] {
+            continue;
+        }
         let k = episode_step[t];
         if c.is_finite() {
             sum[k] += (c - peak[k]).exp();
@@ -86,7 +115,7 @@ fn per_decision_weighted(log_ratio: &[f64], pieces: &[Range<usize>], episode_ste
     for (t, w) in weights.iter_mut().enumerate() {
         let k = episode_step[t];
         let c = cum[t];
-        *w = if c.is_finite() && sum[k] > 0.0 {
+        *w = if kept[t] && c.is_finite() && sum[k] > 0.0 {
             let log_mean = peak[k] + (sum[k] / count[k] as f64).ln();
             (c - log_mean).exp()
         } else {
@@ -146,6 +175,47 @@ mod tests {
         assert!(((w[1] + w[3]) / 2.0 - 1.0).abs() < 1e-12);
         // ratio of products is preserved within a time step
         assert!((w[1] / w[3] - ((0.5f64 - 0.2) - (-1.0 + 0.3)).exp()).abs() < 1e-9);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn kept_weights_average_one_over_the_kept_steps(
+            lr in proptest::collection::vec(-3.0f64..3.0, 12),
+            kept in proptest::collection::vec(proptest::bool::ANY, 12),
+        ) {
+            // three whole episodes of four steps
+            let pieces = [0..4, 4..8, 8..12];
+            let steps: Vec<usize> = (0..12).map(|t| t % 4).collect();
+            let mut w = [0.0; 12];
+            importance_weights_of_kept(ImportanceCorrection::PerDecisionWeighted, &lr, &pieces, &steps, &kept, &mut w);
+            for k in 0..4 {
+                let at: Vec<usize> = (0..12).filter(|&t| steps[t] == k && kept[t]).collect();
+                if !at.is_empty() {
+                    let mean = at.iter().map(|&t| w[t]).sum::<f64>() / at.len() as f64;
+                    proptest::prop_assert!((mean - 1.0).abs() < 1e-9, "episode step {}: mean {}", k, mean);
+                }
+            }
+            for t in 0..12 {
+                if !kept[t] {
+                    proptest::prop_assert_eq!(w[t], 0.0);
+                }
+            }
+            // a left-out step still counts in its piece's product: the ratio of two kept weights
+            // at one episode step is that of their whole products
+            for k in 0..4 {
+                let (a, b) = (k, 4 + k);
+                if kept[a] && kept[b] {
+                    let prod = |p: usize| lr[4 * p..=4 * p + k].iter().sum::<f64>();
+                    proptest::prop_assert!(((w[a] / w[b]).ln() - (prod(0) - prod(1))).abs() < 1e-9);
+                }
+            }
+            // every step kept: the plain weights
+            let mut all = [0.0; 12];
+            let mut plain = [0.0; 12];
+            importance_weights_of_kept(ImportanceCorrection::PerDecisionWeighted, &lr, &pieces, &steps, &[true; 12], &mut all);
+            importance_weights(ImportanceCorrection::PerDecisionWeighted, &lr, &pieces, &steps, &mut plain);
+            proptest::prop_assert_eq!(all, plain);
+        }
     }
 
     #[test]

@@ -45,13 +45,26 @@ pub enum GoalStrategy {
     /// target as this episode got from here". Steps share a goal up to the step that achieved it,
     /// which closes their segment, so a relabelled trajectory runs to its goal. One copy.
     Closest,
+    /// Goals from other episodes, paired with every episode (HTRPO's hindsight): up to `goals`
+    /// achieved goals of the whole rollout, spread out as for [`GoalStrategy::Spread`] (see
+    /// [`spread_goals`]), chosen once per rollout; every piece is relabelled with each of them, one
+    /// copy per goal, so a copy holds one goal for all its pieces. With
+    /// `ImportanceCorrection::PerDecisionWeighted` each goal's weights are then normalised over
+    /// the episodes, as in HTRPO's weighted importance sampling. A piece's last step closes its
+    /// segment if it ends its episode. A rollout without achieved goals falls back to `Final`.
+    Shared {
+        /// Most goals (and so copies) per rollout.
+        goals: usize,
+    },
 }
 
 impl GoalStrategy {
-    /// How many relabelled copies of each step this strategy makes.
+    /// How many relabelled copies of each step this strategy makes (for `Shared`, at most this
+    /// many: a rollout with fewer distinct achieved goals makes fewer).
     pub fn copies(&self) -> usize {
         match self {
             GoalStrategy::Future { k } | GoalStrategy::Spread { k, .. } => *k,
+            GoalStrategy::Shared { goals } => *goals,
             _ => 1,
         }
     }

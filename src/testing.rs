@@ -566,8 +566,8 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 ///
 /// - relabelling with the original goals gives back the env's own rewards (the identity);
 /// - every relabelled reward is `reward(ag_{t+1}, g'_t)`, and every hindsight goal is an
-///   achieved goal of the same episode at or after step `t + 1` (for `Spread`, of the episode: its
-///   pool is drawn from the episode alone here, from the whole rollout in the trainer);
+///   achieved goal of the same episode at or after step `t + 1` (for `Spread` and `Shared`, of the
+///   episode: the pool is drawn from the episode alone here, from the whole rollout in the trainer);
 /// - for `Segment`, `Final` and `Closest`: the goal is constant inside a segment and equals the achieved
 ///   goal at the segment's end, where the step counts as a success;
 /// - the relabelled statuses keep every termination and never run past an episode's end.
@@ -583,6 +583,7 @@ fn sample_action(space: &ActionSpace, rng: &mut dyn Rng, boundary_prob: f64, out
 ///     GoalStrategy::Final,
 ///     GoalStrategy::Future { k: 2 },
 ///     GoalStrategy::Spread { k: 2, pool: 16 },
+///     GoalStrategy::Shared { goals: 16 },
 ///     GoalStrategy::Closest,
 /// ] {
 ///     check_relabelling(|| PointReach::new(RewardType::Sparse), strategy, &config).unwrap();
@@ -658,7 +659,7 @@ fn relabel_case<E: GoalEnv>(
             }
             GoalStrategy::Final => final_goals(&next_ag, gd, ends, &mut goals, &mut closes),
             GoalStrategy::Future { .. } => future_goals(&next_ag, gd, &mut rng, &mut goals, &mut closes),
-            GoalStrategy::Spread { pool, .. } => {
+            GoalStrategy::Spread { pool, .. } | GoalStrategy::Shared { goals: pool } => {
                 // the pool of this episode alone (the trainer's spans the whole rollout)
                 let pool = spread_goals(&next_ag, &desired, gd, pool, &mut rng);
                 let i = rng.random_range(0..pool.len() / gd);
@@ -667,7 +668,7 @@ fn relabel_case<E: GoalEnv>(
             GoalStrategy::Closest => closest_goals(&next_ag, &desired, gd, ends, &mut goals, &mut closes),
             GoalStrategy::Original => unreachable!("handled above"),
         }
-        let from_anywhere = matches!(strategy, GoalStrategy::Spread { .. });
+        let from_anywhere = matches!(strategy, GoalStrategy::Spread { .. } | GoalStrategy::Shared { .. });
         relabel_rewards(&next_ag, &goals, gd, |a, d| env.reward(a, d), &mut r);
         for t in 0..n {
             let g = &goals[t * gd..(t + 1) * gd];
@@ -687,7 +688,7 @@ fn relabel_case<E: GoalEnv>(
                 ));
             }
         }
-        if !matches!(strategy, GoalStrategy::Future { .. } | GoalStrategy::Spread { .. }) {
+        if !matches!(strategy, GoalStrategy::Future { .. } | GoalStrategy::Spread { .. } | GoalStrategy::Shared { .. }) {
             let mut t = 0;
             while t < n {
                 let end = (t..n).find(|&u| closes[u]).unwrap_or(n - 1);

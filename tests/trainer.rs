@@ -487,6 +487,40 @@ fn end_at_goal_keeps_each_segment_up_to_its_first_success() {
 }
 
 #[test]
+fn without_the_original_samples_the_update_is_over_the_relabelled_ones_alone() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.keep_original = false;
+    for s in run(cfg.clone(), 1, 3) {
+        assert_eq!(s.samples_original, 0);
+        assert!(s.samples_relabelled > 0 && s.policy_loss.is_finite() && s.value_loss.is_finite());
+    }
+    // PPO has nothing else to train on: it keeps them
+    let mut ppo = small(Algo::Ppo);
+    ppo.hindsight.keep_original = false;
+    assert!(run(ppo, 1, 2).iter().all(|s| s.samples_original == 256));
+}
+
+#[test]
+fn shared_goals_relabel_every_piece_once_per_goal() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    cfg.hindsight.strategy = GoalStrategy::Shared { goals: 3 };
+    for s in run(cfg.clone(), 1, 3) {
+        // PointReach's achieved goals are all distinct: three copies of the 256 steps
+        assert_eq!(s.samples_relabelled + s.guards.dropped_non_finite, 3 * 256);
+        assert!(s.policy_loss.is_finite());
+    }
+    // with the per-decision weights normalised per goal, and the trajectories cut at their goal
+    cfg.hindsight.importance = ImportanceCorrection::PerDecisionWeighted;
+    cfg.hindsight.end_at_goal = true;
+    for s in run(cfg, 1, 3) {
+        let made = s.samples_relabelled + s.guards.dropped_non_finite + s.guards.dropped_after_goal;
+        assert_eq!(made, 3 * 256);
+        assert!(s.policy_loss.is_finite() && s.mean_relabelled_weight.is_finite());
+    }
+}
+
+#[test]
 fn relabel_until_turns_hindsight_off_after_that_many_steps() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.max_goal_log_ratio = None;

@@ -15,11 +15,14 @@ use rand::{Rng, RngExt};
 use std::ops::Range;
 
 /// The hindsight goal `g'_t` of every step (row-major) and whether step `t` closes its segment,
-/// piece by piece with `strategy`.
+/// piece by piece with `strategy`. `shared` is this copy's goal for [`GoalStrategy::Shared`]
+/// (see [`shared_goals`]; `None` when the rollout gave none: then `Final`); other strategies
+/// ignore it.
 pub(super) fn hindsight_goals(
     r: &Rollout,
     pieces: &[Range<usize>],
     strategy: GoalStrategy,
+    shared: Option<&[f64]>,
     rng: &mut dyn Rng,
 ) -> (Vec<f64>, Vec<bool>) {
     let gd = r.goal_dim;
@@ -45,9 +48,23 @@ pub(super) fn hindsight_goals(
                 let i = rng.random_range(0..pool.len() / gd);
                 constant_goals(&pool[i * gd..(i + 1) * gd], ends, g, c)
             }
+            GoalStrategy::Shared { .. } => match shared {
+                Some(goal) => constant_goals(goal, ends, g, c),
+                None => final_goals(next, gd, ends, g, c),
+            },
         }
     }
     (goals, closes)
+}
+
+/// The goals of a rollout's copies for [`GoalStrategy::Shared`] (row-major, one per copy): up to
+/// `goals` of its achieved goals, spread out; empty for any other strategy, where each copy draws
+/// its own goals.
+pub(super) fn shared_goals(r: &Rollout, strategy: GoalStrategy, rng: &mut dyn Rng) -> Vec<f64> {
+    match strategy {
+        GoalStrategy::Shared { goals } => spread_goals(&r.next_achieved, &r.desired, r.goal_dim, goals, rng),
+        _ => Vec::new(),
+    }
 }
 
 /// The rewards `r(ag_{t+1}, g'_t)` and the statuses of the relabelled trajectory: segment ends as
@@ -183,6 +200,48 @@ pub(super) fn verdict(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
+
+    /// Two pieces (the tail of an episode, then one whole episode cut by the rollout), goals 1-d
+    /// and distinct at every step.
+    fn rollout() -> Rollout {
+        let (od, gd, ad, n) = (1, 1, 1, 6);
+        let mut r = Rollout::new(od, gd, ad);
+        (r.obs, r.next_obs, r.actions, r.logp_behaviour, r.rewards) =
+            (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![-1.0; n]);
+        r.desired = vec![0.5; n];
+        r.achieved = (0..n).map(|t| t as f64 * 0.1).collect();
+        r.next_achieved = (0..n).map(|t| (t + 1) as f64 * 0.1).collect();
+        use EpisodeStatus::{Running, Terminated};
+        r.status = vec![Running, Terminated, Running, Running, Running, Running];
+        r.episode_step = vec![8, 9, 0, 1, 2, 3];
+        r
+    }
+
+    #[test]
+    fn shared_goals_give_every_piece_of_a_copy_one_goal_of_the_rollout() {
+        let r = rollout();
+        let pieces = r.pieces();
+        assert_eq!(pieces.len(), 2);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let strategy = GoalStrategy::Shared { goals: 4 };
+        let pool = shared_goals(&r, strategy, &mut rng);
+        assert_eq!(pool.len(), 4, "four of the six distinct achieved goals");
+        for g in &pool {
+            assert!(r.next_achieved.contains(g), "{g} is an achieved goal of the rollout");
+        }
+        for g in pool.chunks_exact(1) {
+            let (goals, closes) = hindsight_goals(&r, &pieces, strategy, Some(g), &mut rng);
+            assert!(goals.iter().all(|x| x == &g[0]), "one goal for every step of the copy");
+            // a piece that ends its episode closes its segment at its last step; the open one does not
+            assert_eq!(closes, [false, true, false, false, false, false]);
+        }
+        // no goal for the copy: each piece's final achieved goal
+        let (goals, _) = hindsight_goals(&r, &pieces, strategy, None, &mut rng);
+        assert_eq!(goals, [r.next_achieved[1], r.next_achieved[1], r.next_achieved[5], r.next_achieved[5], r.next_achieved[5], r.next_achieved[5]]);
+        // the other strategies draw their own goals per copy
+        assert!(shared_goals(&r, GoalStrategy::Spread { k: 2, pool: 4 }, &mut rng).is_empty());
+    }
 
     fn h(bound: Option<f64>, spares: bool) -> HindsightConfig {
         HindsightConfig { max_goal_log_ratio: bound, guard_spares_positive: spares, ..HindsightConfig::default() }

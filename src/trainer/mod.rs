@@ -8,7 +8,8 @@ use crate::config::{Algo, CheckedConfig};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
-use crate::importance::importance_weights;
+use crate::importance::importance_weights_of_kept;
+use crate::relabel::GoalStrategy;
 use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
@@ -234,7 +235,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         });
     }
 
-    /// Original samples: the rollout under its own goals. Returns `log pi_old(a|s,g)`.
+    /// Original samples: the rollout under its own goals, into the batch unless HIPPO's
+    /// `hindsight.keep_original` is off. Returns `log pi_old(a|s,g)`.
     fn add_original(
         &mut self,
         r: &Rollout,
@@ -244,7 +246,11 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     ) -> Result<Vec<f64>, TrainError> {
         let norm_obs = self.normalized_obs(r);
         let e = self.recompute(r, &norm_obs, &r.desired, &r.rewards, &r.status, cfg, it)?;
+        let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
         for t in 0..r.len() {
+            if !keep {
+                continue;
+            }
             if e.logp[t].is_finite() {
                 self.push(r, &norm_obs, &e, t, 1.0, false);
             } else {
@@ -254,11 +260,13 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         Ok(e.logp)
     }
 
-    /// Relabelled samples: `r` with hindsight goals (one copy per call).
+    /// Relabelled samples: `r` with hindsight goals (one copy per call; `shared` is the copy's goal
+    /// for `GoalStrategy::Shared`).
     #[allow(clippy::too_many_arguments)]
     fn add_relabelled<E: GoalEnv>(
         &mut self,
         r: &Rollout,
+        shared: Option<&[f64]>,
         logp_orig: Option<&[f64]>,
         env: &E,
         cfg: &CheckedConfig,
@@ -271,7 +279,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let norm_obs = self.normalized_obs(r);
         let pieces = r.pieces();
         let no = || vec![false; n];
-        let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, rng);
+        let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, shared, rng);
         let (rewards, mut status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
         let after_goal =
             if h.end_at_goal { hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status) } else { no() };
@@ -290,11 +298,13 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 l
             }
         };
-        let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
-        let mut weights = vec![1.0; n];
-        importance_weights(h.importance, &log_ratio, &pieces, &r.episode_step, &mut weights);
         let succeeded = if h.relabel_failed_only { hindsight::of_succeeded_pieces(r, &pieces, env) } else { no() };
         let achieved = if h.drop_achieved_goals { hindsight::achieved_at_start(r, &goals, env) } else { no() };
+        // the weights are normalised over the samples these filters keep (the guard's come after)
+        let kept_mask: Vec<bool> = (0..n).map(|t| !(succeeded[t] || achieved[t] || after_goal[t])).collect();
+        let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
+        let mut weights = vec![1.0; n];
+        importance_weights_of_kept(h.importance, &log_ratio, &pieces, &r.episode_step, &kept_mask, &mut weights);
         let (mut kept, mut wsum) = (0, 0.0);
         for t in 0..n {
             match hindsight::verdict(
@@ -856,9 +866,17 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             let env = &self.envs[0];
             let fresh = self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice())));
             let old = self.replay.iter().flatten().map(|r| (r, None));
+            let strategy = cfg.hindsight.strategy;
             for (r, lo) in fresh.chain(old) {
-                for _ in 0..cfg.hindsight.strategy.copies() {
-                    let (k, w) = self.learner.add_relabelled(r, lo, env, cfg, it, &mut self.rng, &mut st.guards)?;
+                let shared = hindsight::shared_goals(r, strategy, &mut self.rng);
+                let copies: Vec<Option<&[f64]>> = match strategy {
+                    GoalStrategy::Shared { .. } if shared.is_empty() => vec![None],
+                    GoalStrategy::Shared { .. } => shared.chunks_exact(r.goal_dim).map(Some).collect(),
+                    _ => vec![None; strategy.copies()],
+                };
+                for goal in copies {
+                    let (k, w) =
+                        self.learner.add_relabelled(r, goal, lo, env, cfg, it, &mut self.rng, &mut st.guards)?;
                     kept += k;
                     wsum += w;
                 }
