@@ -181,6 +181,7 @@ columns! {
     "samples_original" => samples_original as Plain,
     "samples_relabelled" => samples_relabelled as Plain,
     "mean_relabelled_weight" => mean_relabelled_weight as Plain,
+    "relabelled_weight_ess" => relabelled_weight_ess as Plain,
     "log_std_push_original" => log_std_push_original as Plain,
     "log_std_push_relabelled" => log_std_push_relabelled as Plain,
     "epochs" => epochs as Plain,

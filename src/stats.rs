@@ -102,6 +102,12 @@ pub struct IterationStats {
     /// still read).
     #[serde(alias = "mean_vicarious_weight")]
     pub mean_relabelled_weight: f64,
+    /// The effective share of the kept relabelled samples under their importance weights,
+    /// `(sum w)^2 / (n * sum w^2)`, in `(0, 1]`: 1 when every weight is equal, near `1/n` when one
+    /// sample carries them all (per-decision products that have degenerated). NaN without
+    /// relabelled samples or with weights that are all 0; NaN too in stats recorded before it was kept.
+    #[serde(default = "unknown")]
+    pub relabelled_weight_ess: f64,
     /// How hard the original samples push the policy's spread up: minus the gradient of the
     /// policy loss with respect to a common shift of every log-std, from those samples, averaged
     /// over the minibatch updates (negative: they push it down). Computed from log-probabilities
@@ -144,4 +150,26 @@ pub struct IterationStats {
 /// The serde default of a statistic that older records lack.
 fn unknown() -> f64 {
     f64::NAN
+}
+
+/// The effective share of `n` weighted samples from their weights' sum and sum of squares,
+/// `(sum w)^2 / (n * sum w^2)` ([`IterationStats::relabelled_weight_ess`]); NaN for `n = 0` or a
+/// zero sum of squares.
+pub fn effective_share(n: usize, sum: f64, sum_sq: f64) -> f64 {
+    if n == 0 || sum_sq <= 0.0 { f64::NAN } else { sum * sum / (n as f64 * sum_sq) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::effective_share;
+
+    #[test]
+    fn the_effective_share_is_one_for_equal_weights_and_one_over_n_for_a_single_one() {
+        assert!((effective_share(4, 4.0 * 0.7, 4.0 * 0.49) - 1.0).abs() < 1e-12);
+        // one weight of 3, three of 0: a quarter of the samples count
+        assert!((effective_share(4, 3.0, 9.0) - 0.25).abs() < 1e-12);
+        // weights 1 and 3: (4)^2 / (2 * 10)
+        assert!((effective_share(2, 4.0, 10.0) - 0.8).abs() < 1e-12);
+        assert!(effective_share(0, 0.0, 0.0).is_nan() && effective_share(3, 0.0, 0.0).is_nan());
+    }
 }

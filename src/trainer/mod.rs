@@ -273,7 +273,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         it: usize,
         rng: &mut dyn Rng,
         counts: &mut GuardCounts,
-    ) -> Result<(usize, f64), TrainError> {
+    ) -> Result<(usize, f64, f64), TrainError> {
         let (gd, n) = (r.goal_dim, r.len());
         let h = &cfg.hindsight;
         let norm_obs = self.normalized_obs(r);
@@ -305,7 +305,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
         let mut weights = vec![1.0; n];
         importance_weights_of_kept(h.importance, &log_ratio, &pieces, &r.episode_step, &kept_mask, &mut weights);
-        let (mut kept, mut wsum) = (0, 0.0);
+        let (mut kept, mut wsum, mut w2sum) = (0, 0.0, 0.0);
         for t in 0..n {
             match hindsight::verdict(
                 succeeded[t],
@@ -322,6 +322,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                     self.push(r, &norm_obs, &e, t, weights[t], true);
                     kept += 1;
                     wsum += weights[t];
+                    w2sum += weights[t] * weights[t];
                 }
                 Err((reason, spared)) => {
                     counts.spared_log_ratio += spared as usize;
@@ -329,7 +330,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 }
             }
         }
-        Ok((kept, wsum))
+        Ok((kept, wsum, w2sum))
     }
 
     /// Both halves of a minibatch step, or the first error after dropping both models' kept
@@ -862,7 +863,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         st.samples_original = self.learner.batch.len();
         let relabel = cfg.hindsight.relabel_until.is_none_or(|until| self.timesteps <= until);
         if cfg.algo == Algo::Hippo && relabel {
-            let (mut kept, mut wsum) = (0usize, 0.0);
+            let (mut kept, mut wsum, mut w2sum) = (0usize, 0.0, 0.0);
             let env = &self.envs[0];
             let fresh = self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice())));
             let old = self.replay.iter().flatten().map(|r| (r, None));
@@ -875,16 +876,19 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
                     _ => vec![None; strategy.copies()],
                 };
                 for goal in copies {
-                    let (k, w) =
+                    let (k, w, w2) =
                         self.learner.add_relabelled(r, goal, lo, env, cfg, it, &mut self.rng, &mut st.guards)?;
                     kept += k;
                     wsum += w;
+                    w2sum += w2;
                 }
             }
             st.samples_relabelled = kept;
             st.mean_relabelled_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
+            st.relabelled_weight_ess = crate::stats::effective_share(kept, wsum, w2sum);
         } else if cfg.algo == Algo::Hippo {
             st.mean_relabelled_weight = f64::NAN;
+            st.relabelled_weight_ess = f64::NAN;
         }
 
         // 5. optimise
