@@ -11,6 +11,7 @@
 //! - [`Local`]: the group of one (what a trainer without a collective behaves as).
 //! - [`ThreadGroup`]: `K` ranks inside one process, as threads; for tests and for simulating a
 //!   distributed run on one machine.
+//! - `Mpi` (feature `mpi`): the processes of an MPI job, one rank each (`mpirun -np K`).
 //!
 //! Every rank must make the same sequence of calls with the same buffer lengths; a call whose
 //! lengths disagree between ranks fails on every rank with [`CollectiveError::LengthMismatch`].
@@ -38,6 +39,11 @@
 //! ```
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+
+#[cfg(feature = "mpi")]
+mod mpi_group;
+#[cfg(feature = "mpi")]
+pub use mpi_group::Mpi;
 
 /// What can go wrong in a collective operation.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -2,7 +2,9 @@
 //!
 //! - `setup`: fetch MuJoCo 3.17.0's shared library and the Fetch robot assets into
 //!   `third_party/` (see docs/fetch_reach.md, "Setup");
-//! - `test`: setup when needed, then the full test suite, `cargo test --all-features`;
+//! - `test`: setup when needed (MPI too), then the full test suite, `cargo test --all-features`,
+//!   and the MPI test under `mpirun`;
+//! - `mpi`: the MPI test as a job of `K` processes ([`mpi`]);
 //! - `fetch-reach`: setup when needed, then train HIPPO on FetchReach;
 //! - `fetch`: the same for any Fetch task (`--task reach|push|slide|pick-and-place`).
 //!
@@ -52,13 +54,17 @@ Project tasks for hippo-rl.
 Usage: cargo xtask <TASK> [ARGS]
 
 Tasks:
-  setup [--force]            Fetch MuJoCo 3.17.0 (Python wheel `mujoco==3.17.0`) and the Fetch robot
+  setup [--force | --mpi]    Fetch MuJoCo 3.17.0 (Python wheel `mujoco==3.17.0`) and the Fetch robot
                              assets (`gymnasium-robotics==1.4.2`) into third_party/ with
                              `python3 -m pip download`. A no-op once done; --force redoes it.
                              Uses your own copies instead when MUJOCO_DYNAMIC_LINK_DIR /
-                             HIPPO_RL_FETCH_ASSETS are set in the environment.
-  test [-- CARGO_TEST_ARGS]  Setup when needed, then `cargo test --all-features [CARGO_TEST_ARGS]`;
-                             without CARGO_TEST_ARGS also the API check and the package check.
+                             HIPPO_RL_FETCH_ASSETS are set in the environment. --mpi also
+                             installs MPI and libclang for the mpi feature where they are missing
+                             (on Debian with apt-get: libopenmpi-dev openmpi-bin libclang-dev).
+  test [-- CARGO_TEST_ARGS]  Setup (MPI included) when needed, then `cargo test --all-features
+                             [CARGO_TEST_ARGS]`; without CARGO_TEST_ARGS also the MPI test under
+                             `mpirun -np 1` and `-np 2`, the API check and the package check.
+  mpi -np K -- test          The MPI test (tests/mpi.rs) as a job of K processes under mpirun.
   api [--bless]              The public API of hippo-rl (rustdoc JSON) against the committed
                              docs/api/hippo-rl.txt; a difference fails. `--bless` rewrites it.
   package-check              Package the crate, build a crate outside the repository against the
@@ -96,6 +102,7 @@ mod bit_flip;
 mod grid;
 mod manipulation;
 mod metrics;
+mod mpi;
 mod package_check;
 mod records;
 mod render;
@@ -117,8 +124,10 @@ fn main() -> ExitCode {
         Some("setup") => match rest.iter().map(|a| a.to_str()).collect::<Vec<_>>().as_slice() {
             [] => setup(&root, false).map(|_| ExitCode::SUCCESS),
             [Some("--force")] => setup(&root, true).map(|_| ExitCode::SUCCESS),
-            _ => return usage_error("`setup` takes no arguments but --force"),
+            [Some("--mpi")] => setup(&root, false).and_then(|_| mpi::ensure()).map(|_| ExitCode::SUCCESS),
+            _ => return usage_error("`setup` takes no arguments but --force or --mpi"),
         },
+        Some("mpi") => mpi::run(&root, cargo, &rest),
         Some("test") => test(&root, strip_dashdash(rest)),
         Some("package-check") => package_check::run(&root).map(|()| ExitCode::SUCCESS),
         Some("api") => match rest.iter().map(|a| a.to_str()).collect::<Vec<_>>().as_slice() {
@@ -146,7 +155,7 @@ fn main() -> ExitCode {
 
 fn usage_error(msg: &str) -> ExitCode {
     eprintln!(
-        "xtask: error: {msg} (tasks: setup, test, api, fetch-reach, fetch, reproduce, screens; see `cargo xtask --help`)"
+        "xtask: error: {msg} (tasks: setup, test, mpi, api, fetch-reach, fetch, reproduce, screens; see `cargo xtask --help`)"
     );
     ExitCode::from(2)
 }
@@ -544,6 +553,7 @@ impl Drop for TempDir {
 
 fn test(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
     setup(root, false)?;
+    mpi::ensure()?; // every feature is built, mpi's too
     println!(
         "xtask: cargo test --workspace --all-features{}",
         extra.iter().map(|a| format!(" {}", a.to_string_lossy())).collect::<String>()
@@ -556,6 +566,11 @@ fn test(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
         .map_err(|e| format!("cannot run cargo: {e}"))?;
     if !status.success() || !extra.is_empty() {
         return Ok(exit_code(status)); // a filtered run is a subset: no package check
+    }
+    // the MPI test as jobs of one and of two processes (the binary cargo test just built)
+    let binary = mpi::build_test_binary(root, cargo, &["--workspace", "--all-features"])?;
+    for np in [1, 2] {
+        mpi::run_test(&binary, np)?;
     }
     api::run(root, false)?;
     package_check::run(root)?;

@@ -1,0 +1,197 @@
+//! MPI for the `mpi` feature: installing it where it is missing (`cargo xtask setup --mpi`, and
+//! `cargo xtask test` before it builds with every feature), and running the MPI test binary under
+//! `mpirun` (`cargo xtask mpi -np K -- test`).
+
+use std::ffi::OsString;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+type Result<T> = std::result::Result<T, String>;
+
+/// The Debian packages that the `mpi` feature builds and runs with: OpenMPI's headers and
+/// library, its `mpirun`, and libclang for the bindings that rsmpi generates.
+pub const DEBIAN_PACKAGES: [&str; 3] = ["libopenmpi-dev", "openmpi-bin", "libclang-dev"];
+
+/// How long one `mpirun` of the test binary may take before it is taken for hung and killed.
+const MPIRUN_LIMIT: Duration = Duration::from_secs(900);
+
+pub const HELP: &str = "\
+cargo xtask mpi -np K -- test
+  Builds the MPI test binary (tests/mpi.rs, feature mpi) and runs it as a job of K processes:
+  `mpirun -np K` (with --allow-run-as-root and --oversubscribe for OpenMPI, which refuses root
+  and more processes than cores without them). Installs MPI first where it is missing.";
+
+fn runs(cmd: &str, args: &[&str]) -> bool {
+    Command::new(cmd).args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
+}
+
+/// The Debian packages of [`DEBIAN_PACKAGES`] that are not installed (empty where `dpkg-query`
+/// is not there: not a Debian system).
+fn missing_debian_packages() -> Vec<&'static str> {
+    if !runs("dpkg-query", &["--version"]) {
+        return Vec::new();
+    }
+    DEBIAN_PACKAGES
+        .into_iter()
+        .filter(|p| {
+            let out = Command::new("dpkg-query").args(["-W", "-f=${Status}", p]).output();
+            !out.is_ok_and(|o| String::from_utf8_lossy(&o.stdout).contains("install ok installed"))
+        })
+        .collect()
+}
+
+/// Makes sure MPI and libclang are there: on Debian installs the missing packages with
+/// `apt-get` (as root; `sudo` otherwise); elsewhere checks for `mpicc` and `mpirun` and says what
+/// to install.
+pub fn ensure() -> Result<()> {
+    let missing = missing_debian_packages();
+    if !missing.is_empty() {
+        println!("xtask: setup: installing {} (for the mpi feature) with apt-get", missing.join(", "));
+        let root = Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+        let apt = |args: &[&str]| -> bool {
+            let mut c = if root { Command::new("apt-get") } else { Command::new("sudo") };
+            if !root {
+                c.arg("apt-get");
+            }
+            c.env("DEBIAN_FRONTEND", "noninteractive").args(args).status().is_ok_and(|s| s.success())
+        };
+        let mut install = vec!["install", "-y", "--no-install-recommends"];
+        install.extend(&missing);
+        // a fresh machine's package lists may be stale or empty: update once and try again
+        let installed = apt(&install) || (apt(&["update"]) && apt(&install));
+        if !installed {
+            return Err(format!(
+                "apt-get could not install {}; install them yourself (the mpi feature needs an MPI \
+                 library, its mpirun and libclang)",
+                missing.join(" ")
+            ));
+        }
+    }
+    for tool in ["mpicc", "mpirun"] {
+        if !runs(tool, &["--version"]) {
+            return Err(format!(
+                "`{tool}` not found: the mpi feature needs an MPI implementation (OpenMPI or MPICH) \
+                 with its compiler wrapper and launcher on PATH, and libclang (on Debian: apt-get \
+                 install {})",
+                DEBIAN_PACKAGES.join(" ")
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `mpirun` and the flags it needs here: OpenMPI refuses to run as root without
+/// `--allow-run-as-root`, and more processes than cores without `--oversubscribe`.
+pub fn mpirun(np: usize) -> Command {
+    let mut c = Command::new("mpirun");
+    let version = Command::new("mpirun").arg("--version").output().map(|o| o.stdout).unwrap_or_default();
+    if String::from_utf8_lossy(&version).contains("Open MPI") {
+        c.args(["--allow-run-as-root", "--oversubscribe"]);
+    }
+    c.args(["-np", &np.to_string()]);
+    c
+}
+
+/// Builds the MPI test binary with `cargo_args` (which must turn the `mpi` feature on) and
+/// returns its path.
+pub fn build_test_binary(root: &Path, cargo: impl Fn() -> Command, cargo_args: &[&str]) -> Result<PathBuf> {
+    let out = cargo()
+        .current_dir(root)
+        .args(["test", "--test", "mpi", "--no-run", "--message-format=json"])
+        .args(cargo_args)
+        .stderr(Stdio::inherit())
+        .output()
+        .map_err(|e| format!("cannot run cargo: {e}"))?;
+    if !out.status.success() {
+        return Err("building the MPI test binary failed".into());
+    }
+    executable_of(&String::from_utf8_lossy(&out.stdout), "mpi")
+        .ok_or_else(|| "cargo built no test binary named `mpi`".to_string())
+}
+
+/// The `"executable"` of the artifact of test target `name` in cargo's JSON messages.
+fn executable_of(messages: &str, name: &str) -> Option<PathBuf> {
+    let target = format!("\"name\":\"{name}\"");
+    messages.lines().filter(|l| l.contains("\"reason\":\"compiler-artifact\"") && l.contains(&target)).find_map(|l| {
+        let start = l.find("\"executable\":\"")? + "\"executable\":\"".len();
+        let end = start + l[start..].find('"')?;
+        Some(PathBuf::from(&l[start..end]))
+    })
+}
+
+/// Runs the MPI test binary as a job of `np` processes; fails if any rank fails, or if the job
+/// runs past [`MPIRUN_LIMIT`] (taken as hung, and killed).
+pub fn run_test(binary: &Path, np: usize) -> Result<()> {
+    println!("xtask: mpirun -np {np} {}", binary.display());
+    let mut child = mpirun(np).arg(binary).spawn().map_err(|e| format!("cannot run mpirun: {e}"))?;
+    let start = Instant::now();
+    loop {
+        match child.try_wait().map_err(|e| format!("waiting for mpirun: {e}"))? {
+            Some(status) if status.success() => return Ok(()),
+            Some(status) => return Err(format!("the MPI test failed under mpirun -np {np} ({status})")),
+            None if start.elapsed() > MPIRUN_LIMIT => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(format!(
+                    "the MPI test under mpirun -np {np} ran past {} s and was killed (a rank hung?)",
+                    MPIRUN_LIMIT.as_secs()
+                ));
+            }
+            None => std::thread::sleep(Duration::from_millis(200)),
+        }
+    }
+}
+
+/// `cargo xtask mpi -np K -- test`.
+pub fn run(root: &Path, cargo: impl Fn() -> Command, args: &[OsString]) -> Result<ExitCode> {
+    let args: Vec<String> = args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+    let (np, what) = parse(&args)?;
+    if what != "test" {
+        return Err(format!("`cargo xtask mpi` runs `test` only for now, not `{what}`\n\n{HELP}"));
+    }
+    ensure()?;
+    let binary = build_test_binary(root, cargo, &["--release", "--features", "mpi"])?;
+    run_test(&binary, np)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn parse(args: &[String]) -> Result<(usize, String)> {
+    match args {
+        [flag, k, dashdash, what] if flag == "-np" && dashdash == "--" => {
+            let np: usize = k.parse().map_err(|_| format!("-np takes a number of processes, not `{k}`"))?;
+            if np == 0 {
+                return Err("-np must be at least 1".into());
+            }
+            Ok((np, what.clone()))
+        }
+        _ => Err(format!("usage:\n{HELP}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_command_line_takes_a_count_and_a_task() {
+        let a = |s: &[&str]| s.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        assert_eq!(parse(&a(&["-np", "2", "--", "test"])).unwrap(), (2, "test".to_string()));
+        assert!(parse(&a(&["-np", "0", "--", "test"])).is_err());
+        assert!(parse(&a(&["-np", "two", "--", "test"])).is_err());
+        assert!(parse(&a(&["-np", "2", "test"])).is_err());
+    }
+
+    #[test]
+    fn the_test_binary_is_found_in_cargos_messages() {
+        let msgs = concat!(
+            r#"{"reason":"compiler-artifact","target":{"kind":["lib"],"name":"hippo_rl"},"executable":null}"#,
+            "\n",
+            r#"{"reason":"compiler-artifact","target":{"kind":["test"],"name":"mpi"},"executable":"/x/target/release/deps/mpi-0abc"}"#,
+            "\n",
+            r#"{"reason":"build-finished","success":true}"#,
+        );
+        assert_eq!(executable_of(msgs, "mpi"), Some(PathBuf::from("/x/target/release/deps/mpi-0abc")));
+        assert_eq!(executable_of(msgs, "other"), None);
+    }
+}
