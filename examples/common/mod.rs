@@ -38,6 +38,28 @@ impl Error for Interrupted {}
 
 /// Catches SIGINT, SIGTERM and SIGHUP ([`StopFlag::on_ctrl_c`]): the first asks the run to stop
 /// after the iteration in progress, a second one quits at once.
+/// The MPI job this process is a rank of: with feature `mpi`, when it was started by `mpirun`
+/// (OpenMPI), `mpiexec` (MPICH, Intel MPI) or `srun` (through PMI/PMIx); `None` otherwise, and
+/// always without the feature. Every rank runs the same command line.
+fn job_group() -> Result<Option<std::sync::Arc<dyn hippo_rl::collective::Collective + Send + Sync>>, Box<dyn Error>> {
+    let launched = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK"].iter().any(|v| std::env::var_os(v).is_some());
+    if !launched {
+        return Ok(None);
+    }
+    #[cfg(feature = "mpi")]
+    {
+        Ok(Some(std::sync::Arc::new(hippo_rl::collective::Mpi::init()?)))
+    }
+    #[cfg(not(feature = "mpi"))]
+    {
+        eprintln!(
+            "warning: started by an MPI launcher, but this example was built without the `mpi` feature: \
+             every process trains on its own"
+        );
+        Ok(None)
+    }
+}
+
 fn stop_flag() -> StopFlag {
     StopFlag::on_ctrl_c().unwrap_or_else(|e| {
         eprintln!("warning: {e}; an interrupt will stop the run without a checkpoint");
@@ -467,6 +489,16 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     if args.checkpoint_every == Some(0) {
         return Err("--checkpoint-every must be at least 1".into());
     }
+    let group = job_group()?;
+    let (rank, ranks) = group.as_ref().map_or((0, 1), |g| (g.rank(), g.size()));
+    if ranks > 1 && (args.resume.is_some() || args.checkpoint_every.is_some()) {
+        return Err(format!(
+            "an MPI job of {ranks} processes cannot write or resume checkpoints yet (each rank's actors \
+             would be needed): run it without --checkpoint-every and --resume"
+        )
+        .into());
+    }
+    let writes = rank == 0; // rank 0 alone evaluates and writes the run's files
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let mut checkpoint_every = args.checkpoint_every;
     let mut hidden = args.hidden.as_ref().map_or_else(|| preset.hidden.clone(), |h| h.0.clone());
@@ -517,17 +549,27 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
                 return Err("--n-envs must be at least 1".into());
             }
             let out = args.out.clone().ok_or("--out is needed")?;
-            std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+            if writes {
+                std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+            }
             let reward = args.reward_type();
             let envs = (0..args.n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
             let eval_env = make_env(reward)?;
             let spec = eval_env.spec().clone();
+            // every rank builds the same initial weights from the same seed
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
             let log_std_init = args.log_std_init.or(preset.log_std_init).unwrap_or(0.0);
             let policy = P::build(&spec, &hidden, args, log_std_init, &mut init_rng)?;
-            eprintln!("{env_name}: {}", preset.describe(args));
+            if writes {
+                let job = if ranks > 1 { format!(" (MPI job of {ranks} processes, {} actors each)", args.n_envs) } else { String::new() };
+                eprintln!("{env_name}: {}{job}", preset.describe(args));
+            }
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng).cast::<P::Scalar>();
-            let trainer = Trainer::new(cfg, envs, Some(eval_env), policy, value)?.with_threads(threads)?;
+            let mut trainer =
+                Trainer::new(cfg, envs, writes.then_some(eval_env), policy, value)?.with_threads(threads)?;
+            if let Some(g) = group {
+                trainer = trainer.with_collective(g)?;
+            }
             (trainer, reward, out, None)
         }
     };
@@ -548,6 +590,23 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
         user.insert("checkpoint_every".to_string(), k.to_string());
     }
     trainer.policy().describe(&mut user);
+    if ranks > 1 {
+        user.insert("mpi_processes".to_string(), ranks.to_string());
+    }
+    // a rank that fails ends the whole job: it exits at once, without finalising MPI, and the
+    // launcher (mpirun) then stops the other ranks, which would otherwise wait on it for ever
+    let or_end_job = |e: hippo_rl::error::TrainError| -> Box<dyn Error> {
+        if ranks > 1 {
+            eprintln!("error: rank {rank} of {ranks}: {e}; ending the MPI job");
+            std::process::exit(1);
+        }
+        Box::new(e)
+    };
+    if !writes {
+        // the other ranks train alongside rank 0 and write nothing
+        trainer.run_to_end(&RunOptions::default(), &mut ()).map_err(or_end_job)?;
+        return Ok(());
+    }
 
     let reward = reward.to_string();
     let mut summary = RunSummary::new(cfg.algo.to_string(), env_name);
@@ -570,9 +629,10 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
         None => CsvObserver::create(out.join("metrics.csv"))?,
     };
     observers.push(Box::new(csv));
-    observers.push(Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * n_envs) as u64)));
+    observers.push(Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * n_envs * ranks) as u64)));
     let ck_path = out.join(CHECKPOINT_FILE);
-    let mut opts = RunOptions::default().stop_on(stop_flag());
+    // a signal reaches the ranks at different moments: a job stops as a whole (mpirun ends it)
+    let mut opts = if ranks > 1 { RunOptions::default() } else { RunOptions::default().stop_on(stop_flag()) };
     if let Some(k) = checkpoint_every {
         opts = opts.checkpoint(Checkpointing::new(&ck_path, k).with_metadata(user.clone()));
     }
@@ -581,7 +641,7 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             eprintln!("env fault, env reset: {f}");
         }
     })));
-    if let RunEnd::Stopped { iteration, checkpoint } = trainer.run_to_end(&opts, &mut observers)? {
+    if let RunEnd::Stopped { iteration, checkpoint } = trainer.run_to_end(&opts, &mut observers).map_err(or_end_job)? {
         drop(observers); // flushes the CSV; the summary and curve are written by the finished run
         let resume = match checkpoint {
             Some(path) => format!("checkpoint written to {}; resume with `--resume {}`", path.display(), out.display()),
@@ -601,8 +661,16 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     let s: RunSummary = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
     let f2 = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
     println!(
-        "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s; actors {}, threads {threads})",
-        s.algo, s.reward, s.env, s.seed, s.timesteps, s.wall_s, s.env_steps_per_s, n_envs
+        "{} on {} {}, seed {}: {} env steps in {:.1} s ({:.0} env steps/s; actors {}, threads {threads}{})",
+        s.algo,
+        s.reward,
+        s.env,
+        s.seed,
+        s.timesteps,
+        s.wall_s,
+        s.env_steps_per_s,
+        n_envs,
+        if ranks > 1 { format!(", in each of {ranks} MPI processes") } else { String::new() }
     );
     let peak = s.peak_rss_mib.map_or("-".to_string(), |m| format!("{m:.0} MiB"));
     println!(

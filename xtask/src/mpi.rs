@@ -18,9 +18,17 @@ const MPIRUN_LIMIT: Duration = Duration::from_secs(900);
 
 pub const HELP: &str = "\
 cargo xtask mpi -np K -- test
-  Builds the MPI test binary (tests/mpi.rs, feature mpi) and runs it as a job of K processes:
-  `mpirun -np K` (with --allow-run-as-root and --oversubscribe for OpenMPI, which refuses root
-  and more processes than cores without them). Installs MPI first where it is missing.";
+  Builds the MPI test binary (tests/mpi.rs, feature mpi) and runs it as a job of K processes.
+cargo xtask mpi -np K -- fetch ARGS
+  Builds the `fetch` example with features mujoco and mpi, and trains as a job of K processes:
+  `mpirun -np K target/release/examples/fetch ARGS` (each process with the same ARGS: its own
+  --n-envs actors and --threads threads; rank 0 evaluates and writes --out).
+cargo xtask mpi -np K -- bench [--steps N]
+  Env steps per second of sparse FetchPush (the manipulation preset, no evaluation, 1 actor and
+  1 thread per process, N env steps, default 32768) for one process and for a job of K, in one
+  run, and their ratio.
+Each runs `mpirun -np K` (with --allow-run-as-root and --oversubscribe for OpenMPI, which refuses
+root and more processes than cores without them), after installing MPI where it is missing.";
 
 fn runs(cmd: &str, args: &[&str]) -> bool {
     Command::new(cmd).args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
@@ -143,27 +151,104 @@ pub fn run_test(binary: &Path, np: usize) -> Result<()> {
     }
 }
 
-/// `cargo xtask mpi -np K -- test`.
+/// `cargo xtask mpi -np K -- test | fetch ARGS | bench [--steps N]`.
 pub fn run(root: &Path, cargo: impl Fn() -> Command, args: &[OsString]) -> Result<ExitCode> {
     let args: Vec<String> = args.iter().map(|a| a.to_string_lossy().into_owned()).collect();
-    let (np, what) = parse(&args)?;
-    if what != "test" {
-        return Err(format!("`cargo xtask mpi` runs `test` only for now, not `{what}`\n\n{HELP}"));
+    let (np, what, rest) = parse(&args)?;
+    match what.as_str() {
+        "test" if rest.is_empty() => {
+            ensure()?;
+            let binary = build_test_binary(root, cargo, &["--release", "--features", "mpi"])?;
+            run_test(&binary, np)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        "fetch" => {
+            let fetch = build_fetch(root, &cargo)?;
+            println!("xtask: mpirun -np {np} {} {}", fetch.display(), rest.join(" "));
+            let status = mpirun(np).arg(&fetch).args(&rest).status().map_err(|e| format!("cannot run mpirun: {e}"))?;
+            Ok(if status.success() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
+        }
+        "bench" => {
+            let steps = match rest.as_slice() {
+                [] => 32_768,
+                [flag, n] if flag == "--steps" => n.parse().map_err(|_| format!("--steps takes a number, not `{n}`"))?,
+                _ => return Err(format!("usage:\n{HELP}")),
+            };
+            bench(root, &cargo, np, steps)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        _ => Err(format!("usage:\n{HELP}")),
     }
-    ensure()?;
-    let binary = build_test_binary(root, cargo, &["--release", "--features", "mpi"])?;
-    run_test(&binary, np)?;
-    Ok(ExitCode::SUCCESS)
 }
 
-fn parse(args: &[String]) -> Result<(usize, String)> {
+/// Setup (MuJoCo, MPI) when needed, then the `fetch` example built with features mujoco and mpi.
+fn build_fetch(root: &Path, cargo: &impl Fn() -> Command) -> Result<PathBuf> {
+    crate::setup(root, false)?;
+    ensure()?;
+    let status = cargo()
+        .current_dir(root)
+        .args(["build", "--release", "--features", "mujoco,mpi", "--example", "fetch"])
+        .status()
+        .map_err(|e| format!("cannot run cargo: {e}"))?;
+    if !status.success() {
+        return Err("building the fetch example with the mpi feature failed".into());
+    }
+    Ok(root.join("target/release/examples/fetch"))
+}
+
+/// One process, then a job of `np`, on sparse FetchPush; prints each one's env steps per second
+/// (from its summary.json) and the ratio.
+fn bench(root: &Path, cargo: &impl Fn() -> Command, np: usize, steps: u64) -> Result<()> {
+    let fetch = build_fetch(root, cargo)?;
+    let dir = root.join("runs/mpi-bench");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    // the manipulation preset with no evaluation: the figure is training speed alone
+    let mut cfg = hippo_rl::config::HippoConfig::fetch_manipulation();
+    cfg.eval_episodes = 0;
+    let config = dir.join("config.json");
+    std::fs::write(&config, serde_json::to_string(&cfg).map_err(|e| e.to_string())?)
+        .map_err(|e| format!("cannot write {}: {e}", config.display()))?;
+    let run = |k: usize| -> Result<f64> {
+        let out = dir.join(format!("np{k}"));
+        let _ = std::fs::remove_dir_all(&out);
+        let mut args: Vec<OsString> = ["--task", "push", "--algo", "hippo", "--reward", "sparse", "--seed", "1"]
+            .map(OsString::from)
+            .to_vec();
+        args.extend(["--steps".into(), steps.to_string().into(), "--threads".into(), "1".into()]);
+        args.extend(["--n-envs".into(), "1".into(), "--log-std-init".into(), "-0.5".into()]);
+        args.extend(["--config".into(), config.clone().into_os_string(), "--out".into(), out.clone().into_os_string()]);
+        let mut c = if k == 1 {
+            Command::new(&fetch)
+        } else {
+            let mut c = mpirun(k);
+            c.arg(&fetch);
+            c
+        };
+        let status = c.args(&args).stdout(Stdio::null()).status().map_err(|e| format!("cannot run the bench: {e}"))?;
+        if !status.success() {
+            return Err(format!("the bench run of {k} process(es) failed ({status})"));
+        }
+        let text = std::fs::read_to_string(out.join("summary.json")).map_err(|e| e.to_string())?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
+        v["env_steps_per_s"].as_f64().ok_or_else(|| "summary.json has no env_steps_per_s".to_string())
+    };
+    println!("xtask: mpi bench: sparse FetchPush, manipulation preset, no evaluation, {steps} env steps, 1 actor and 1 thread per process");
+    let one = run(1)?;
+    println!("  1 process:    {one:8.0} env steps/s");
+    let job = run(np)?;
+    println!("  {np} processes: {job:8.0} env steps/s");
+    println!("  ratio: {:.2}x (runs in {})", job / one, dir.display());
+    Ok(())
+}
+
+fn parse(args: &[String]) -> Result<(usize, String, Vec<String>)> {
     match args {
-        [flag, k, dashdash, what] if flag == "-np" && dashdash == "--" => {
+        [flag, k, dashdash, what, rest @ ..] if flag == "-np" && dashdash == "--" => {
             let np: usize = k.parse().map_err(|_| format!("-np takes a number of processes, not `{k}`"))?;
             if np == 0 {
                 return Err("-np must be at least 1".into());
             }
-            Ok((np, what.clone()))
+            Ok((np, what.clone(), rest.to_vec()))
         }
         _ => Err(format!("usage:\n{HELP}")),
     }
@@ -176,7 +261,9 @@ mod tests {
     #[test]
     fn the_command_line_takes_a_count_and_a_task() {
         let a = |s: &[&str]| s.iter().map(|x| x.to_string()).collect::<Vec<_>>();
-        assert_eq!(parse(&a(&["-np", "2", "--", "test"])).unwrap(), (2, "test".to_string()));
+        assert_eq!(parse(&a(&["-np", "2", "--", "test"])).unwrap(), (2, "test".to_string(), vec![]));
+        let (np, what, rest) = parse(&a(&["-np", "3", "--", "fetch", "--task", "push"])).unwrap();
+        assert_eq!((np, what.as_str(), rest), (3, "fetch", a(&["--task", "push"])));
         assert!(parse(&a(&["-np", "0", "--", "test"])).is_err());
         assert!(parse(&a(&["-np", "two", "--", "test"])).is_err());
         assert!(parse(&a(&["-np", "2", "test"])).is_err());
