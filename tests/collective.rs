@@ -396,3 +396,55 @@ fn the_reference_nets_read_and_write_their_flat_gradient_exactly() {
     Local.gather_sum_in_rank_order(&[1.5], &mut out).unwrap();
     assert_eq!(out, [1.5]);
 }
+
+#[test]
+fn a_job_resumed_from_every_ranks_checkpoint_goes_on_exactly() {
+    let cfg = hippo();
+    let envs = [2usize, 1];
+    let whole = job(&cfg, &envs, 4);
+    let cfg = &cfg;
+    // two iterations, each rank checkpoints, the job ends; then each rank is restored from its own
+    let saved: Vec<hippo_rl::checkpoint::Checkpoint> = std::thread::scope(|s| {
+        let hs: Vec<_> = ThreadGroup::ranks(2)
+            .into_iter()
+            .zip(envs)
+            .map(|(rank, n)| {
+                s.spawn(move || {
+                    let mut t = trainer(cfg, n).with_collective(Arc::new(rank)).unwrap();
+                    for _ in 0..2 {
+                        t.train_iteration().unwrap();
+                    }
+                    t.checkpoint(&Default::default()).unwrap()
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let restore = |ck: &hippo_rl::checkpoint::Checkpoint, n: usize| {
+        let (p, v) = models(cfg.seed);
+        let env = PointReach::new(RewardType::Sparse);
+        Trainer::from_checkpoint(ck, vec![env; n], None, p, v).unwrap()
+    };
+    let resumed: Vec<Run> = std::thread::scope(|s| {
+        let hs: Vec<_> = ThreadGroup::ranks(2)
+            .into_iter()
+            .zip(envs)
+            .zip(&saved)
+            .map(|((rank, n), ck)| s.spawn(move || iterate(restore(ck, n).with_collective(Arc::new(rank)).unwrap(), 2)))
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (r, (w, x)) in whole.iter().zip(&resumed).enumerate() {
+        assert_eq!(without_timings(&w.0[2..]), without_timings(&x.0), "rank {r}'s stats");
+        assert_eq!(w.1[2..], x.1[..], "rank {r}'s weights");
+    }
+    // a rank's checkpoint trains only in its job again: not alone, not in a job of another size
+    match restore(&saved[1], 1).train_iteration() {
+        Err(TrainError::Setup(msg)) => assert!(msg.contains("rank 1 of a data-parallel job of 2"), "{msg}"),
+        other => panic!("expected a setup error, got {:?}", other.map(|_| ())),
+    }
+    match restore(&saved[0], 2).with_collective(Arc::new(Local)) {
+        Err(TrainError::Setup(msg)) => assert!(msg.contains("resume the job with 2 processes"), "{msg}"),
+        other => panic!("expected a setup error, got {:?}", other.map(|_| ())),
+    }
+}

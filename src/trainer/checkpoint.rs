@@ -49,6 +49,18 @@ struct TrainerState {
     /// before `adaptive_lr` existed, which read as the config's `learning_rate`.
     #[serde(default)]
     lr_base: Option<f64>,
+    /// The data-parallel job this trainer was a rank of; absent for a lone trainer (and in
+    /// checkpoints written before data-parallel training existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    group: Option<SavedGroup>,
+}
+
+/// A rank's place in its job, as a checkpoint records it.
+#[derive(Serialize, Deserialize, Clone, Copy)]
+struct SavedGroup {
+    rank: usize,
+    ranks: usize,
+    job_envs: usize,
 }
 
 fn status_code(s: EpisodeStatus) -> u8 {
@@ -223,6 +235,11 @@ where
             actors,
             replay_slots: self.replay.len(),
             lr_base: Some(self.lr_base),
+            group: self.learner.group.as_ref().map(|g| SavedGroup {
+                rank: g.c.rank(),
+                ranks: g.c.size(),
+                job_envs: g.job_envs,
+            }),
         };
         let mut meta: BTreeMap<String, String> = user.iter().map(|(k, v)| (format!("user.{k}"), v.clone())).collect();
         let json = serde_json::to_string(&state)
@@ -282,7 +299,17 @@ where
         if state.actors.len() != state.n_envs {
             return Err(CheckpointError::Corrupt(format!("{} actors for {} envs", state.actors.len(), state.n_envs)));
         }
-        let per_iteration = (cfg.n_steps as u64).saturating_mul(state.n_envs as u64);
+        if let Some(g) = state.group
+            && (g.rank >= g.ranks || g.job_envs < state.n_envs)
+        {
+            return Err(CheckpointError::Corrupt(format!(
+                "rank {} of a job of {} with {} envs in all, {} of them here",
+                g.rank, g.ranks, g.job_envs, state.n_envs
+            )));
+        }
+        // a job's iterations count the steps of every rank's envs
+        let job_envs = state.group.map_or(state.n_envs, |g| g.job_envs);
+        let per_iteration = (cfg.n_steps as u64).saturating_mul(job_envs as u64);
         if per_iteration.checked_mul(state.iteration as u64) != Some(state.timesteps) {
             return Err(CheckpointError::Corrupt(format!(
                 "{} timesteps after {} iterations of {per_iteration}",
@@ -350,6 +377,7 @@ where
         t.episodes = state.episodes;
         t.wall_before = state.wall_s;
         t.lr_base = lr_base;
+        t.restored_group = state.group.map(|g| (g.rank, g.ranks, g.job_envs));
         Ok(t)
     }
 

@@ -333,15 +333,35 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     /// per rank: the rollout figures, such as `mean_return`, the guard counters other than
     /// `skipped_updates` and `kl_early_stop`, `explained_variance` and the log-std pushes.)
     ///
+    /// A trainer restored from the checkpoint of a rank ([`Trainer::from_checkpoint`]) rejoins
+    /// its job: it must be the same rank of a group of the same size, with the job's envs as many
+    /// as they were, and its actors keep their saved states (each rank resumes from its own
+    /// checkpoint, all of the same iteration). Such a trainer refuses to train until it has
+    /// rejoined.
+    ///
     /// This is a collective call (the ranks exchange their sizes). Errors with
-    /// [`TrainError::Setup`] after the first iteration, when the ranks' model sizes differ, or, in
+    /// [`TrainError::Setup`] after the first iteration (but for a rejoining trainer), for a restored
+    /// rank of another rank or job size, when the ranks' model sizes differ, or, in
     /// a group of more than one rank, when the policy or the critic does not implement
     /// [`Policy::gradient_len`], [`Policy::read_gradient`] and [`Policy::write_gradient`] (and the
     /// same of [`ValueFn`]); refusing before any exchange when the model itself lacks them.
     pub fn with_collective(mut self, group: Arc<dyn Collective + Send + Sync>) -> Result<Self, TrainError> {
-        if self.iteration > 0 {
-            return Err(TrainError::Setup("with_collective must be called before the first iteration".into()));
-        }
+        // a trainer restored from a rank's checkpoint rejoins its job: same rank, same size
+        let rejoining = match self.restored_group {
+            Some((rank, ranks, _)) if rank == group.rank() && ranks == group.size() => true,
+            Some((rank, ranks, _)) => {
+                return Err(TrainError::Setup(format!(
+                    "this checkpoint is rank {rank} of a job of {ranks} processes; it cannot be resumed as rank {} \
+                     of {}: resume the job with {ranks} processes",
+                    group.rank(),
+                    group.size()
+                )));
+            }
+            None if self.iteration > 0 => {
+                return Err(TrainError::Setup("with_collective must be called before the first iteration".into()));
+            }
+            None => false,
+        };
         let (policy_len, value_len) = (self.learner.policy.gradient_len(), self.learner.value.gradient_len());
         if group.size() > 1 && (policy_len.is_none() || value_len.is_none()) {
             return Err(TrainError::Setup(missing_gradient_methods()));
@@ -361,7 +381,15 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let rank = group.rank();
         let first: usize = all.chunks_exact(3).take(rank).map(|a| a[0] as usize).sum();
         let job_envs: usize = all.chunks_exact(3).map(|a| a[0] as usize).sum();
-        if first > 0 {
+        if let Some((_, _, saved)) = self.restored_group
+            && saved != job_envs
+        {
+            return Err(TrainError::Setup(format!(
+                "this checkpoint's job had {saved} envs in all, this one has {job_envs}: resume every rank with the envs it had"
+            )));
+        }
+        // a rejoining rank's actors come from its checkpoint, already on the job's streams
+        if first > 0 && !rejoining {
             for (i, (env, actor)) in self.envs.iter_mut().zip(&mut self.actors).enumerate() {
                 let rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, actor_stream(first + i)));
                 *actor = ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?;

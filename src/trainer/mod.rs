@@ -577,6 +577,9 @@ pub struct Trainer<E: GoalEnv, P: Policy, V: ValueFn> {
     wall_before: f64,
     /// The learning rate before the anneal (see [`Trainer::base_learning_rate`]).
     lr_base: f64,
+    /// The rank this trainer was of, as `(rank, ranks, job_envs)`, when it was restored from the
+    /// checkpoint of a data-parallel job ([`Trainer::with_collective`] must then join it again).
+    restored_group: Option<(usize, usize, usize)>,
 }
 
 /// Checks that the envs agree on one usable spec that fits the policy; returns the spec.
@@ -665,6 +668,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             started: None,
             wall_before: 0.0,
             lr_base,
+            restored_group: None,
         }
     }
 
@@ -768,6 +772,15 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
 
     /// One iteration: collect, relabel, recompute, GAE, update, evaluate.
     pub fn train_iteration(&mut self) -> Result<IterationStats, TrainError> {
+        if let Some((rank, ranks, _)) = self.restored_group
+            && ranks > 1
+            && self.learner.group.is_none()
+        {
+            return Err(TrainError::Setup(format!(
+                "this trainer was restored from rank {rank} of a data-parallel job of {ranks}: join a group of \
+                 {ranks} again with with_collective before training"
+            )));
+        }
         // with threads, the whole iteration runs inside the pool: its serial parts on one worker,
         // so that no idle worker competes with them for a core
         match self.learner.pool.clone() {
