@@ -300,6 +300,55 @@ pub fn checkpoint_path(dir: &Path) -> PathBuf {
 /// The checkpoint's name in a run folder.
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 
+/// Rank `r`'s checkpoint beside `path` (rank 0's): `checkpoint.rank-r.safetensors`.
+pub fn rank_checkpoint(path: &Path, rank: usize) -> PathBuf {
+    if rank == 0 {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().map_or_else(|| "checkpoint".into(), |s| s.to_string_lossy().into_owned());
+    path.with_file_name(format!("{stem}.rank-{rank}.safetensors"))
+}
+
+/// The iteration a checkpoint file holds (`None` when it does not read).
+fn checkpoint_iteration(path: &Path) -> Option<u64> {
+    let ck = Checkpoint::read(path).ok()?;
+    let state: serde_json::Value = serde_json::from_str(ck.meta("trainer").ok()?).ok()?;
+    state["iteration"].as_u64()
+}
+
+/// Which of this rank's checkpoints (`path`, or the previous one kept beside it) the job resumes
+/// from: the newest iteration that every rank has, since a job stopped while its ranks were
+/// writing leaves some ranks one checkpoint ahead of the others.
+fn job_checkpoint(path: &Path, group: &dyn hippo_rl::collective::Collective) -> Result<PathBuf, Box<dyn Error>> {
+    let prev = hippo_rl::checkpoint::previous_path(path);
+    let (now, before) = (checkpoint_iteration(path), checkpoint_iteration(&prev));
+    let mine = [now.map_or(-1.0, |i| i as f64)];
+    let mut all = vec![0.0; group.size()];
+    group.all_gather(&mine, &mut all)?;
+    let common = all.iter().copied().fold(f64::INFINITY, f64::min);
+    if common < 0.0 {
+        let missing: Vec<usize> = (0..all.len()).filter(|&r| all[r] < 0.0).collect();
+        return Err(format!(
+            "ranks {missing:?} of this job of {} have no readable checkpoint in {}: was the job saved with fewer \
+             processes? Resume it with as many as it had",
+            group.size(),
+            path.parent().map_or_else(|| ".".into(), |d| d.display().to_string())
+        )
+        .into());
+    }
+    match (now, before) {
+        (Some(i), _) if i as f64 == common => Ok(path.to_path_buf()),
+        (_, Some(i)) if i as f64 == common => Ok(prev),
+        _ => Err(format!(
+            "rank {}: no checkpoint of iteration {common} (the newest that every rank has) in {} or {}",
+            group.rank(),
+            path.display(),
+            prev.display()
+        )
+        .into()),
+    }
+}
+
 /// Prints an error with its chain of causes and turns it into an exit code ([`INTERRUPTED_EXIT`]
 /// for a run stopped by a signal).
 pub fn exit(result: Result<(), Box<dyn Error>>) -> ExitCode {
@@ -491,13 +540,6 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     }
     let group = job_group()?;
     let (rank, ranks) = group.as_ref().map_or((0, 1), |g| (g.rank(), g.size()));
-    if ranks > 1 && (args.resume.is_some() || args.checkpoint_every.is_some()) {
-        return Err(format!(
-            "an MPI job of {ranks} processes cannot write or resume checkpoints yet (each rank's actors \
-             would be needed): run it without --checkpoint-every and --resume"
-        )
-        .into());
-    }
     let writes = rank == 0; // rank 0 alone evaluates and writes the run's files
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let mut checkpoint_every = args.checkpoint_every;
@@ -505,9 +547,21 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     let mut preset_name = preset.name.to_string();
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
-            let path = checkpoint_path(dir);
+            let path = match &group {
+                Some(g) if ranks > 1 => job_checkpoint(&rank_checkpoint(&checkpoint_path(dir), rank), g.as_ref())?,
+                _ => checkpoint_path(dir),
+            };
             let ck = Checkpoint::read(&path)?;
             let user = ck.user_metadata();
+            let saved_ranks: usize = user.get("mpi_processes").map_or(Ok(1), |k| k.parse())?;
+            if saved_ranks != ranks {
+                return Err(format!(
+                    "{} was saved by a job of {saved_ranks} process(es), this one has {ranks}: resume it with \
+                     {saved_ranks} (mpirun -np {saved_ranks})",
+                    path.display()
+                )
+                .into());
+            }
             if user.get("env").map(String::as_str) != Some(env_name) {
                 return Err(
                     format!("{} was saved by a run on {:?}, not {env_name}", path.display(), user.get("env")).into()
@@ -528,20 +582,28 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0); // overwritten by the checkpoint
             let policy = P::for_checkpoint(&spec, &hidden, &user, &mut rng);
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut rng).cast::<P::Scalar>();
-            let trainer = Trainer::from_checkpoint(&ck, envs, Some(eval_env), policy, value)
+            let mut trainer = Trainer::from_checkpoint(&ck, envs, writes.then_some(eval_env), policy, value)
                 .map_err(|e| e.in_file(&path))?
                 .with_threads(threads)?;
+            if let Some(g) = group.clone() {
+                trainer = trainer.with_collective(g)?;
+            }
             let out = args.out.clone().unwrap_or_else(|| path.parent().map_or_else(|| ".".into(), Path::to_path_buf));
             std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
-            let (csv, history) = CsvObserver::resume(out.join("metrics.csv"), trainer.iteration())?;
-            eprintln!(
-                "resuming {} at iteration {} of {} ({} env steps done), settings from the checkpoint",
-                path.display(),
-                trainer.iteration(),
-                trainer.planned_iterations(),
-                trainer.timesteps()
-            );
-            (trainer, reward, out, Some((csv, history)))
+            let history = if writes {
+                let (csv, history) = CsvObserver::resume(out.join("metrics.csv"), trainer.iteration())?;
+                eprintln!(
+                    "resuming {} at iteration {} of {} ({} env steps done), settings from the checkpoint",
+                    path.display(),
+                    trainer.iteration(),
+                    trainer.planned_iterations(),
+                    trainer.timesteps()
+                );
+                Some((csv, history))
+            } else {
+                None
+            };
+            (trainer, reward, out, history)
         }
         None => {
             let cfg = args.config(&preset.config)?.check()?;
@@ -602,9 +664,18 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
         }
         Box::new(e)
     };
+    // each rank checkpoints its own actors: rank 0 to OUT/checkpoint.safetensors, rank r to
+    // OUT/checkpoint.rank-r.safetensors, all at the same iterations
+    let ck_path = rank_checkpoint(&out.join(CHECKPOINT_FILE), rank);
+    let checkpointing = checkpoint_every.map(|k| Checkpointing::new(&ck_path, k).with_metadata(user.clone()));
     if !writes {
-        // the other ranks train alongside rank 0 and write nothing
-        trainer.run_to_end(&RunOptions::default(), &mut ()).map_err(or_end_job)?;
+        // the other ranks train alongside rank 0 and write nothing but their checkpoints
+        std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+        let mut opts = RunOptions::default();
+        if let Some(c) = checkpointing {
+            opts = opts.checkpoint(c);
+        }
+        trainer.run_to_end(&opts, &mut ()).map_err(or_end_job)?;
         return Ok(());
     }
 
@@ -630,11 +701,11 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     };
     observers.push(Box::new(csv));
     observers.push(Box::new(ProgressObserver::new(iterations as u64 * (cfg.n_steps * n_envs * ranks) as u64)));
-    let ck_path = out.join(CHECKPOINT_FILE);
-    // a signal reaches the ranks at different moments: a job stops as a whole (mpirun ends it)
+    // a signal reaches the ranks at different moments: a job stops as a whole (mpirun ends it,
+    // and it resumes from the last checkpoint that every rank wrote)
     let mut opts = if ranks > 1 { RunOptions::default() } else { RunOptions::default().stop_on(stop_flag()) };
-    if let Some(k) = checkpoint_every {
-        opts = opts.checkpoint(Checkpointing::new(&ck_path, k).with_metadata(user.clone()));
+    if let Some(c) = checkpointing {
+        opts = opts.checkpoint(c);
     }
     observers.push(Box::new(FnObserver(|st: &IterationStats| {
         for f in &st.env_faults {

@@ -63,8 +63,12 @@ Tasks:
                              (on Debian with apt-get: libopenmpi-dev openmpi-bin libclang-dev).
   test [-- CARGO_TEST_ARGS]  Setup (MPI included) when needed, then `cargo test --all-features
                              [CARGO_TEST_ARGS]`; without CARGO_TEST_ARGS also the MPI test under
-                             `mpirun -np 1` and `-np 2`, the API check and the package check.
-  mpi -np K -- test          The MPI test (tests/mpi.rs) as a job of K processes under mpirun.
+                             `mpirun -np 1` and `-np 2`, a two-process job killed and resumed, the
+                             API check and the package check.
+  mpi -np K -- test|fetch|bench|kill-resume
+                             Under mpirun: the MPI test (tests/mpi.rs), the fetch example, its
+                             speed-up over one process, or a job that loses a rank and resumes
+                             (`cargo xtask mpi -np 2 -- help` for each).
   api [--bless]              The public API of hippo-rl (rustdoc JSON) against the committed
                              docs/api/hippo-rl.txt; a difference fails. `--bless` rewrites it.
   package-check              Package the crate, build a crate outside the repository against the
@@ -572,6 +576,8 @@ fn test(root: &Path, extra: Vec<OsString>) -> Result<ExitCode> {
     for np in [1, 2] {
         mpi::run_test(&binary, np)?;
     }
+    // and a job that loses a rank resumes exactly (the example cargo test built)
+    mpi::kill_and_resume(&root.join("target/debug/examples/point_reach"), &root.join("target/mpi-kill-resume"))?;
     api::run(root, false)?;
     package_check::run(root)?;
     Ok(ExitCode::SUCCESS)

@@ -23,6 +23,9 @@ cargo xtask mpi -np K -- fetch ARGS
   Builds the `fetch` example with features mujoco and mpi, and trains as a job of K processes:
   `mpirun -np K target/release/examples/fetch ARGS` (each process with the same ARGS: its own
   --n-envs actors and --threads threads; rank 0 evaluates and writes --out).
+cargo xtask mpi -np 2 -- kill-resume
+  A job of 2 (the point_reach example, checkpointing every 2 iterations) loses a rank to SIGKILL
+  and resumes with --resume; its metrics must equal those of an uninterrupted job.
 cargo xtask mpi -np K -- bench [--steps N]
   Env steps per second of sparse FetchPush (the manipulation preset, no evaluation, 1 actor and
   1 thread per process, N env steps, default 32768) for one process and for a job of K, in one
@@ -168,6 +171,23 @@ pub fn run(root: &Path, cargo: impl Fn() -> Command, args: &[OsString]) -> Resul
             let status = mpirun(np).arg(&fetch).args(&rest).status().map_err(|e| format!("cannot run mpirun: {e}"))?;
             Ok(if status.success() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
         }
+        "help" => {
+            println!("{HELP}");
+            Ok(ExitCode::SUCCESS)
+        }
+        "kill-resume" if rest.is_empty() && np == 2 => {
+            ensure()?;
+            let status = cargo()
+                .current_dir(root)
+                .args(["build", "--release", "--features", "mpi", "--example", "point_reach"])
+                .status()
+                .map_err(|e| format!("cannot run cargo: {e}"))?;
+            if !status.success() {
+                return Err("building the point_reach example with the mpi feature failed".into());
+            }
+            kill_and_resume(&root.join("target/release/examples/point_reach"), &root.join("target/mpi-kill-resume"))?;
+            Ok(ExitCode::SUCCESS)
+        }
         "bench" => {
             let steps = match rest.as_slice() {
                 [] => 32_768,
@@ -252,6 +272,95 @@ fn parse(args: &[String]) -> Result<(usize, String, Vec<String>)> {
         }
         _ => Err(format!("usage:\n{HELP}")),
     }
+}
+
+/// A job that loses a rank to SIGKILL and resumes: `mpirun -np 2` of the `point_reach` example at
+/// `example` (built with the mpi feature) checkpointing every 2 iterations, once uninterrupted and
+/// once with one rank killed after a few checkpoints and the job resumed with `--resume`; the two
+/// `metrics.csv` must agree in every column but the wall-clock ones.
+pub fn kill_and_resume(example: &Path, dir: &Path) -> Result<()> {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let (whole, cut) = (dir.join("whole"), dir.join("killed"));
+    let args = |out: &Path| -> Vec<OsString> {
+        let mut a: Vec<OsString> = ["--algo", "hippo", "--reward", "sparse", "--steps", "163840", "--seed", "3"]
+            .map(OsString::from)
+            .to_vec();
+        a.extend(["--threads", "1", "--checkpoint-every", "2", "--out"].map(OsString::from));
+        a.push(out.as_os_str().to_owned());
+        a
+    };
+    let quiet = |c: &mut Command| {
+        c.stdout(Stdio::null()).stderr(Stdio::null());
+    };
+    println!("xtask: mpi: a job of 2 that loses a rank to SIGKILL resumes exactly (point_reach)");
+    let mut c = mpirun(2);
+    c.arg(example).args(args(&whole));
+    quiet(&mut c);
+    if !c.status().is_ok_and(|s| s.success()) {
+        return Err("the uninterrupted job failed".into());
+    }
+    let mut c = mpirun(2);
+    c.arg(example).args(args(&cut));
+    quiet(&mut c);
+    let mut job = c.spawn().map_err(|e| format!("cannot run mpirun: {e}"))?;
+    // wait for rank 1's second checkpoint (iteration 4) and a few more iterations
+    let start = Instant::now();
+    let rows = |p: &Path| std::fs::read_to_string(p).map_or(0, |t| t.lines().count());
+    while !(cut.join("checkpoint.rank-1.prev.safetensors").is_file() && rows(&cut.join("metrics.csv")) > 6) {
+        if job.try_wait().map_err(|e| e.to_string())?.is_some() {
+            return Err("the job to be killed ended before it was killed".into());
+        }
+        if start.elapsed() > MPIRUN_LIMIT {
+            let _ = job.kill();
+            return Err("the job to be killed made no checkpoints in time".into());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let children = Command::new("pgrep").args(["-P", &job.id().to_string()]).output().map_err(|e| e.to_string())?;
+    let victim = String::from_utf8_lossy(&children.stdout).lines().filter_map(|l| l.trim().parse::<u32>().ok()).max();
+    let Some(victim) = victim else {
+        let _ = job.kill();
+        return Err("no rank process found under mpirun".into());
+    };
+    let killed_at = rows(&cut.join("metrics.csv")).saturating_sub(1);
+    if !Command::new("kill").args(["-KILL", &victim.to_string()]).status().is_ok_and(|s| s.success()) {
+        let _ = job.kill();
+        return Err(format!("cannot kill process {victim}"));
+    }
+    let status = job.wait().map_err(|e| e.to_string())?;
+    if status.success() {
+        return Err("the job went on after one of its ranks was killed".into());
+    }
+    let mut c = mpirun(2);
+    c.arg(example).args(["--resume".as_ref(), cut.as_os_str(), "--threads".as_ref(), "1".as_ref()]);
+    quiet(&mut c);
+    if !c.status().is_ok_and(|s| s.success()) {
+        return Err("the resumed job failed".into());
+    }
+    let (a, b) = (arithmetic(&whole.join("metrics.csv"))?, arithmetic(&cut.join("metrics.csv"))?);
+    if a != b {
+        let at = a.iter().zip(&b).position(|(x, y)| x != y).unwrap_or(a.len().min(b.len()));
+        return Err(format!("the resumed job's metrics differ from the uninterrupted one's at row {at}"));
+    }
+    println!(
+        "xtask: mpi: killed process {victim} after {killed_at} iterations; resumed, {} iterations identical to the uninterrupted job",
+        a.len().saturating_sub(1)
+    );
+    Ok(())
+}
+
+/// A `metrics.csv` without its wall-clock columns (`*_s`, `*_mib`, `env_steps_per_s`).
+fn arithmetic(path: &Path) -> Result<Vec<Vec<String>>> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let keep: Vec<bool> =
+        head.iter().map(|c| !(c.ends_with("_s") || c.ends_with("_mib") || *c == "env_steps_per_s")).collect();
+    let row = |l: &str| -> Vec<String> {
+        l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c.to_string()).collect()
+    };
+    Ok(std::iter::once(row(&head.join(","))).chain(lines.map(row)).collect())
 }
 
 #[cfg(test)]
