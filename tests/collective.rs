@@ -3,7 +3,7 @@
 //! gradient is the gradient of the union of the ranks' samples.
 
 use hippo_rl::collective::{Collective, Local, ThreadGroup};
-use hippo_rl::config::{Algo, HippoConfig, Minibatch};
+use hippo_rl::config::{HippoConfig, Minibatch};
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::error::TrainError;
 use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, ValueNet};
@@ -16,33 +16,7 @@ use std::convert::Infallible;
 use std::sync::Arc;
 
 mod support;
-use support::recording::Recording;
-
-fn hippo() -> HippoConfig {
-    let mut cfg = HippoConfig {
-        algo: Algo::Hippo,
-        n_steps: 128,
-        total_timesteps: 128 * 8,
-        n_epochs: 3,
-        minibatch: Minibatch::Size(100),
-        adaptive_lr: Some(Default::default()),
-        eval_episodes: 0,
-        anneal_lr: true,
-        ..HippoConfig::default()
-    };
-    cfg.guards.target_kl = Some(0.02);
-    cfg.hindsight.normalize_relabelled_apart = true;
-    cfg
-}
-
-fn ppo() -> HippoConfig {
-    HippoConfig { algo: Algo::Ppo, n_steps: 128, total_timesteps: 128 * 8, eval_episodes: 0, ..HippoConfig::default() }
-}
-
-fn models(seed: u64) -> (GaussianPolicy, ValueNet) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (GaussianPolicy::new(6, 3, 3, &[16, 16], &mut rng), ValueNet::new(6, 3, &[16, 16], &mut rng))
-}
+use support::data_parallel::{Recording, hippo, models, ppo};
 
 /// The weights of both models and the normaliser, as bits.
 #[derive(Debug, Clone, PartialEq)]

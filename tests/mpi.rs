@@ -16,49 +16,22 @@
 //! - with one process, the job is the plain trainer bit for bit.
 
 use hippo_rl::collective::{Collective, Mpi};
-use hippo_rl::config::{Algo, HippoConfig, Minibatch};
+use hippo_rl::config::{HippoConfig, Minibatch};
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
-use rand::SeedableRng;
 use serde_json::Value;
 use std::hash::{Hash, Hasher};
 use std::process::ExitCode;
 use std::sync::Arc;
 
 mod support;
-use support::recording::Recording;
+use support::data_parallel::{Recording, hippo, models, ppo};
 
 type Group = Arc<Mpi>;
 type Check = Result<(), String>;
 type NamedCheck = (&'static str, fn(&Group) -> Check);
-
-fn hippo() -> HippoConfig {
-    let mut cfg = HippoConfig {
-        algo: Algo::Hippo,
-        n_steps: 128,
-        total_timesteps: 128 * 8,
-        n_epochs: 3,
-        minibatch: Minibatch::Size(100),
-        adaptive_lr: Some(Default::default()),
-        eval_episodes: 0,
-        anneal_lr: true,
-        ..HippoConfig::default()
-    };
-    cfg.guards.target_kl = Some(0.02);
-    cfg.hindsight.normalize_relabelled_apart = true;
-    cfg
-}
-
-fn ppo() -> HippoConfig {
-    HippoConfig { algo: Algo::Ppo, n_steps: 128, total_timesteps: 128 * 8, eval_episodes: 0, ..HippoConfig::default() }
-}
-
-fn models(seed: u64) -> (GaussianPolicy, ValueNet) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (GaussianPolicy::new(6, 3, 3, &[16, 16], &mut rng), ValueNet::new(6, 3, &[16, 16], &mut rng))
-}
 
 /// Envs of each rank: 2 on rank 0, 1 on the others.
 fn envs_of(rank: usize) -> usize {

@@ -4,7 +4,7 @@
 use hippo_rl::observe::{CSV_COLUMNS, CSV_WALL_CLOCK_COLUMNS};
 
 #[allow(dead_code)] // used by the tests of data-parallel training only
-pub mod recording;
+pub mod data_parallel;
 use std::path::Path;
 
 /// A `metrics.csv` without its wall-clock columns: what two runs of the same seed must share.

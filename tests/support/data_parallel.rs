@@ -1,9 +1,42 @@
-//! A model wrapper that records the kept gradient of every `apply_gradients`, for the tests of
-//! data-parallel training (`tests/collective.rs`, `tests/mpi.rs`).
+//! What the tests of data-parallel training share (`tests/collective.rs` over in-process ranks,
+//! `tests/mpi.rs` over MPI): their configs and models, and a model wrapper that records the kept
+//! gradient of every `apply_gradients`.
 
+use hippo_rl::config::{Algo, HippoConfig, Minibatch};
+use hippo_rl::nn::{GaussianPolicy, ValueNet};
 use hippo_rl::policy::{Inputs, Policy, ValueFn};
-use rand::Rng;
+use rand::{Rng, SeedableRng};
 use std::sync::{Arc, Mutex};
+
+/// A small HIPPO config that exercises every job-wide decision (adaptive rate, KL stop,
+/// advantages normalised per group).
+pub fn hippo() -> HippoConfig {
+    let mut cfg = HippoConfig {
+        algo: Algo::Hippo,
+        n_steps: 128,
+        total_timesteps: 128 * 8,
+        n_epochs: 3,
+        minibatch: Minibatch::Size(100),
+        adaptive_lr: Some(Default::default()),
+        eval_episodes: 0,
+        anneal_lr: true,
+        ..HippoConfig::default()
+    };
+    cfg.guards.target_kl = Some(0.02);
+    cfg.hindsight.normalize_relabelled_apart = true;
+    cfg
+}
+
+/// A small PPO config.
+pub fn ppo() -> HippoConfig {
+    HippoConfig { algo: Algo::Ppo, n_steps: 128, total_timesteps: 128 * 8, eval_episodes: 0, ..HippoConfig::default() }
+}
+
+/// PointReach-sized models of 16 x 16, the same for every rank of one seed.
+pub fn models(seed: u64) -> (GaussianPolicy, ValueNet) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    (GaussianPolicy::new(6, 3, 3, &[16, 16], &mut rng), ValueNet::new(6, 3, &[16, 16], &mut rng))
+}
 
 /// A model that records the kept gradient each `apply_gradients` steps with, and whose
 /// `backward` number `nan_at` (0-based) reports a non-finite norm.
