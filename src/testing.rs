@@ -688,7 +688,8 @@ fn relabel_case<E: GoalEnv>(
                 ));
             }
         }
-        if !matches!(strategy, GoalStrategy::Future { .. } | GoalStrategy::Spread { .. } | GoalStrategy::Shared { .. }) {
+        if !matches!(strategy, GoalStrategy::Future { .. } | GoalStrategy::Spread { .. } | GoalStrategy::Shared { .. })
+        {
             let mut t = 0;
             while t < n {
                 let end = (t..n).find(|&u| closes[u]).unwrap_or(n - 1);

@@ -213,7 +213,10 @@ fn main() -> ExitCode {
     };
     let (rank, size) = (group.rank(), group.size());
     let checks: [NamedCheck; 4] = [
-        ("every rank holds the same weights after every iteration", every_rank_holds_the_same_weights_after_every_iteration),
+        (
+            "every rank holds the same weights after every iteration",
+            every_rank_holds_the_same_weights_after_every_iteration,
+        ),
         ("two runs of the job are identical", two_runs_of_the_job_are_identical),
         (
             "the averaged gradient is the gradient of the union of the ranks' samples",

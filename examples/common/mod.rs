@@ -623,7 +623,11 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             let log_std_init = args.log_std_init.or(preset.log_std_init).unwrap_or(0.0);
             let policy = P::build(&spec, &hidden, args, log_std_init, &mut init_rng)?;
             if writes {
-                let job = if ranks > 1 { format!(" (MPI job of {ranks} processes, {} actors each)", args.n_envs) } else { String::new() };
+                let job = if ranks > 1 {
+                    format!(" (MPI job of {ranks} processes, {} actors each)", args.n_envs)
+                } else {
+                    String::new()
+                };
                 eprintln!("{env_name}: {}{job}", preset.describe(args));
             }
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng).cast::<P::Scalar>();

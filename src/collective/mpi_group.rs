@@ -77,12 +77,9 @@ impl Mpi {
         world.all_gather_into(&(len as u64), &mut all[..]);
         match all.iter().position(|&n| n != all[0]) {
             None => Ok(()),
-            Some(rank) => Err(CollectiveError::LengthMismatch {
-                op,
-                rank,
-                expected: all[0] as usize,
-                got: all[rank] as usize,
-            }),
+            Some(rank) => {
+                Err(CollectiveError::LengthMismatch { op, rank, expected: all[0] as usize, got: all[rank] as usize })
+            }
         }
     }
 

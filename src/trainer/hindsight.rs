@@ -238,7 +238,17 @@ mod tests {
         }
         // no goal for the copy: each piece's final achieved goal
         let (goals, _) = hindsight_goals(&r, &pieces, strategy, None, &mut rng);
-        assert_eq!(goals, [r.next_achieved[1], r.next_achieved[1], r.next_achieved[5], r.next_achieved[5], r.next_achieved[5], r.next_achieved[5]]);
+        assert_eq!(
+            goals,
+            [
+                r.next_achieved[1],
+                r.next_achieved[1],
+                r.next_achieved[5],
+                r.next_achieved[5],
+                r.next_achieved[5],
+                r.next_achieved[5]
+            ]
+        );
         // the other strategies draw their own goals per copy
         assert!(shared_goals(&r, GoalStrategy::Spread { k: 2, pool: 4 }, &mut rng).is_empty());
     }

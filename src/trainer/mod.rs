@@ -9,13 +9,13 @@ use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
 use crate::importance::importance_weights_of_kept;
-use crate::relabel::GoalStrategy;
 use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
 use crate::ppo::{
     SurrogateParams, SurrogateStats, clipped_surrogate, entropy_loss, explained_variance, log_std_push, value_loss,
 };
+use crate::relabel::GoalStrategy;
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
 use crate::stats::{GuardCounts, IterationStats};
 use rand::seq::SliceRandom;

@@ -59,7 +59,8 @@ pub fn ensure() -> Result<()> {
     let missing = missing_debian_packages();
     if !missing.is_empty() {
         println!("xtask: setup: installing {} (for the mpi feature) with apt-get", missing.join(", "));
-        let root = Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
+        let root =
+            Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
         let apt = |args: &[&str]| -> bool {
             let mut c = if root { Command::new("apt-get") } else { Command::new("sudo") };
             if !root {
@@ -191,7 +192,9 @@ pub fn run(root: &Path, cargo: impl Fn() -> Command, args: &[OsString]) -> Resul
         "bench" => {
             let steps = match rest.as_slice() {
                 [] => 32_768,
-                [flag, n] if flag == "--steps" => n.parse().map_err(|_| format!("--steps takes a number, not `{n}`"))?,
+                [flag, n] if flag == "--steps" => {
+                    n.parse().map_err(|_| format!("--steps takes a number, not `{n}`"))?
+                }
                 _ => return Err(format!("usage:\n{HELP}")),
             };
             bench(root, &cargo, np, steps)?;
@@ -231,9 +234,8 @@ fn bench(root: &Path, cargo: &impl Fn() -> Command, np: usize, steps: u64) -> Re
     let run = |k: usize| -> Result<f64> {
         let out = dir.join(format!("np{k}"));
         let _ = std::fs::remove_dir_all(&out);
-        let mut args: Vec<OsString> = ["--task", "push", "--algo", "hippo", "--reward", "sparse", "--seed", "1"]
-            .map(OsString::from)
-            .to_vec();
+        let mut args: Vec<OsString> =
+            ["--task", "push", "--algo", "hippo", "--reward", "sparse", "--seed", "1"].map(OsString::from).to_vec();
         args.extend(["--steps".into(), steps.to_string().into(), "--threads".into(), "1".into()]);
         args.extend(["--n-envs".into(), "1".into(), "--log-std-init".into(), "-0.5".into()]);
         args.extend(["--config".into(), config.clone().into_os_string(), "--out".into(), out.clone().into_os_string()]);
@@ -252,7 +254,9 @@ fn bench(root: &Path, cargo: &impl Fn() -> Command, np: usize, steps: u64) -> Re
         let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
         v["env_steps_per_s"].as_f64().ok_or_else(|| "summary.json has no env_steps_per_s".to_string())
     };
-    println!("xtask: mpi bench: sparse FetchPush, manipulation preset, no evaluation, {steps} env steps, 1 actor and 1 thread per process");
+    println!(
+        "xtask: mpi bench: sparse FetchPush, manipulation preset, no evaluation, {steps} env steps, 1 actor and 1 thread per process"
+    );
     let one = run(1)?;
     println!("  1 process:    {one:8.0} env steps/s");
     let job = run(np)?;
@@ -283,9 +287,8 @@ pub fn kill_and_resume(example: &Path, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let (whole, cut) = (dir.join("whole"), dir.join("killed"));
     let args = |out: &Path| -> Vec<OsString> {
-        let mut a: Vec<OsString> = ["--algo", "hippo", "--reward", "sparse", "--steps", "163840", "--seed", "3"]
-            .map(OsString::from)
-            .to_vec();
+        let mut a: Vec<OsString> =
+            ["--algo", "hippo", "--reward", "sparse", "--steps", "163840", "--seed", "3"].map(OsString::from).to_vec();
         a.extend(["--threads", "1", "--checkpoint-every", "2", "--out"].map(OsString::from));
         a.push(out.as_os_str().to_owned());
         a
@@ -357,9 +360,8 @@ fn arithmetic(path: &Path) -> Result<Vec<Vec<String>>> {
     let head: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
     let keep: Vec<bool> =
         head.iter().map(|c| !(c.ends_with("_s") || c.ends_with("_mib") || *c == "env_steps_per_s")).collect();
-    let row = |l: &str| -> Vec<String> {
-        l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c.to_string()).collect()
-    };
+    let row =
+        |l: &str| -> Vec<String> { l.split(',').zip(&keep).filter(|(_, k)| **k).map(|(c, _)| c.to_string()).collect() };
     Ok(std::iter::once(row(&head.join(","))).chain(lines.map(row)).collect())
 }
 
