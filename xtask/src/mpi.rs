@@ -178,15 +178,8 @@ pub fn run(root: &Path, cargo: impl Fn() -> Command, args: &[OsString]) -> Resul
         }
         "kill-resume" if rest.is_empty() && np == 2 => {
             ensure()?;
-            let status = cargo()
-                .current_dir(root)
-                .args(["build", "--release", "--features", "mpi", "--example", "point_reach"])
-                .status()
-                .map_err(|e| format!("cannot run cargo: {e}"))?;
-            if !status.success() {
-                return Err("building the point_reach example with the mpi feature failed".into());
-            }
-            kill_and_resume(&root.join("target/release/examples/point_reach"), &root.join("target/mpi-kill-resume"))?;
+            let example = build_example(root, &cargo, "mpi", "point_reach")?;
+            kill_and_resume(&example, &root.join("target/mpi-kill-resume"))?;
             Ok(ExitCode::SUCCESS)
         }
         "bench" => {
@@ -208,15 +201,20 @@ pub fn run(root: &Path, cargo: impl Fn() -> Command, args: &[OsString]) -> Resul
 fn build_fetch(root: &Path, cargo: &impl Fn() -> Command) -> Result<PathBuf> {
     crate::setup(root, false)?;
     ensure()?;
+    build_example(root, cargo, "mujoco,mpi", "fetch")
+}
+
+/// `cargo build --release --features FEATURES --example EXAMPLE`; returns the binary's path.
+fn build_example(root: &Path, cargo: &impl Fn() -> Command, features: &str, example: &str) -> Result<PathBuf> {
     let status = cargo()
         .current_dir(root)
-        .args(["build", "--release", "--features", "mujoco,mpi", "--example", "fetch"])
+        .args(["build", "--release", "--features", features, "--example", example])
         .status()
         .map_err(|e| format!("cannot run cargo: {e}"))?;
     if !status.success() {
-        return Err("building the fetch example with the mpi feature failed".into());
+        return Err(format!("building the {example} example with features {features} failed"));
     }
-    Ok(root.join("target/release/examples/fetch"))
+    Ok(root.join("target/release/examples").join(example))
 }
 
 /// One process, then a job of `np`, on sparse FetchPush; prints each one's env steps per second
