@@ -12,13 +12,17 @@
 //! The run says at its start which one it uses; `--config`, `--hidden` and `--log-std-init` replace
 //! parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
 //! is an error).
+//!
+//! `--end-at-success` trains and evaluates on another task: each episode ends at its first success
+//! (HTRPO's monitor), so an object that passes through the target counts. Its runs are recorded as
+//! `FetchSlideEndAtSuccess` and so on, never as the Fetch-v4 task.
 
 mod common;
 
 use clap::{Parser, ValueEnum};
 use hippo_rl::checkpoint::Checkpoint;
 use hippo_rl::env::GoalEnv;
-use hippo_rl::envs::{Fetch, FetchTask, PickAndPlace, Push, Reach, Slide};
+use hippo_rl::envs::{EndAtSuccess, Fetch, FetchTask, PickAndPlace, Push, Reach, Slide};
 use rand::SeedableRng;
 use std::error::Error;
 use std::process::ExitCode;
@@ -61,10 +65,17 @@ impl Task {
         }
     }
 
-    fn from_env_name(name: &str) -> Option<Task> {
-        [Task::Reach, Task::Push, Task::Slide, Task::PickAndPlace].into_iter().find(|t| t.env_name() == name)
+    /// The task and whether its episodes end at the first success, from a recorded env name.
+    fn from_env_name(name: &str) -> Option<(Task, bool)> {
+        let (base, end_at_success) = name.strip_suffix(END_AT_SUCCESS).map_or((name, false), |b| (b, true));
+        let task =
+            [Task::Reach, Task::Push, Task::Slide, Task::PickAndPlace].into_iter().find(|t| t.env_name() == base)?;
+        Some((task, end_at_success))
     }
 }
+
+/// What a run with `--end-at-success` appends to its env's name (`FetchSlideEndAtSuccess`).
+const END_AT_SUCCESS: &str = "EndAtSuccess";
 
 /// Train PPO or HIPPO on a Fetch task; writes DIR/metrics.csv, DIR/summary.json and DIR/curve.svg
 /// (and DIR/checkpoint.safetensors with --checkpoint-every).
@@ -81,6 +92,11 @@ struct FetchArgs {
     /// its checkpoint's settings.
     #[arg(long, value_enum, default_value = "task", conflicts_with = "resume")]
     preset: PresetArg,
+    /// End each episode at its first success, in training and evaluation (HTRPO's episodes: an
+    /// object that passes through the target counts). Another, easier task than Fetch*-v4; its runs
+    /// are recorded as e.g. `FetchSlideEndAtSuccess`. A resumed run keeps its checkpoint's.
+    #[arg(long, conflicts_with = "resume")]
+    end_at_success: bool,
     #[command(flatten)]
     common: common::Args,
 }
@@ -108,8 +124,14 @@ fn start_solved<T: FetchTask>(args: &common::Args, episodes: u64) -> Result<(), 
     Ok(())
 }
 
-fn run<T: FetchTask>(args: &common::Args, preset: &common::Preset) -> Result<(), Box<dyn Error>> {
+fn run<T: FetchTask>(args: &common::Args, preset: &common::Preset, end_at_success: bool) -> Result<(), Box<dyn Error>> {
     let model = Fetch::<T>::load_default_model()?; // loaded once, shared by every env
+    if end_at_success {
+        let name = format!("{}{END_AT_SUCCESS}", T::PARAMS.name);
+        return common::train_from::<_, hippo_rl::nn::GaussianPolicy>(args, &name, preset, |reward| {
+            Ok(EndAtSuccess::new(Fetch::<T>::new(model.clone(), reward)?))
+        });
+    }
     common::train_from::<_, hippo_rl::nn::GaussianPolicy>(args, T::PARAMS.name, preset, |reward| {
         Ok(Fetch::<T>::new(model.clone(), reward)?)
     })
@@ -118,19 +140,19 @@ fn run<T: FetchTask>(args: &common::Args, preset: &common::Preset) -> Result<(),
 fn main() -> ExitCode {
     let args = FetchArgs::parse();
     common::exit((|| {
-        let task = match &args.common.resume {
+        let (task, end_at_success) = match &args.common.resume {
             Some(dir) => {
                 let path = common::checkpoint_path(dir);
                 let ck = Checkpoint::read(&path)?;
                 let env = ck.user_metadata().get("env").cloned().unwrap_or_default();
                 let saved = Task::from_env_name(&env)
                     .ok_or_else(|| format!("{} was saved by a run on `{env}`, not a Fetch task", path.display()))?;
-                if let Some(asked) = args.task.filter(|&t| t != saved) {
+                if let Some(asked) = args.task.filter(|&t| t != saved.0) {
                     return Err(format!("--task {asked:?} but {} was saved by a run on {env}", path.display()).into());
                 }
                 saved
             }
-            None => args.task.unwrap_or(Task::Reach),
+            None => (args.task.unwrap_or(Task::Reach), args.end_at_success),
         };
         if let Some(n) = args.start_solved {
             return match task {
@@ -147,10 +169,10 @@ fn main() -> ExitCode {
             PresetArg::FetchManipulation => common::Preset::fetch_manipulation(),
         };
         match task {
-            Task::Reach => run::<Reach>(&args.common, &preset),
-            Task::Push => run::<Push>(&args.common, &preset),
-            Task::Slide => run::<Slide>(&args.common, &preset),
-            Task::PickAndPlace => run::<PickAndPlace>(&args.common, &preset),
+            Task::Reach => run::<Reach>(&args.common, &preset, end_at_success),
+            Task::Push => run::<Push>(&args.common, &preset, end_at_success),
+            Task::Slide => run::<Slide>(&args.common, &preset, end_at_success),
+            Task::PickAndPlace => run::<PickAndPlace>(&args.common, &preset, end_at_success),
         }
     })())
 }

@@ -415,6 +415,16 @@ mod checker {
         }
     }
 
+    #[test]
+    fn end_at_success_passes_check_env() {
+        use hippo_rl::envs::{BitFlip, EndAtSuccess};
+        let config = CheckConfig::default().with_bad_action_length_check(true);
+        // near goals, so that random actions reach some of them and episodes end early
+        let near = || PointReach::new(RewardType::Sparse).with_goal_range(0.05);
+        check_env(|| EndAtSuccess::new(near()), &config).unwrap();
+        check_env(|| EndAtSuccess::new(BitFlip::new(2).unwrap()), &config).unwrap();
+    }
+
     /// A configurable faulty wrapper around PointReach.
     #[derive(Debug, Clone, Copy, PartialEq)]
     enum Fault {

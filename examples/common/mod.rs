@@ -624,7 +624,9 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             let policy = P::build(&spec, &hidden, args, log_std_init, &mut init_rng)?;
             if writes {
                 let job = if ranks > 1 {
-                    format!(" (MPI job of {ranks} processes, {} actors each)", args.n_envs)
+                    let actors =
+                        if args.n_envs == 1 { "1 actor".to_string() } else { format!("{} actors", args.n_envs) };
+                    format!(" (MPI job of {ranks} processes, {actors} each)")
                 } else {
                     String::new()
                 };

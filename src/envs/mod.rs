@@ -2,6 +2,8 @@
 //!
 //! - [`BitFlip`]: the HER paper's bit-flipping task (`n` bits, action `i` flips bit `i`, reward
 //!   -1 until the state equals the goal), discrete actions, no dependencies.
+//! - [`EndAtSuccess`]: any of them with each episode ended at its first success (the task some
+//!   published results were measured on; an easier one than the env it wraps).
 //! - [`PointReach`]: a dependency-free 3-d point-mass imitation of gymnasium-robotics'
 //!   `FetchReach-v4` (end-effector position as the achieved goal, 50-step episodes, sparse or
 //!   dense reward with a 0.05 distance threshold).
@@ -11,11 +13,13 @@
 //!   ([`FetchModel`]) and shared between envs.
 
 mod bit_flip;
+mod end_at_success;
 #[cfg(feature = "mujoco")]
 mod fetch;
 mod point_reach;
 
 pub use bit_flip::{BitFlip, BitFlipError};
+pub use end_at_success::EndAtSuccess;
 #[cfg(feature = "mujoco")]
 pub use fetch::{
     Fetch, FetchError, FetchModel, FetchPickAndPlace, FetchPush, FetchReach, FetchReachError, FetchSlide, FetchTask,

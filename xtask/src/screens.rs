@@ -55,9 +55,9 @@ fn table(screens: &[Screen]) -> String {
     let mut w = String::new();
     let _ = writeln!(
         w,
-        "| run | env steps | best eval | final eval (last 5) | final training success (last 5) | entropy: start, end | median KL of an update | `--config` |"
+        "| run | env steps | best eval | first eval >= 0.9 | final eval (last 5) | final training success (last 5) | entropy: start, end | median KL of an update | `--config` |"
     );
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
     for s in screens {
         let r = &s.run;
         let steps = r.timesteps.last().copied().unwrap_or(0.0);
@@ -65,11 +65,12 @@ fn table(screens: &[Screen]) -> String {
         let ent = |x: Option<&f64>| x.copied().map_or("-".to_string(), f2);
         let _ = writeln!(
             w,
-            "| {}{} | {:.0} | {} | {} | {} | {}, {} | {} | `{}` |",
+            "| {}{} | {:.0} | {} | {} | {} | {} | {}, {} | {} | `{}` |",
             s.name,
             if s.finished { "" } else { " (stopped)" },
             steps,
             f2(best),
+            r.first_eval_0_9().map_or_else(|| "not reached".to_string(), |x| format!("{x:.0}")),
             f2(r.final_eval()),
             f2(tail_mean(&r.success)),
             ent(r.entropy.first()),
@@ -159,7 +160,11 @@ mod tests {
             Screen { name: "b".into(), config: "-".into(), finished: false, run: Run::default() },
         ];
         let t = table(&screens);
-        assert!(t.contains("| a | 4096 | 0.20 | 0.15 | 0.25 | 3.00, 2.50 | 0.020 | `{}` |"), "{t}");
-        assert!(t.contains("| b (stopped) | 0 | - | - | - | -, - | - | `-` |"), "{t}");
+        assert!(t.contains("| a | 4096 | 0.20 | not reached | 0.15 | 0.25 | 3.00, 2.50 | 0.020 | `{}` |"), "{t}");
+        assert!(t.contains("| b (stopped) | 0 | - | not reached | - | - | -, - | - | `-` |"), "{t}");
+        let solved =
+            Run { timesteps: vec![2048.0, 4096.0], eval: vec![(2048.0, 0.5), (4096.0, 0.9)], ..Default::default() };
+        let t = table(&[Screen { name: "c".into(), config: "-".into(), finished: true, run: solved }]);
+        assert!(t.contains("| c | 4096 | 0.90 | 4096 | 0.70 |"), "{t}");
     }
 }
