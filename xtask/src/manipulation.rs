@@ -18,21 +18,21 @@ const PUBLISHED: [(&str, &str, &str, &str); 8] = [
     (
         "HTRPO (on-policy, hindsight TRPO)",
         "FetchPush-v1",
-        "success about 0.95 by 0.8M steps (0.9 near 0.7M)",
+        "success about 0.95 by 0.8M steps (0.9 near 0.7M); episodes end at the first success",
         "Zhang et al., Hindsight Trust Region Policy Optimization, arXiv:1907.12439 (IJCAI 2021), and its public code",
     ),
-    ("HTRPO", "FetchSlide-v1", "about 0.85 at 1.5M steps", "the same"),
-    ("HTRPO", "FetchPickAndPlace-v1", "about 0.78 by 3-5M steps", "the same"),
+    ("HTRPO", "FetchSlide-v1", "about 0.85 at 1.5M steps; episodes end at the first success", "the same"),
+    ("HTRPO", "FetchPickAndPlace-v1", "about 0.78 by 3-5M steps; episodes end at the first success", "the same"),
     (
         "HPG (hindsight policy gradients)",
         "FetchPush-v1",
-        "about 0.75 at 2M steps",
+        "about 0.75 at 2M steps; episodes end at the first success",
         "Rauber et al., Hindsight Policy Gradients, ICLR 2019, as run in the HTRPO paper",
     ),
     (
         "TRPO without hindsight",
         "FetchPush-v1",
-        "flat at about 0.07 (the share of starts already solved)",
+        "flat at about 0.07 (the share of starts already solved); episodes end at the first success",
         "the HTRPO paper",
     ),
     (
@@ -208,7 +208,12 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     render::write_published(
         w,
         "These are other papers' figures on the older `-v1` envs (mujoco-py), with their own step counting and \
-         evaluation; they place the numbers above, they are not a same-machine comparison.",
+         evaluation; they place the numbers above, they are not a same-machine comparison. HTRPO's figures (and those \
+         of the HPG and TRPO runs in its paper) are moreover measured on another task: its code wraps each env in a monitor that ends the episode at the \
+         first step within the threshold and counts that episode a success (in training and evaluation), \
+         where the runs above count a success only if the object is at the target at the 50th step. The \
+         `fetch` example's `--end-at-success` makes HTRPO's task (docs/fetch_manipulation.md); its runs are \
+         recorded under their own env name (`FetchSlideEndAtSuccess`).",
         &PUBLISHED,
     );
     let _ = writeln!(
