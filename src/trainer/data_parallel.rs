@@ -25,6 +25,13 @@ pub(super) fn actor_stream(i: usize) -> u64 {
     2 + i as u64
 }
 
+/// The stream index of rank `r`'s trainer generator (its hindsight goals and minibatch order):
+/// a lone trainer's stream 0 for rank 0, and for another rank one far from every actor's, so
+/// that no two ranks draw the same goals and orders for their own samples.
+pub(super) fn trainer_stream(rank: usize) -> u64 {
+    if rank == 0 { 0 } else { (1 << 40) + rank as u64 }
+}
+
 /// A trainer's data-parallel group.
 #[derive(Debug, Clone)]
 pub(super) struct Group {
@@ -318,6 +325,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     /// - the job's actors are numbered over the ranks in rank order and each draws from its own
     ///   stream: rank 0 keeps a lone trainer's, and ranks with `N_r` envs collect what a lone
     ///   trainer with `sum_r N_r` envs would;
+    /// - each rank draws its hindsight goals and its minibatch order from its own generator
+    ///   (rank 0 from a lone trainer's);
     /// - the input normaliser's statistics are those of every rank's samples;
     /// - each minibatch step averages the policy's and the critic's gradients over the ranks,
     ///   weighted by each rank's share of the minibatch and summed in rank order, so that it is
@@ -388,7 +397,10 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
                 "this checkpoint's job had {saved} envs in all, this one has {job_envs}: resume every rank with the envs it had"
             )));
         }
-        // a rejoining rank's actors come from its checkpoint, already on the job's streams
+        // a rejoining rank's actors and generator come from its checkpoint, already on the job's streams
+        if rank > 0 && !rejoining {
+            self.rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, trainer_stream(rank)));
+        }
         if first > 0 && !rejoining {
             for (i, (env, actor)) in self.envs.iter_mut().zip(&mut self.actors).enumerate() {
                 let rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, actor_stream(first + i)));
@@ -452,5 +464,38 @@ mod tests {
     #[test]
     fn the_lone_streams_are_kept() {
         assert_eq!(actor_stream(3), 5);
+        assert_eq!(trainer_stream(0), 0);
+    }
+
+    #[test]
+    fn each_rank_draws_its_goals_and_orders_from_its_own_generator() {
+        use crate::collective::ThreadGroup;
+        use crate::envs::{PointReach, RewardType};
+        use crate::nn::{GaussianPolicy, ValueNet};
+        let make = || {
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            let (p, v) = (GaussianPolicy::new(6, 3, 3, &[8], &mut rng), ValueNet::new(6, 3, &[8], &mut rng));
+            let env = PointReach::new(RewardType::Sparse);
+            Trainer::new(HippoConfig { seed: 3, ..HippoConfig::default() }.check().unwrap(), vec![env], None, p, v)
+                .unwrap()
+        };
+        let lone = make().rng;
+        let rngs: Vec<ChaCha8Rng> = std::thread::scope(|s| {
+            let hs: Vec<_> = ThreadGroup::ranks(3)
+                .into_iter()
+                .map(|r| s.spawn(move || make().with_collective(Arc::new(r)).unwrap().rng))
+                .collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        assert_eq!(rngs[0], lone, "rank 0 keeps the lone trainer's generator");
+        assert_ne!(rngs[1], rngs[0]);
+        assert_ne!(rngs[2], rngs[0]);
+        assert_ne!(rngs[2], rngs[1]);
+        // and none is an actor's or the evaluation's
+        for (r, rng) in rngs.iter().enumerate().skip(1) {
+            for k in 1..1000 {
+                assert_ne!(*rng, ChaCha8Rng::seed_from_u64(stream_seed(3, k)), "rank {r} on stream {k}");
+            }
+        }
     }
 }
