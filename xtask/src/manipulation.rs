@@ -7,7 +7,7 @@ use crate::grid::{MANIPULATION_ARGS, RunSpec, env_name, manipulation_config};
 use crate::metrics::{Run, pm, steps, tail_mean};
 use crate::records::{self, Recorded};
 use crate::render::{self, Report};
-use crate::verdict::{NOT_ENOUGH, Verdict, fig, on_mean, on_seeds};
+use crate::verdict::{NOT_ENOUGH, Reach, Verdict, fig, on_mean, on_reaches, reach};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -49,6 +49,69 @@ const PUBLISHED: [(&str, &str, &str, &str); 8] = [
     ),
     ("SAC/TQC + HER (off-policy)", "FetchPush", "solved", "e.g. the rl-baselines3-zoo benchmarks"),
 ];
+
+/// A target of the report: HIPPO's evaluation at least `level` within `budget` env steps on
+/// `needed` seeds of the task.
+struct Target {
+    task: &'static str,
+    level: f64,
+    budget: u64,
+    needed: usize,
+    /// Whose mark it is, when not the issue's own.
+    mark: Option<&'static str>,
+}
+
+/// The targets the report decides: the issue's (Push 0.9 within 1M, Slide 0.8 within 3M,
+/// PickAndPlace 0.7 within 5M) and, beyond them, HTRPO's published marks.
+const TARGETS: [Target; 6] = [
+    Target { task: "push", level: 0.9, budget: 1_000_000, needed: 3, mark: None },
+    Target { task: "slide", level: 0.8, budget: 3_000_000, needed: 3, mark: None },
+    Target { task: "pick-and-place", level: 0.7, budget: 5_000_000, needed: 3, mark: None },
+    Target { task: "push", level: 0.9, budget: 700_000, needed: 3, mark: Some("HTRPO's mark") },
+    Target { task: "slide", level: 0.85, budget: 1_500_000, needed: 3, mark: Some("HTRPO's mark") },
+    Target { task: "pick-and-place", level: 0.8, budget: 3_000_000, needed: 3, mark: Some("HTRPO's mark") },
+];
+
+impl Target {
+    fn words(&self) -> String {
+        format!(
+            "{}HIPPO, sparse {}: eval >= {} within {} steps on {} of 3 seeds",
+            self.mark.map_or(String::new(), |m| format!("{m}: ")),
+            env_name(self.task),
+            self.level,
+            steps(Some(self.budget as f64)),
+            self.needed
+        )
+    }
+
+    /// The verdict and its figures, from the task's finished HIPPO runs.
+    fn here(&self, plan: &[RunSpec], runs: &[&Run]) -> String {
+        let planned = plan.iter().filter(|r| r.task == self.task && r.algo == "hippo").count();
+        let budget = self.budget as f64;
+        let reaches: Vec<Reach> = runs
+            .iter()
+            .map(|r| {
+                let failed = r.collapsed_after(self.level) || r.non_finite;
+                reach(r.first_eval_at(self.level), r.timesteps.last().copied().unwrap_or(0.0), budget, failed)
+            })
+            .collect();
+        let count = |x: Reach| reaches.iter().filter(|&&r| r == x).count();
+        let (passed, missed, short) = (count(Reach::Passed), count(Reach::Missed), count(Reach::Undecided));
+        let firsts: Vec<String> = runs.iter().map(|r| steps(r.first_eval_at(self.level))).collect();
+        let best: Vec<f64> = runs.iter().map(|r| r.best_eval()).collect();
+        let mut ran: Vec<u64> = runs.iter().map(|r| r.timesteps.last().copied().unwrap_or(0.0) as u64).collect();
+        ran.sort_unstable();
+        ran.dedup();
+        let ran: Vec<String> = ran.iter().map(u64::to_string).collect();
+        format!(
+            "{}: {passed} passed, {missed} missed, {short} short, of {planned} planned (runs of {} steps); first at the level (per seed) {}; best eval {}",
+            on_reaches(&reaches, planned, self.needed).words(),
+            if ran.is_empty() { "-".into() } else { ran.join(", ") },
+            if firsts.is_empty() { "-".into() } else { firsts.join(", ") },
+            pm(&best, 2)
+        )
+    }
+}
 
 /// `start_solved-TASK.json` as the example writes it.
 fn start_share(out: &Path, task: &str) -> Option<(f64, u64)> {
@@ -163,31 +226,26 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         );
     }
 
-    let _ = writeln!(w, "\n## The issue's target, here\n");
-    let _ = writeln!(w, "| target | here |");
-    let _ = writeln!(w, "|---|---|");
-    let (hp, pp) = (group("push", "hippo"), group("push", "ppo"));
-    let solved = hp
-        .iter()
-        .filter(|r| r.first_eval_0_9().is_some_and(|t| t <= 2_000_000.0) && !r.collapsed() && !r.non_finite)
-        .count();
-    let planned_runs = |algo: &str| plan.iter().filter(|r| r.task == "push" && r.algo == algo).count();
+    let _ = writeln!(w, "\n## The targets, here\n");
     let _ = writeln!(
         w,
-        "| HIPPO solves sparse FetchPush: eval >= 0.9 within 2M steps on 3 seeds, no collapse | {} |",
-        match on_seeds(solved, hp.len(), planned_runs("hippo"), 3) {
-            Verdict::Held => format!("held: {solved} of {} seeds", hp.len()),
-            Verdict::DidNotHold => format!(
-                "did not hold: {solved} of {} finished seeds; final eval success {}, best {}",
-                hp.len(),
-                pm(&hp.iter().map(|r| r.final_eval()).collect::<Vec<_>>(), 2),
-                pm(&hp.iter().map(|r| r.best_eval()).collect::<Vec<_>>(), 2)
-            ),
-            Verdict::NotEnoughRuns => {
-                format!("{NOT_ENOUGH}: {solved} of {} finished ({} planned)", hp.len(), planned_runs("hippo"))
-            }
-        }
+        "Each target needs 3 of 3 seeds: the deterministic evaluation at or above the level within the \
+         budget, with no collapse afterwards (a mean of 5 consecutive evaluations more than 0.1 below the \
+         level) and no non-finite value. A run that stopped short of the budget without reaching the level \
+         decides nothing (\"short\"). The second set are HTRPO's published marks, measured there on episodes \
+         that end at the first success (below); here they are held to the `Fetch*-v4` measure of the runs \
+         above, a harder test.\n"
     );
+    let _ = writeln!(w, "| target | here |");
+    let _ = writeln!(w, "|---|---|");
+    let pp = group("push", "ppo");
+    for t in TARGETS {
+        if !tasks.contains(&t.task) {
+            continue;
+        }
+        let _ = writeln!(w, "| {} | {} |", t.words(), t.here(plan, &group(t.task, "hippo")));
+    }
+    let planned_runs = |algo: &str| plan.iter().filter(|r| r.task == "push" && r.algo == algo).count();
     let share = start_share(out, "push").map(|s| s.0);
     let _ = writeln!(
         w,

@@ -95,13 +95,29 @@ impl Run {
 
     /// First evaluation at or above 0.9.
     pub fn first_eval_0_9(&self) -> Option<f64> {
-        self.eval.iter().find(|e| e.1 >= 0.9).map(|e| e.0)
+        self.first_eval_at(0.9)
+    }
+
+    /// Env steps of the first evaluation at or above `level`.
+    pub fn first_eval_at(&self, level: f64) -> Option<f64> {
+        self.eval.iter().find(|e| e.1 >= level).map(|e| e.0)
     }
 
     /// Lowest single evaluation, and lowest mean of `WINDOW` consecutive evaluations, after the
     /// first one at or above 0.9.
     pub fn lows_after_0_9(&self) -> Option<(f64, f64)> {
-        let i = self.eval.iter().position(|e| e.1 >= 0.9)?;
+        self.lows_after(0.9)
+    }
+
+    /// Collapsed after reaching `level`: the mean of `WINDOW` consecutive evaluations fell more
+    /// than 0.1 below it ([`Run::collapsed`] for 0.9).
+    pub fn collapsed_after(&self, level: f64) -> bool {
+        self.lows_after(level).is_some_and(|(_, w)| w < level - 0.1 - 1e-12)
+    }
+
+    /// [`Run::lows_after_0_9`] after the first evaluation at or above `level`.
+    pub fn lows_after(&self, level: f64) -> Option<(f64, f64)> {
+        let i = self.eval.iter().position(|e| e.1 >= level)?;
         let after: Vec<f64> = self.eval[i..].iter().map(|e| e.1).collect();
         let single = after.iter().copied().fold(f64::INFINITY, f64::min);
         let windowed = if after.len() >= WINDOW {
@@ -239,6 +255,17 @@ mod tests {
         let never = run_with_evals(&[0.1, 0.5, 0.8]);
         assert!(!never.collapsed() && never.first_eval_0_9().is_none());
         assert!((never.final_eval() - (0.1 + 0.5 + 0.8) / 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_lower_level_has_its_own_first_reach_and_collapse() {
+        let r = run_with_evals(&[0.2, 0.7, 0.8, 0.6, 0.6, 0.7, 0.6, 0.75]);
+        assert_eq!(r.first_eval_at(0.7), Some(4096.0));
+        assert_eq!(r.first_eval_at(0.8), Some(6144.0));
+        assert!(!r.collapsed_after(0.7), "windows of 0.65-0.68 stay within 0.1 of 0.7");
+        assert!(r.collapsed_after(0.8), "windows of 0.65-0.66 are more than 0.1 below 0.8");
+        assert_eq!(r.collapsed_after(0.9), r.collapsed());
+        assert!(r.first_eval_at(0.9).is_none() && !r.collapsed_after(0.9));
     }
 
     #[test]

@@ -45,6 +45,42 @@ pub fn on_seeds(passed: usize, finished: usize, planned: usize, needed: usize) -
     }
 }
 
+/// One run against a target "evaluation at least a level within a budget of env steps, with no
+/// collapse or non-finite value afterwards".
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reach {
+    Passed,
+    /// Ran to the budget without reaching the level, or reached it and then collapsed or went
+    /// non-finite.
+    Missed,
+    /// Stopped short of the budget without reaching the level (a run of a smaller grid, or one
+    /// still going): it decides nothing.
+    Undecided,
+}
+
+/// How a run that first reached the level at `first` (if ever), ran `steps_run` env steps and
+/// `failed` (collapsed after the level, or went non-finite) stands against a budget of `budget`.
+pub fn reach(first: Option<f64>, steps_run: f64, budget: f64, failed: bool) -> Reach {
+    match first {
+        Some(t) if t <= budget => {
+            if failed {
+                Reach::Missed
+            } else {
+                Reach::Passed
+            }
+        }
+        _ if failed || steps_run >= budget => Reach::Missed,
+        _ => Reach::Undecided,
+    }
+}
+
+/// The verdict of `needed` seeds of `planned` on a target, from the runs' [`reach`]es.
+pub fn on_reaches(reaches: &[Reach], planned: usize, needed: usize) -> Verdict {
+    let passed = reaches.iter().filter(|&&r| r == Reach::Passed).count();
+    let decided = reaches.iter().filter(|&&r| r != Reach::Undecided).count();
+    on_seeds(passed, decided, planned, needed)
+}
+
 /// A target on the mean of one figure over seeds: decided only when all `planned` runs gave a
 /// finite figure (`values` holds the finished runs' figures).
 pub fn on_mean(values: &[f64], planned: usize, pass: impl Fn(f64) -> bool) -> Verdict {
@@ -150,6 +186,23 @@ mod tests {
         assert_eq!(on_seeds(1, 1, 1, 3), Verdict::NotEnoughRuns);
         assert_eq!(on_seeds(0, 1, 1, 3), Verdict::DidNotHold);
         assert_eq!(on_seeds(0, 0, 0, 0), Verdict::NotEnoughRuns, "nothing planned decides nothing");
+    }
+
+    #[test]
+    fn a_run_short_of_the_budget_decides_a_target_only_by_passing_or_failing() {
+        let m = 1_000_000.0;
+        assert_eq!(reach(Some(0.9 * m), 2.0 * m, m, false), Reach::Passed);
+        assert_eq!(reach(Some(0.9 * m), 2.0 * m, m, true), Reach::Missed, "collapsed after");
+        assert_eq!(reach(Some(1.1 * m), 2.0 * m, m, false), Reach::Missed, "too late");
+        assert_eq!(reach(None, m, m, false), Reach::Missed, "ran the whole budget");
+        assert_eq!(reach(None, 0.7 * m, 3.0 * m, false), Reach::Undecided, "a 2M run against a 3M mark");
+        assert_eq!(reach(None, 0.7 * m, 3.0 * m, true), Reach::Missed, "non-finite");
+        assert_eq!(reach(Some(0.5 * m), 0.7 * m, 3.0 * m, false), Reach::Passed, "passed early");
+        use Reach::*;
+        assert_eq!(on_reaches(&[Passed, Passed, Passed], 3, 3), Verdict::Held);
+        assert_eq!(on_reaches(&[Passed, Missed, Undecided], 3, 3), Verdict::DidNotHold);
+        assert_eq!(on_reaches(&[Undecided, Undecided, Undecided], 3, 3), Verdict::NotEnoughRuns);
+        assert_eq!(on_reaches(&[Passed, Passed], 3, 3), Verdict::NotEnoughRuns, "a seed missing");
     }
 
     #[test]
