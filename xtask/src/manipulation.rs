@@ -271,7 +271,9 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
          first step within the threshold and counts that episode a success (in training and evaluation), \
          where the runs above count a success only if the object is at the target at the 50th step. The \
          `fetch` example's `--end-at-success` makes HTRPO's task (docs/fetch_manipulation.md); its runs are \
-         recorded under their own env name (`FetchSlideEndAtSuccess`).",
+         recorded under their own env name (`FetchSlideEndAtSuccess`). HIPPO's runs of the preset on that task, \
+         3 seeds per task, are in [runs/issue33-eas/](runs/issue33-eas/screens.md) (table and figure written by \
+         `cargo xtask screens docs/runs/issue33-eas`; docs/experiments.md, sixth manipulation screens).",
         &PUBLISHED,
     );
     let _ = writeln!(
