@@ -75,7 +75,7 @@ const TARGETS: [Target; 6] = [
 impl Target {
     fn words(&self) -> String {
         format!(
-            "{}HIPPO, sparse {}: eval >= {} within {} steps on {} of 3 seeds",
+            "{}HIPPO, sparse {}: eval >= {} within {} steps on {} seeds",
             self.mark.map_or(String::new(), |m| format!("{m}: ")),
             env_name(self.task),
             self.level,
@@ -88,18 +88,17 @@ impl Target {
     fn here(&self, plan: &[RunSpec], runs: &[&Run]) -> String {
         let planned = plan.iter().filter(|r| r.task == self.task && r.algo == "hippo").count();
         let budget = self.budget as f64;
+        let ran: Vec<f64> = runs.iter().map(|r| r.timesteps.last().copied().unwrap_or(0.0)).collect();
         let reaches: Vec<Reach> = runs
             .iter()
-            .map(|r| {
-                let failed = r.collapsed_after(self.level) || r.non_finite;
-                reach(r.first_eval_at(self.level), r.timesteps.last().copied().unwrap_or(0.0), budget, failed)
-            })
+            .zip(&ran)
+            .map(|(r, &n)| reach(r.first_eval_at(self.level), n, budget, r.collapsed_after(self.level) || r.non_finite))
             .collect();
         let count = |x: Reach| reaches.iter().filter(|&&r| r == x).count();
         let (passed, missed, short) = (count(Reach::Passed), count(Reach::Missed), count(Reach::Undecided));
         let firsts: Vec<String> = runs.iter().map(|r| steps(r.first_eval_at(self.level))).collect();
         let best: Vec<f64> = runs.iter().map(|r| r.best_eval()).collect();
-        let mut ran: Vec<u64> = runs.iter().map(|r| r.timesteps.last().copied().unwrap_or(0.0) as u64).collect();
+        let mut ran: Vec<u64> = ran.iter().map(|&n| n as u64).collect();
         ran.sort_unstable();
         ran.dedup();
         let ran: Vec<String> = ran.iter().map(u64::to_string).collect();
