@@ -205,6 +205,62 @@ impl Default for AdaptiveLr {
     }
 }
 
+/// How the policy steps on each iteration's batch.
+///
+/// As JSON: `"Clipped"` (the default), or `{"NaturalGradient": {"max_kl": 2e-5}}` with any of
+/// [`NaturalGradient`]'s fields (the others keep their defaults).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum PolicyStep {
+    /// PPO's: `n_epochs` epochs of minibatch steps on the clipped surrogate, with Adam, the policy
+    /// and the critic together (the paper).
+    #[default]
+    Clipped,
+    /// TRPO's: one natural-gradient step per iteration on the whole batch, of a size set by a
+    /// bound on the KL, found by conjugate gradients and a backtracking line search (as HTRPO
+    /// updates its policy; `crate::natural`). The critic keeps its `n_epochs` epochs of minibatch
+    /// steps with Adam. The policy needs [`Policy::has_flat_params`](crate::policy::Policy::has_flat_params)
+    /// and the flat gradient; data-parallel training does not take it yet.
+    NaturalGradient(NaturalGradient),
+}
+
+/// The settings of [`PolicyStep::NaturalGradient`]. As JSON, with its defaults:
+/// `{"max_kl": 0.01, "cg_iters": 10, "damping": 0.001, "backtracks": 10, "accept_ratio": 0.1}`.
+///
+/// The KL is measured as HTRPO's estimate, in its own units here: `sum_i w_i (log pi(a_i) - log
+/// pi_old(a_i))^2 / 2`, over the batch's samples (their actions and goals, original and relabelled), with
+/// `w_i` the samples' importance weights normalised to sum to 1, and its curvature at `pi_old`
+/// (the weighted Fisher matrix of the batch's log-probabilities) is the step's metric.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+#[non_exhaustive]
+pub struct NaturalGradient {
+    /// The bound on the KL of a step.
+    pub max_kl: f64,
+    /// Conjugate-gradient iterations for the step's direction.
+    pub cg_iters: usize,
+    /// Added to the metric's diagonal (`F + damping * I`), so that it can be inverted.
+    pub damping: f64,
+    /// Halvings of the step the line search may try before it leaves the policy as it was.
+    pub backtracks: usize,
+    /// A step is taken when its surrogate gain is at least this fraction of the gain its
+    /// gradient predicts (and positive), with its KL within `1.5 * max_kl`.
+    pub accept_ratio: f64,
+}
+
+impl NaturalGradient {
+    /// The defaults with a KL bound of `max_kl`.
+    pub fn with_max_kl(max_kl: f64) -> Self {
+        NaturalGradient { max_kl, ..NaturalGradient::default() }
+    }
+}
+
+impl Default for NaturalGradient {
+    fn default() -> Self {
+        NaturalGradient { max_kl: 0.01, cg_iters: 10, damping: 1e-3, backtracks: 10, accept_ratio: 0.1 }
+    }
+}
+
 /// Stability guards (see the spec's "Stability" section). Each one's firing count is in the
 /// per-iteration stats.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -303,6 +359,9 @@ pub struct HippoConfig {
     pub anneal_lr: bool,
     /// Adapt the learning rate to a target KL ([`AdaptiveLr`]); `None` keeps it as scheduled.
     pub adaptive_lr: Option<AdaptiveLr>,
+    /// How the policy steps: PPO's clipped minibatch epochs (the default) or one natural-gradient
+    /// step per iteration ([`PolicyStep`]).
+    pub policy_step: PolicyStep,
     /// Global gradient-norm clip over policy and critic together.
     pub max_grad_norm: f64,
     /// Normalise each minibatch's advantages.
@@ -346,6 +405,7 @@ impl Default for HippoConfig {
             learning_rate: 3e-4,
             anneal_lr: true,
             adaptive_lr: None,
+            policy_step: PolicyStep::Clipped,
             max_grad_norm: 0.5,
             normalize_advantages: true,
             normalize_inputs: true,
@@ -532,6 +592,25 @@ impl HippoConfig {
                         "learning_rate {} must lie within [min_lr, max_lr] = [{}, {max}]",
                         self.learning_rate, a.min_lr
                     ),
+                ));
+            }
+        }
+        if let PolicyStep::NaturalGradient(ng) = &self.policy_step {
+            positive("policy_step.NaturalGradient.max_kl", ng.max_kl)?;
+            at_least("policy_step.NaturalGradient.cg_iters", ng.cg_iters, 1)?;
+            at_least("policy_step.NaturalGradient.backtracks", ng.backtracks, 1)?;
+            if !(ng.damping.is_finite() && ng.damping >= 0.0) {
+                return Err(err(
+                    "policy_step.NaturalGradient.damping",
+                    format!("{} must be a non-negative finite number", ng.damping),
+                ));
+            }
+            in_range("policy_step.NaturalGradient.accept_ratio", ng.accept_ratio, 0.0, 1.0, false)?;
+            if self.adaptive_lr.is_some() {
+                return Err(err(
+                    "adaptive_lr",
+                    "adapts the clipped step's learning rate to its KL; with policy_step NaturalGradient the \
+                     step's KL is max_kl: leave adaptive_lr out",
                 ));
             }
         }

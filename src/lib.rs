@@ -26,6 +26,7 @@ pub mod error;
 pub mod gae;
 pub mod importance;
 pub mod memory;
+pub mod natural;
 pub mod nn;
 pub mod normalize;
 pub mod observe;

@@ -200,6 +200,38 @@ pub trait Policy {
         let _ = g;
         unimplemented!("Policy::write_gradient: implement gradient_len, read_gradient and write_gradient")
     }
+
+    /// Whether [`Policy::read_params`] and [`Policy::write_params`] are implemented, in the
+    /// layout of the flat gradient (`gradient_len()` values). The natural-gradient policy step
+    /// ([`PolicyStep::NaturalGradient`](crate::config::PolicyStep::NaturalGradient)) needs them
+    /// (and the flat gradient); `false` (the default) makes that step a clear setup error.
+    fn has_flat_params(&self) -> bool {
+        false
+    }
+
+    /// Writes the policy's parameters into `out` (`gradient_len()` values, laid out as the flat
+    /// gradient of [`Policy::read_gradient`]).
+    ///
+    /// # Panics
+    ///
+    /// The default panics: it is only called on a policy whose `has_flat_params` is `true`.
+    fn read_params(&self, out: &mut [f64]) -> Result<(), Self::Error> {
+        let _ = out;
+        unimplemented!("Policy::read_params: implement has_flat_params, read_params and write_params")
+    }
+
+    /// Replaces the policy's parameters by `p` (in the layout of [`Policy::read_params`]), leaving
+    /// the optimiser's state and any kept training pass alone: a [`Policy::backward`] after it
+    /// still backpropagates through the last [`Policy::forward_train`]'s activations, with the
+    /// new weights.
+    ///
+    /// # Panics
+    ///
+    /// The default panics: it is only called on a policy whose `has_flat_params` is `true`.
+    fn write_params(&mut self, p: &[f64]) -> Result<(), Self::Error> {
+        let _ = p;
+        unimplemented!("Policy::write_params: implement has_flat_params, read_params and write_params")
+    }
 }
 
 /// A universal value function `V(s, g)`.

@@ -400,6 +400,20 @@ impl<T: Real> Policy for CategoricalPolicy<T> {
         self.has_grad = true;
         Ok(())
     }
+
+    fn has_flat_params(&self) -> bool {
+        true
+    }
+
+    fn read_params(&self, out: &mut [f64]) -> Result<(), Infallible> {
+        super::read_flat(&[self.logits.params()], out);
+        Ok(())
+    }
+
+    fn write_params(&mut self, p: &[f64]) -> Result<(), Infallible> {
+        super::write_flat(p, &mut [self.logits.params_mut()]);
+        Ok(())
+    }
 }
 
 /// Tensors `{prefix}logits.layers.{l}.weight` / `.bias` (see [`Mlp`]) and `{prefix}adam.*`.

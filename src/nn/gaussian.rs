@@ -485,6 +485,20 @@ impl<T: Real> Policy for GaussianPolicy<T> {
         Ok(())
     }
 
+    fn has_flat_params(&self) -> bool {
+        true
+    }
+
+    fn read_params(&self, out: &mut [f64]) -> Result<(), Infallible> {
+        super::read_flat(&[self.mean.params(), &self.log_std], out);
+        Ok(())
+    }
+
+    fn write_params(&mut self, p: &[f64]) -> Result<(), Infallible> {
+        super::write_flat(p, &mut [self.mean.params_mut(), &mut self.log_std]);
+        Ok(())
+    }
+
     /// With a state-dependent log-std: sets the clamp bounds of the network's log-std outputs and
     /// returns how many of the last training forward's values lay outside them.
     fn bound_log_std(&mut self, min: f64, max: f64) -> Result<usize, Infallible> {

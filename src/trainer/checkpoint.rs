@@ -282,6 +282,7 @@ where
         let cfg = state.config.check().map_err(|e| CheckpointError::Corrupt(format!("its config: {e}")))?;
         let spec = super::check_setup(&envs, eval_env.as_ref(), &policy)
             .map_err(|e| CheckpointError::Mismatch(e.to_string()))?;
+        super::check_policy_step(&cfg, &policy).map_err(|e| CheckpointError::Mismatch(e.to_string()))?;
         if envs.len() != state.n_envs {
             return Err(CheckpointError::Mismatch(format!(
                 "it was saved with {} envs, {} were given: resume with as many envs (actors) as the run had",

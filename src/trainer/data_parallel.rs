@@ -371,6 +371,12 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             }
             None => false,
         };
+        if group.size() > 1 && matches!(self.cfg.policy_step, crate::config::PolicyStep::NaturalGradient(_)) {
+            return Err(TrainError::Setup(
+                "policy_step NaturalGradient does not take part in data-parallel training yet: run it in one process"
+                    .into(),
+            ));
+        }
         let (policy_len, value_len) = (self.learner.policy.gradient_len(), self.learner.value.gradient_len());
         if group.size() > 1 && (policy_len.is_none() || value_len.is_none()) {
             return Err(TrainError::Setup(missing_gradient_methods()));

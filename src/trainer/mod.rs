@@ -4,7 +4,7 @@
 //! each step is a well-named function in this module or a pure one in [`crate::gae`],
 //! [`crate::relabel`], [`crate::importance`] and [`crate::ppo`].
 
-use crate::config::{Algo, CheckedConfig};
+use crate::config::{Algo, CheckedConfig, PolicyStep};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
@@ -26,6 +26,7 @@ use std::collections::VecDeque;
 mod checkpoint;
 mod data_parallel;
 mod hindsight;
+mod natural_step;
 mod run;
 use data_parallel::{GradientExchange, MinibatchFigures};
 pub use run::{Checkpointing, RunEnd, RunOptions, StopFlag, StopWhen};
@@ -350,8 +351,10 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         }
     }
 
-    /// `K` epochs of minibatch updates on the batch. Returns the number of samples the update
-    /// was over, job-wide (the batch's own length without a collective).
+    /// `K` epochs of minibatch updates on the batch, of the critic and (with `train_policy`) the
+    /// policy. Returns the number of samples the update was over, job-wide (the batch's own
+    /// length without a collective).
+    #[allow(clippy::too_many_arguments)]
     fn update(
         &mut self,
         cfg: &CheckedConfig,
@@ -360,6 +363,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         it: usize,
         rng: &mut dyn Rng,
         st: &mut IterationStats,
+        train_policy: bool,
     ) -> Result<usize, TrainError> {
         let n = self.batch.len();
         let plan = self.minibatch_plan(cfg, n, it)?;
@@ -410,6 +414,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                     join(
                         self.pool.as_deref(),
                         || {
+                            if !train_policy {
+                                return Ok((SurrogateStats::default(), 0.0));
+                            }
                             policy.forward_train(inputs, m_act, lp, en).map_err(policy_err("forward_train"))?;
                             let s = clipped_surrogate(lp, m_lpo, m_adv, m_w, &params, dlp);
                             let el = entropy_loss(en, ent_coef, den);
@@ -459,6 +466,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 let (clamped, applied) = join(
                     self.pool.as_deref(),
                     || {
+                        if !train_policy {
+                            return Ok(0);
+                        }
                         policy.apply_gradients(scale, lr).map_err(policy_err("apply_gradients"))?;
                         policy
                             .bound_log_std(cfg.guards.log_std_min, cfg.guards.log_std_max)
@@ -468,7 +478,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                 );
                 let (clamped, ()) = self.both_or_discard(clamped, applied)?;
                 st.guards.log_std_clamped += clamped;
-                if gaussian && k > 0 {
+                if gaussian && k > 0 && train_policy {
                     for (i, &vic) in m.relabelled.iter().enumerate() {
                         push[vic as usize] += log_std_push(&dlp[i..=i], &lp[i..=i], &en[i..=i]);
                         push_seen[vic as usize] = true;
@@ -605,6 +615,16 @@ fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: 
     Ok(spec)
 }
 
+/// That the policy can take the config's policy step.
+fn check_policy_step<P: Policy>(cfg: &CheckedConfig, policy: &P) -> Result<(), TrainError> {
+    match cfg.policy_step {
+        PolicyStep::NaturalGradient(_) => {
+            natural_step::unsupported(policy).map_or(Ok(()), |m| Err(TrainError::Setup(m)))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// Seed of stream `k` of a run: distinct generators for the trainer, each actor and evaluation.
 fn stream_seed(seed: u64, k: u64) -> u64 {
     // splitmix64 of (seed, k): well-spread seeds for nearby inputs
@@ -625,6 +645,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         value: V,
     ) -> Result<Self, TrainError> {
         let spec = check_setup(&envs, eval_env.as_ref(), &policy)?;
+        check_policy_step(&cfg, &policy)?;
         let mut actors = Vec::with_capacity(envs.len());
         for (i, env) in envs.iter_mut().enumerate() {
             let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, data_parallel::actor_stream(i)));
@@ -909,7 +930,14 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         st.learning_rate = lr;
         let ent_coef = self.ent_coef();
         st.ent_coef = ent_coef;
-        let samples = self.learner.update(cfg, lr, ent_coef, it, &mut self.rng, st)?;
+        let samples = match &cfg.policy_step {
+            PolicyStep::Clipped => self.learner.update(cfg, lr, ent_coef, it, &mut self.rng, st, true)?,
+            PolicyStep::NaturalGradient(ng) => {
+                let samples = self.learner.update(cfg, lr, ent_coef, it, &mut self.rng, st, false)?;
+                self.learner.natural_step(cfg, ng, ent_coef, it, st)?;
+                samples
+            }
+        };
         if let Some(a) = &cfg.adaptive_lr
             && samples > 0
         {
