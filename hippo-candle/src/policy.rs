@@ -261,6 +261,31 @@ impl Policy for CandleGaussianPolicy {
         let vars = self.vars();
         write_flat_gradient(&mut self.grads, &vars, g)
     }
+
+    /// The natural-gradient step's parameter access, in the flat gradient's layout.
+    fn has_flat_params(&self) -> bool {
+        true
+    }
+
+    fn read_params(&self, out: &mut [f64]) -> Result<()> {
+        let ts: Vec<Tensor> = self.vars().iter().map(|v| v.as_tensor().clone()).collect();
+        let flat = crate::flat::to_flat(&ts)?;
+        if flat.len() != out.len() {
+            return Err(Error::msg(format!("{} parameters read into {}", flat.len(), out.len())));
+        }
+        out.copy_from_slice(&flat);
+        Ok(())
+    }
+
+    /// Sets the `Var`s in place, so the graph kept by `forward_train` backpropagates with them.
+    fn write_params(&mut self, p: &[f64]) -> Result<()> {
+        let vars = self.vars();
+        let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+        for (v, t) in vars.iter().zip(crate::flat::from_flat(p, &ts)?) {
+            v.set(&t)?;
+        }
+        Ok(())
+    }
 }
 
 /// The tensors of [`hippo_rl::nn::GaussianPolicy`] (state-independent log-std): `{prefix}mean.*`,

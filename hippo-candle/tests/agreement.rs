@@ -218,3 +218,42 @@ fn two_ranks_of_candle_nets_keep_the_same_weights() {
     });
     assert_eq!(weights[0], weights[1]);
 }
+
+#[test]
+fn the_natural_gradient_step_sees_the_same_parameters_and_fisher_products() {
+    use hippo_rl::natural::{FisherScratch, fisher_vector_product, normalized_weights};
+    let (od, gd, ad, n) = (6, 3, 3, 9);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut reference = GaussianPolicy::new(od, gd, ad, &[16, 8], &mut rng).with_log_std_init(-0.5);
+    let mut candle = CandleGaussianPolicy::from_reference(&reference).unwrap();
+    assert!(candle.has_flat_params());
+    let len = reference.gradient_len().unwrap();
+    let (mut pr, mut pc) = (vec![0.0; len], vec![0.0; len]);
+    reference.read_params(&mut pr).unwrap();
+    candle.read_params(&mut pc).unwrap();
+    close("flat params", &pc, &pr);
+    let (obs, goals, actions) = batch(&mut rng, n, od, gd, ad);
+    let inputs = Inputs::new(&obs, &goals, od, gd);
+    let w = normalized_weights(&(0..n).map(|_| rng.random_range(0.5..1.5)).collect::<Vec<f64>>());
+    let v: Vec<f64> = (0..len).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let (mut l, mut h) = (vec![0.0; n], vec![0.0; n]);
+    let (mut fr, mut fc) = (vec![0.0; len], vec![0.0; len]);
+    reference.forward_train(inputs, &actions, &mut l, &mut h).unwrap();
+    fisher_vector_product(&mut reference, inputs, &actions, &w, &pr, &v, 1e-3, &mut FisherScratch::default(), &mut fr)
+        .unwrap();
+    candle.forward_train(inputs, &actions, &mut l, &mut h).unwrap();
+    fisher_vector_product(&mut candle, inputs, &actions, &w, &pc, &v, 1e-3, &mut FisherScratch::default(), &mut fc)
+        .unwrap();
+    let scale = fr.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let worst = fr.iter().zip(&fc).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / scale;
+    eprintln!("Fisher-vector products: worst difference {worst:.1e} of the largest entry");
+    assert!(worst <= 1e-6, "Fisher-vector products differ by {worst:e} of the largest entry");
+    // writing parameters moves the candle policy as it moves the reference
+    let moved: Vec<f64> = pr.iter().zip(&v).map(|(p, x)| p + 0.01 * x).collect();
+    reference.write_params(&moved).unwrap();
+    candle.write_params(&moved).unwrap();
+    let (mut lr_, mut lc, mut hr, mut hc) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    reference.log_prob(inputs, &actions, &mut lr_, &mut hr).unwrap();
+    candle.log_prob(inputs, &actions, &mut lc, &mut hc).unwrap();
+    close("log-probs after write_params", &lc, &lr_);
+}
