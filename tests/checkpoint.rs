@@ -176,6 +176,21 @@ fn resume_equals_uninterrupted_on_bit_flip_with_future_goals() {
 }
 
 #[test]
+fn natural_gradient_steps_resume_exactly_on_two_threads() {
+    use hippo_rl::config::{NaturalGradient, PolicyStep};
+    let env = PointReach::new(RewardType::Sparse);
+    let mut cfg = point_cfg(Algo::Hippo);
+    cfg.policy_step = PolicyStep::NaturalGradient(NaturalGradient::with_max_kl(0.01));
+    let (a, b) = straight_and_resumed("point-natural-gradient", &cfg, &env, 2, (6, 3, 2));
+    assert_eq!(a, b, "resumed metrics differ from the uninterrupted run");
+    let col = |name: &str| a[0].iter().position(|c| c == name).unwrap();
+    for r in &a[1..] {
+        let kl: f64 = r[col("approx_kl")].parse().unwrap();
+        assert!(kl > 0.0 && kl <= 0.015, "a step of KL {kl}");
+    }
+}
+
+#[test]
 fn an_adapted_learning_rate_moves_and_resumes_where_it_was() {
     let env = PointReach::new(RewardType::Sparse);
     // a target far below any update's KL: the base rate falls by the factor every iteration
