@@ -175,12 +175,16 @@ pub fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
-/// Mean ± std over runs; `-` without runs or where a run has no figure.
+/// Mean ± std over runs; `-` without runs or where a run has no figure; one run's figure as
+/// itself, "(1 run)", since it has no spread to show.
 pub fn pm(v: &[f64], digits: usize) -> String {
     if v.is_empty() || !v.iter().all(|x| x.is_finite()) {
         return "-".into();
     }
     let (m, s) = mean_std(v);
+    if v.len() == 1 {
+        return format!("{m:.digits$} (1 run)");
+    }
     format!("{m:.digits$} ± {s:.digits$}")
 }
 
@@ -224,6 +228,14 @@ pub fn first_reach(curve: &[(f64, f64)], level: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn one_run_has_no_spread_to_show() {
+        assert_eq!(pm(&[0.414], 2), "0.41 (1 run)");
+        assert_eq!(pm(&[0.4, 0.6], 2), "0.50 ± 0.14");
+        assert_eq!(pm(&[], 2), "-");
+        assert_eq!(pm(&[f64::NAN, 1.0], 2), "-");
+    }
 
     fn run_with_evals(evals: &[f64]) -> Run {
         Run {
