@@ -130,6 +130,12 @@ fn a_policy_without_flat_parameters_or_a_bad_setting_is_refused() {
     assert!(c.check().unwrap_err().to_string().contains("policy_step.NaturalGradient.max_kl"));
     let c = HippoConfig { adaptive_lr: Some(Default::default()), ..cfg(1, 0.01) };
     assert_eq!(c.check().unwrap_err().field, "adaptive_lr");
+    // data-parallel training refuses it with a message (a group of one is the lone trainer)
+    let mut group = hippo_rl::collective::ThreadGroup::ranks(2);
+    let rank = group.remove(0);
+    let e = trainer(cfg(1, 0.01), 1).with_collective(std::sync::Arc::new(rank)).err().unwrap();
+    assert!(e.to_string().contains("does not take part in data-parallel training"), "{e}");
+    assert!(trainer(cfg(1, 0.01), 1).with_collective(std::sync::Arc::new(hippo_rl::collective::Local)).is_ok());
     let json = r#"{"policy_step": {"NaturalGradient": {"max_kl": 2e-5, "damping": 0.01}}}"#;
     let read = HippoConfig::from_json(json).unwrap();
     let PolicyStep::NaturalGradient(ng) = read.policy_step else { panic!("read as {:?}", read.policy_step) };
