@@ -1103,10 +1103,8 @@ mod tests {
         assert_eq!(config_json(&HippoConfig::default()), "{}");
         assert!(config_is_default(r#"{"hindsight": {"importance": {"Truncated": {"max": 1.0}}}}"#));
         assert!(!config_is_default(r#"{"hindsight": {"importance": "None"}}"#));
-        // every run kept in docs/runs/ for the published grids is a run of the grid as planned now,
-        // but the three 50-bit HIPPO runs from all zeros kept from an earlier preset
+        // every run kept in docs/runs/ for the published grids is a run of the grid as planned now
         let kept = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs");
-        let earlier = ["bits50-fixed-hippo-s1", "bits50-fixed-hippo-s2", "bits50-fixed-hippo-s3"];
         for (grid, args) in [("manipulation", &["--grid", "manipulation"][..]), ("bit-flip", &["--grid", "bit-flip"])] {
             let runs = plan(&opts(args));
             // the bit-flip grid's goal-as-given line is new: a run of it is checked once it is kept
@@ -1118,7 +1116,7 @@ mod tests {
             let mut expected = 0;
             for r in &runs {
                 let dir = kept.join(grid).join(&r.name);
-                let theirs = !earlier.contains(&r.name.as_str()) && !not_yet(r);
+                let theirs = !not_yet(r);
                 assert_eq!(is_run_of(&dir, r), theirs, "{grid}/{}", r.name);
                 expected += theirs as usize;
             }
