@@ -29,12 +29,20 @@ pub fn normalized_weights(w: &[f64]) -> Vec<f64> {
 /// The surrogate gain `sum_i w_i exp(clamp(l_i - l_i^old)) A_i`, the log-ratio clamped to
 /// `[-max_log_ratio, max_log_ratio]` before `exp` (as the clipped surrogate's guard).
 pub fn surrogate_gain(logp: &[f64], logp_old: &[f64], adv: &[f64], w: &[f64], max_log_ratio: f64) -> f64 {
+    gain_terms(logp, logp_old, adv, w, max_log_ratio).sum()
+}
+
+/// The terms `w_i exp(clamp(l_i - l_i^old)) A_i` of [`surrogate_gain`]; each is also the gain's
+/// derivative with respect to `l_i` (inside the clamp), what the step backpropagates.
+pub fn gain_terms<'a>(
+    logp: &'a [f64],
+    logp_old: &'a [f64],
+    adv: &'a [f64],
+    w: &'a [f64],
+    max_log_ratio: f64,
+) -> impl Iterator<Item = f64> + 'a {
     assert!(logp.len() == logp_old.len() && logp.len() == adv.len() && logp.len() == w.len(), "one value per sample");
-    let mut sum = 0.0;
-    for i in 0..logp.len() {
-        sum += w[i] * (logp[i] - logp_old[i]).clamp(-max_log_ratio, max_log_ratio).exp() * adv[i];
-    }
-    sum
+    (0..logp.len()).map(move |i| w[i] * (logp[i] - logp_old[i]).clamp(-max_log_ratio, max_log_ratio).exp() * adv[i])
 }
 
 /// HTRPO's KL estimate `sum_i w_i (l_i - l_i^old)^2 / 2`.

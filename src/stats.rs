@@ -51,7 +51,9 @@ pub struct GuardCounts {
     pub dual_clipped: usize,
     /// Log-std values clamped back into range after an update.
     pub log_std_clamped: usize,
-    /// Minibatch updates skipped because a loss or gradient was non-finite (weights untouched).
+    /// Minibatch updates skipped because a loss or gradient was non-finite (weights untouched);
+    /// with the natural-gradient policy step, also an iteration whose step the line search did
+    /// not take (the policy left as it was).
     pub skipped_updates: usize,
     /// 1 if KL early stopping ended this iteration's epochs early.
     pub kl_early_stop: usize,

@@ -10,8 +10,8 @@ use super::Learner;
 use crate::config::{CheckedConfig, NaturalGradient};
 use crate::error::{ModelRole, TrainError};
 use crate::natural::{
-    FisherScratch, accept_step, conjugate_gradient, dot, fisher_vector_product, kl_estimate, normalized_weights,
-    step_scale, surrogate_gain,
+    FisherScratch, accept_step, conjugate_gradient, dot, fisher_vector_product, gain_terms, kl_estimate,
+    normalized_weights, step_scale, surrogate_gain,
 };
 use crate::policy::{Inputs, Policy, ValueFn};
 use crate::ppo::{normalize_advantages, normalize_advantages_by_group};
@@ -64,9 +64,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         policy.forward_train(inputs, &b.actions, &mut lp, &mut ent).map_err(err("forward_train"))?;
         let ent_mean = |e: &[f64]| e.iter().sum::<f64>() / n as f64;
         let gain0 = surrogate_gain(&lp, &b.logp_old, &adv, &w, max_log_ratio) + ent_coef * ent_mean(&ent);
-        let coef: Vec<f64> = (0..n)
-            .map(|i| w[i] * (lp[i] - b.logp_old[i]).clamp(-max_log_ratio, max_log_ratio).exp() * adv[i])
-            .collect();
+        let coef: Vec<f64> = gain_terms(&lp, &b.logp_old, &adv, &w, max_log_ratio).collect();
         let dent = vec![ent_coef / n as f64; n];
         let g2 = policy.backward(&coef, &dent).map_err(err("backward"))?;
         let mut g = vec![0.0; len];
