@@ -57,11 +57,44 @@ impl RunSpec {
         i.and_then(|i| self.extra.get(i + 1)).map_or(LEGACY_HIDDEN, String::as_str)
     }
 
+    /// Whether the run's policy has a state-dependent log-std (`--state-dependent-std`).
+    pub fn state_dependent_std(&self) -> bool {
+        self.extra.iter().any(|a| a == STATE_STD_ARG)
+    }
+
+    /// The policy's log-std the run asks for, as the examples record it ([`STATE_DEPENDENT_STD`]
+    /// or [`PARAMETER_STD`]).
+    pub fn std(&self) -> &'static str {
+        if self.state_dependent_std() { STATE_DEPENDENT_STD } else { PARAMETER_STD }
+    }
+
     /// The networks' precision the run asks for (`f64`, the examples' default, unless `--precision`).
     pub fn precision(&self) -> &str {
         let i = self.extra.iter().position(|a| a == "--precision");
         i.and_then(|i| self.extra.get(i + 1)).map_or("f64", String::as_str)
     }
+}
+
+/// The examples' flag that makes the policy's log-std a function of the state and goal.
+pub const STATE_STD_ARG: &str = "--state-dependent-std";
+
+/// The examples' metadata value of `std` for a state-dependent log-std, and the name of the
+/// default (a parameter vector, which the examples do not record).
+pub const STATE_DEPENDENT_STD: &str = "state-dependent";
+pub const PARAMETER_STD: &str = "parameter";
+
+/// Evaluation episodes of every dense FetchReach run (the grid's and the `precision` kind's): the
+/// final deterministic evaluation return is the mean of 5 evaluations of this many episodes.
+pub const DENSE_EVAL_EPISODES: usize = 50;
+
+/// A dense run's `--config` JSON: `config` with `eval_episodes` set to [`DENSE_EVAL_EPISODES`]
+/// (evaluated after every iteration, the default schedule).
+pub fn dense_eval(config: &str) -> String {
+    let mut v: serde_json::Value = serde_json::from_str(config).unwrap_or_else(|_| serde_json::json!({}));
+    if let Some(m) = v.as_object_mut() {
+        m.insert("eval_episodes".into(), serde_json::json!(DENSE_EVAL_EPISODES));
+    }
+    v.to_string()
 }
 
 /// The hidden widths of a run that does not record them: every grid ran 64 x 64 networks before

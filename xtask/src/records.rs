@@ -2,7 +2,7 @@
 //! metadata), the settings the reports read from there, and `results.json`. Imports
 //! [`crate::grid`], [`crate::metrics`] and [`crate::verdict`].
 
-use crate::grid::{LEGACY_HIDDEN, RunSpec};
+use crate::grid::{LEGACY_HIDDEN, PARAMETER_STD, RunSpec};
 use crate::metrics::{Run, first_reach, returns, tail_mean};
 use crate::verdict::NOT_ENOUGH;
 use std::collections::BTreeMap;
@@ -15,6 +15,12 @@ type Result<T> = std::result::Result<T, String>;
 /// before its first checkpoint).
 pub fn run_hidden(dir: &Path) -> Option<String> {
     run_metadata(dir, "hidden", LEGACY_HIDDEN)
+}
+
+/// The policy's log-std a run folder was started with, as [`run_hidden`]: `state-dependent`, or
+/// `parameter` (the examples' default, which they do not record).
+pub fn run_std(dir: &Path) -> Option<String> {
+    run_metadata(dir, "std", PARAMETER_STD)
 }
 
 /// The precision a run folder was started with, as [`run_hidden`] (`f64` for runs and checkpoints

@@ -7,7 +7,10 @@ use crate::records::{
     Recorded, actors, eval_episodes, eval_schedule, ppo_settings, read_recorded, record, write_records,
 };
 use crate::render::{Report, read_runs};
-use crate::verdict::{Decision, NOT_ENOUGH, Outcome, Verdict, complete, fig, knob_decision, on_mean, range};
+use crate::verdict::{
+    Decision, NOT_ENOUGH, Outcome, Verdict, at_least_as_high, better_on_every_pair, complete, fig, knob_decision,
+    on_mean, range, speedup_on_every_seed,
+};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -37,10 +40,17 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         s.dedup();
         s
     };
+    // the paper's comparison: the examples' policy (a parameter log-std); the dense runs with a
+    // state-dependent log-std are a line of their own
     let group = |algo: &str, reward: &str| -> Vec<&Run> {
-        grid.iter().filter(|r| r.algo == algo && r.reward == reward).filter_map(|r| data.get(&r.name)).collect()
+        grid.iter()
+            .filter(|r| r.algo == algo && r.reward == reward && !r.state_dependent_std())
+            .filter_map(|r| data.get(&r.name))
+            .collect()
     };
-    let planned = |algo: &str, reward: &str| grid.iter().filter(|r| r.algo == algo && r.reward == reward).count();
+    let planned = |algo: &str, reward: &str| {
+        grid.iter().filter(|r| r.algo == algo && r.reward == reward && !r.state_dependent_std()).count()
+    };
     // a claim comparing two groups of runs is decided only with every planned run of both
     let gate = |reward: &str, verdict: String| -> String {
         let (n, f) = (
@@ -58,6 +68,19 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
 
     let recorded = read_recorded(out, &grid);
     let grid_recs: Vec<&Recorded> = recorded.values().collect();
+    // each reward's evaluation schedule, as its runs record it (the dense runs evaluate on more
+    // episodes)
+    let schedule = {
+        let of = |reward: &str| -> Vec<&Recorded> {
+            grid.iter().filter(|r| r.reward == reward).filter_map(|r| recorded.get(&r.name)).collect()
+        };
+        let parts: Vec<String> = ["dense", "sparse"]
+            .iter()
+            .filter(|reward| grid.iter().any(|r| r.reward == **reward))
+            .map(|reward| format!("{} ({reward} reward)", eval_schedule(&of(reward))))
+            .collect();
+        parts.join(" and ")
+    };
     let mut md = String::new();
     let w = &mut md;
     let _ = writeln!(w, "# Results: PPO and HIPPO on FetchReach-v4\n");
@@ -70,7 +93,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         if rewritten { " (this report rewritten from its runs with `--report-only`)" } else { "" },
         ppo_settings(&grid_recs),
         actors(&grid_recs),
-        eval_schedule(&grid_recs),
+        schedule,
         seeds,
         grid.first().map_or(0, |r| r.steps),
         grid.iter()
@@ -222,6 +245,15 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             ),
             None => "not measurable (a curve never reached the level)".into(),
         };
+        // why the paper's measure comes out as it does: the training reward is the noisy policy's
+        let verdict = if ratio.is_some_and(|x| x >= 3.0) {
+            verdict
+        } else {
+            format!(
+                "{verdict}. The training reward is the exploring policy's, so its end is set by how narrow the \
+                 spread gets, for PPO as for HIPPO ([experiments.md](experiments.md#a-state-dependent-log-std-for-both-algorithms-third-screen))"
+            )
+        };
         claims.push(("Dense: HIPPO reaches PPO's final performance 3-4x faster".to_string(), gate("dense", verdict)));
         let (pm_, ps) = mean_std(&pf);
         let (hm, hs) = mean_std(&hf);
@@ -263,6 +295,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             claims.push((c.to_string(), gate("dense", String::new())));
         }
     }
+
+    claims.extend(dense_target(w, &grid, &data, &seeds));
 
     // sparse: success at the budget
     let (ppo_s, hippo_s) = (group("ppo", "sparse"), group("hippo", "sparse"));
@@ -408,20 +442,37 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let results = out.join("results.md");
     std::fs::write(&results, md).map_err(|e| format!("cannot write {}: {e}", results.display()))?;
     let figure = out.join("figure.svg");
+    let state_std = |algo: &str| -> Vec<&Run> {
+        grid.iter().filter(|r| r.algo == algo && r.state_dependent_std()).filter_map(|r| data.get(&r.name)).collect()
+    };
     let curves = [
         ("PPO dense", group("ppo", "dense"), plotters::style::RGBColor(31, 119, 180)),
         ("HIPPO dense", group("hippo", "dense"), plotters::style::RGBColor(214, 39, 40)),
+        ("PPO dense, state-dependent std", state_std("ppo"), plotters::style::RGBColor(148, 103, 189)),
+        ("HIPPO dense, state-dependent std", state_std("hippo"), plotters::style::RGBColor(140, 86, 75)),
         ("PPO sparse", group("ppo", "sparse"), plotters::style::RGBColor(44, 160, 44)),
         ("HIPPO sparse", group("hippo", "sparse"), plotters::style::RGBColor(255, 127, 14)),
     ];
-    draw(&figure, &curves, &eval_episodes(&grid_recs)).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
+    let episodes = {
+        let of = |reward: &str| -> Vec<&Recorded> {
+            grid.iter().filter(|r| r.reward == reward).filter_map(|r| recorded.get(&r.name)).collect()
+        };
+        let (d, sp) = (eval_episodes(&of("dense")), eval_episodes(&of("sparse")));
+        if d == sp { d } else { format!("{d} dense, {sp} sparse") }
+    };
+    draw(&figure, &curves, &episodes).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
     let mut records = Vec::new();
     for r in plan {
         let Some(d) = data.get(&r.name) else { continue };
         let ppo_final = (r.reward == "dense")
             .then(|| {
                 grid.iter()
-                    .find(|p| p.algo == "ppo" && p.reward == "dense" && p.seed == r.seed)
+                    .find(|p| {
+                        p.algo == "ppo"
+                            && p.reward == "dense"
+                            && p.seed == r.seed
+                            && p.state_dependent_std() == r.state_dependent_std()
+                    })
                     .and_then(|p| data.get(&p.name))
                     .map(Run::final_return)
             })
@@ -430,6 +481,179 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     }
     let json = write_records(out, command, commit, records)?;
     Ok(Report { results, figure, json, missing })
+}
+
+/// The runs of one dense line (the examples' parameter log-std, or a state-dependent one) by seed:
+/// (seed, PPO's run, HIPPO's run), each `None` until it has finished.
+fn dense_line<'a>(
+    grid: &[&RunSpec],
+    data: &'a BTreeMap<String, Run>,
+    seeds: &[u64],
+    state_std: bool,
+) -> Vec<(u64, Option<&'a Run>, Option<&'a Run>)> {
+    let find = |algo: &str, seed: u64| {
+        grid.iter()
+            .find(|r| r.algo == algo && r.reward == "dense" && r.seed == seed && r.state_dependent_std() == state_std)
+            .and_then(|r| data.get(&r.name))
+    };
+    seeds.iter().map(|&s| (s, find("ppo", s), find("hippo", s))).collect()
+}
+
+/// The steps of a run's deterministic evaluation return (3-evaluation moving average) to `level`.
+fn eval_return_at(r: &Run, level: f64) -> Option<f64> {
+    if !level.is_finite() {
+        return None;
+    }
+    first_reach(&r.eval_return, level)
+}
+
+/// The dense target as restated: the final deterministic evaluation return (the mean of the
+/// last evaluations, each of the runs' episodes) and training reward, HIPPO against PPO on every
+/// seed, and the steps to PPO's final evaluation return and to evaluation success 0.9 as per-seed
+/// ratios; for the examples' log-std and for a state-dependent one, and that setting against the
+/// default for both algorithms. Returns its rows of the claims table.
+fn dense_target(
+    w: &mut String,
+    grid: &[&RunSpec],
+    data: &BTreeMap<String, Run>,
+    seeds: &[u64],
+) -> Vec<(String, String)> {
+    let planned = |state_std: bool| {
+        grid.iter().filter(|r| r.reward == "dense" && r.algo == "hippo" && r.state_dependent_std() == state_std).count()
+    };
+    if planned(false) + planned(true) == 0 {
+        return Vec::new();
+    }
+    let _ = writeln!(w, "\n## Dense reward: the restated target\n");
+    let _ = writeln!(
+        w,
+        "The deterministic evaluation return is the mean of the last {WINDOW} evaluations (the runs' own \
+         episode counts, in the header above); \"PPO's final eval return at\" is the first step where a run's \
+         3-evaluation moving average of that return reaches its own seed's PPO final, and the ratio PPO's step over \
+         HIPPO's (the goal: 3x). Both algorithms get the same policy in each line.\n"
+    );
+    let mut claims = Vec::new();
+    let mut finals: BTreeMap<(bool, &str, &str), Vec<f64>> = BTreeMap::new();
+    for state_std in [false, true] {
+        if planned(state_std) == 0 {
+            continue;
+        }
+        let title = if state_std {
+            "A state-dependent log-std (`--state-dependent-std`), both algorithms"
+        } else {
+            "The examples' policy (a log-std parameter vector), both algorithms"
+        };
+        let _ = writeln!(w, "### {title}\n");
+        let _ = writeln!(
+            w,
+            "| seed | final eval return, PPO / HIPPO | final training reward, PPO / HIPPO | PPO's final eval return at, PPO / HIPPO | ratio | eval success 0.9 at, PPO / HIPPO | ratio |"
+        );
+        let _ = writeln!(w, "|---|---|---|---|---|---|---|");
+        let (mut ratios_e, mut ratios_90) = (Vec::new(), Vec::new());
+        let mut per =
+            |key: (&'static str, &'static str), x: f64| finals.entry((state_std, key.0, key.1)).or_default().push(x);
+        for (seed, p, h) in dense_line(grid, data, seeds, state_std) {
+            if let Some(p) = p {
+                per(("ppo", "eval"), p.final_eval_return());
+                per(("ppo", "train"), p.final_return());
+            }
+            if let Some(h) = h {
+                per(("hippo", "eval"), h.final_eval_return());
+                per(("hippo", "train"), h.final_return());
+            }
+            let (Some(p), Some(h)) = (p, h) else {
+                let _ = writeln!(w, "| {seed} | not finished | | | | | |");
+                continue;
+            };
+            let level = p.final_eval_return();
+            let (a, b) = (eval_return_at(p, level), eval_return_at(h, level));
+            let ratio = a.zip(b).filter(|x| x.1 > 0.0).map(|(a, b)| a / b);
+            ratios_e.push(ratio);
+            let (c, d) = (p.first_eval_0_9(), h.first_eval_0_9());
+            let ratio90 = c.zip(d).filter(|x| x.1 > 0.0).map(|(a, b)| a / b);
+            ratios_90.extend(ratio90);
+            let _ = writeln!(
+                w,
+                "| {seed} | {} / {} | {} / {} | {} / {} | {} | {} / {} | {} |",
+                fig(level, 3),
+                fig(h.final_eval_return(), 3),
+                fig(p.final_return(), 3),
+                fig(h.final_return(), 3),
+                steps(a),
+                steps(b),
+                ratio.map_or("-".into(), |x| format!("{x:.2}x")),
+                steps(c),
+                steps(d),
+                ratio90.map_or("-".into(), |x| format!("{x:.2}x")),
+            );
+        }
+        let get =
+            |algo: &'static str, what: &'static str| finals.get(&(state_std, algo, what)).cloned().unwrap_or_default();
+        let (pe, he, pt, ht) = (get("ppo", "eval"), get("hippo", "eval"), get("ppo", "train"), get("hippo", "train"));
+        let finite: Vec<f64> = ratios_e.iter().flatten().copied().collect();
+        let _ = writeln!(
+            w,
+            "\nMean ± std over seeds: final eval return PPO {}, HIPPO {}; final training reward PPO {}, HIPPO {}; \
+             ratio to PPO's final eval return {}; ratio to eval success 0.9 {}.\n",
+            pm(&pe, 3),
+            pm(&he, 3),
+            pm(&pt, 3),
+            pm(&ht, 3),
+            if finite.len() == ratios_e.len() { pm(&finite, 2) } else { "- (a run never reached it)".into() },
+            pm(&ratios_90, 2),
+        );
+        let n = planned(state_std);
+        let line = if state_std { ", with a state-dependent log-std" } else { "" };
+        let mean = |v: &[f64]| mean_std(v).0;
+        let versus = |verdict: Verdict, h: &[f64], p: &[f64]| match verdict {
+            Verdict::Held => format!("held: {} against PPO's {}", pm(h, 3), pm(p, 3)),
+            Verdict::DidNotHold => {
+                format!("did not hold: {} against PPO's {}, short by {:.3}", pm(h, 3), pm(p, 3), mean(p) - mean(h))
+            }
+            Verdict::NotEnoughRuns => format!("{NOT_ENOUGH} ({} of {n} seeds of each finished)", h.len().min(p.len())),
+        };
+        claims.push((
+            format!("Dense (restated){line}: HIPPO's final deterministic evaluation return at least PPO's"),
+            versus(at_least_as_high(&he, &pe, n, n), &he, &pe),
+        ));
+        claims.push((
+            format!("Dense (restated){line}: HIPPO's final training reward at least PPO's"),
+            versus(at_least_as_high(&ht, &pt, n, n), &ht, &pt),
+        ));
+        let shown: Vec<String> = ratios_e.iter().map(|r| r.map_or("never".into(), |x| format!("{x:.2}x"))).collect();
+        claims.push((
+            format!("Dense (restated){line}, goal: HIPPO 3x sooner to PPO's final evaluation return, every seed"),
+            match speedup_on_every_seed(&ratios_e, n, 3.0) {
+                Verdict::NotEnoughRuns => format!("{NOT_ENOUGH} ({} of {n} seed pairs finished)", ratios_e.len()),
+                v => format!("{}: {} (per seed)", v.words(), shown.join(", ")),
+            },
+        ));
+    }
+    if planned(true) > 0 && planned(false) > 0 {
+        let get = |s: bool, a: &'static str, m: &'static str| finals.get(&(s, a, m)).cloned().unwrap_or_default();
+        let pairs: Vec<(Vec<f64>, Vec<f64>, usize)> =
+            [("ppo", "eval"), ("hippo", "eval"), ("ppo", "train"), ("hippo", "train")]
+                .iter()
+                .map(|&(a, m)| (get(true, a, m), get(false, a, m), planned(true)))
+                .collect();
+        let refs: Vec<(&[f64], &[f64], usize)> = pairs.iter().map(|p| (&p.0[..], &p.1[..], p.2)).collect();
+        let delta = |i: usize| mean_std(&pairs[i].0).0 - mean_std(&pairs[i].1).0;
+        claims.push((
+            "Dense: a state-dependent log-std ends better than the parameter vector, for both algorithms (final eval return and training reward)".to_string(),
+            match better_on_every_pair(&refs) {
+                Verdict::NotEnoughRuns => NOT_ENOUGH.to_string(),
+                v => format!(
+                    "{}: eval return PPO {:+.3}, HIPPO {:+.3}; training reward PPO {:+.3}, HIPPO {:+.3} (seed means, state-dependent minus parameter)",
+                    v.words(),
+                    delta(0),
+                    delta(1),
+                    delta(2),
+                    delta(3)
+                ),
+            },
+        ));
+    }
+    claims
 }
 
 /// The `precision` kind's table (dense FetchReach): how soon each variant's training reward

@@ -13,7 +13,7 @@
 //! stopped goes on where it was with the same command.
 
 use crate::grid::*;
-use crate::records::{merge_records, run_hidden, run_precision};
+use crate::records::{merge_records, run_hidden, run_precision, run_std};
 #[cfg(test)]
 use hippo_rl::config::HippoConfig;
 use std::ffi::OsString;
@@ -347,19 +347,21 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
         }
         return runs;
     }
-    for reward in ["dense", "sparse"] {
+    // the paper's comparison, and on the dense reward the same with a state-dependent log-std for
+    // both algorithms (the spread sets PPO's final training reward)
+    for (reward, state_std) in [("dense", false), ("dense", true), ("sparse", false)] {
         for algo in ["ppo", "hippo"] {
             for seed in 1..=o.seeds {
                 runs.push(RunSpec {
-                    name: format!("{algo}-{reward}-s{seed}"),
+                    name: format!("{algo}-{reward}{}-s{seed}", if state_std { "-state-std" } else { "" }),
                     task: "reach",
-                    extra: Vec::new(),
+                    extra: if state_std { vec![STATE_STD_ARG.to_string()] } else { Vec::new() },
                     algo,
                     reward,
                     seed,
                     steps: o.steps,
                     ablation: None,
-                    config: "{}".into(),
+                    config: if reward == "dense" { dense_eval("{}") } else { "{}".into() },
                 });
             }
         }
@@ -389,7 +391,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                 seed: 1,
                 steps: o.ablation_steps,
                 ablation: Some((kind, label)),
-                config,
+                config: if reward == "dense" { dense_eval(&config) } else { config },
             };
             // every (kind, variant) is listed, for its table; runs shared by name run once
             if seen.insert((kind, name)) {
@@ -421,7 +423,8 @@ fn is_run_of(dir: &Path, r: &RunSpec) -> bool {
     }
     let same_config = std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| same_config(&c, &r.config))
         && run_hidden(dir).as_deref() == Some(r.hidden())
-        && run_precision(dir).as_deref() == Some(r.precision());
+        && run_precision(dir).as_deref() == Some(r.precision())
+        && run_std(dir).as_deref() == Some(r.std());
     let steps = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
@@ -438,6 +441,7 @@ fn stale_runs(out: &Path, runs: &[&RunSpec]) -> Vec<String> {
             std::fs::read_to_string(dir.join("config.json")).is_ok_and(|c| !same_config(&c, &r.config))
                 || run_hidden(&dir).is_some_and(|h| h != r.hidden())
                 || run_precision(&dir).is_some_and(|p| p != r.precision())
+                || run_std(&dir).is_some_and(|s| s != r.std())
         })
         .map(|r| r.name.clone())
         .collect()
@@ -847,7 +851,13 @@ mod tests {
         let o = opts(&["--ablate", "all"]);
         let runs = plan(&o);
         let grid: Vec<_> = runs.iter().filter(|r| r.ablation.is_none()).collect();
-        assert_eq!(grid.len(), 2 * 2 * 3);
+        assert_eq!(grid.len(), 2 * 3 * 3, "dense, dense with a state-dependent log-std, sparse");
+        for r in &grid {
+            // dense runs are evaluated on 50 episodes; the state-dependent log-std is a dense line
+            assert_eq!(r.config.contains("\"eval_episodes\":50"), r.reward == "dense", "{r:?}");
+            assert_eq!(r.state_dependent_std(), r.name.contains("-state-std"), "{r:?}");
+            assert!(!r.state_dependent_std() || r.reward == "dense");
+        }
         let abl: Vec<_> = runs.iter().filter(|r| r.ablation.is_some()).collect();
         let defaults: Vec<_> = abl.iter().filter(|r| r.ablation.as_ref().unwrap().1.ends_with("(default)")).collect();
         for r in &defaults {
@@ -865,7 +875,8 @@ mod tests {
         let mut names: Vec<_> = runs.iter().map(|r| r.name.clone()).collect();
         names.sort();
         names.dedup();
-        assert_eq!(names.len(), 12 + 18 + 8, "12 grid runs, 18 sparse and 8 dense ablation variants of their own");
+        assert_eq!(names.len(), 18 + 18 + 8, "18 grid runs, 18 sparse and 8 dense ablation variants of their own");
+        assert!(abl.iter().all(|r| (r.reward == "dense") == r.config.contains("\"eval_episodes\":50")));
         // with another ablation budget the defaults get runs of their own
         let o = opts(&["--ablate", "h", "--ablation-steps", "1000"]);
         assert!(plan(&o).iter().any(|r| r.name == "abl-hippo-default-s1"));
@@ -901,7 +912,7 @@ mod tests {
         let v: serde_json::Value = serde_json::from_str(&manipulation_config()).unwrap();
         assert_eq!(v["hindsight"]["drop_achieved_goals"], true);
         // the FetchReach grid keeps its names, on task reach
-        assert!(plan(&opts(&[])).iter().all(|r| r.task == "reach" && r.extra.is_empty()));
+        assert!(plan(&opts(&[])).iter().all(|r| r.task == "reach" && (r.extra.is_empty() || r.state_dependent_std())));
     }
 
     #[test]

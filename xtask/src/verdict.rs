@@ -90,6 +90,43 @@ pub fn on_mean(values: &[f64], planned: usize, pass: impl Fn(f64) -> bool) -> Ve
     if pass(values.iter().sum::<f64>() / values.len() as f64) { Verdict::Held } else { Verdict::DidNotHold }
 }
 
+/// HIPPO's figure against PPO's over seeds (one figure per finished run): held when HIPPO's mean
+/// is at least PPO's; decided only with every planned run of both and a finite figure for each.
+pub fn at_least_as_high(hippo: &[f64], ppo: &[f64], planned_hippo: usize, planned_ppo: usize) -> Verdict {
+    let whole = |v: &[f64], planned| complete(v.len(), planned) && v.iter().all(|x| x.is_finite());
+    if !whole(hippo, planned_hippo) || !whole(ppo, planned_ppo) {
+        return Verdict::NotEnoughRuns;
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    if mean(hippo) >= mean(ppo) { Verdict::Held } else { Verdict::DidNotHold }
+}
+
+/// A speed-up target on every planned seed: `ratios` holds each finished seed's PPO steps over
+/// HIPPO's steps to the same level (`None` where a curve never reached it, which counts as a miss).
+pub fn speedup_on_every_seed(ratios: &[Option<f64>], planned: usize, goal: f64) -> Verdict {
+    let passed = ratios.iter().filter(|r| r.is_some_and(|x| x >= goal)).count();
+    on_seeds(passed, ratios.len(), planned, planned)
+}
+
+/// A setting applied to both algorithms alike (the state-dependent log-std), against the default:
+/// each pair is (the setting's figures, the default's figures, runs planned of each), one pair per
+/// algorithm and measure, higher being better. Held when the setting's mean is at least the
+/// default's on every pair; decided only when every planned run of every pair gave a figure.
+pub fn better_on_every_pair(pairs: &[(&[f64], &[f64], usize)]) -> Verdict {
+    if pairs.is_empty() {
+        return Verdict::NotEnoughRuns;
+    }
+    let mut all = Verdict::Held;
+    for &(alt, default, planned) in pairs {
+        match at_least_as_high(alt, default, planned, planned) {
+            Verdict::NotEnoughRuns => return Verdict::NotEnoughRuns,
+            Verdict::DidNotHold => all = Verdict::DidNotHold,
+            Verdict::Held => {}
+        }
+    }
+    all
+}
+
 /// What the defaults table compares of one run.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Outcome {
@@ -214,6 +251,26 @@ mod tests {
         assert_eq!(on_mean(&[0.0, f64::NAN, 0.0], 3, low), Verdict::NotEnoughRuns, "a run without evaluations");
         assert_eq!(on_mean(&[], 0, low), Verdict::NotEnoughRuns);
         assert!(complete(3, 3) && !complete(2, 3) && !complete(0, 0));
+    }
+
+    #[test]
+    fn hippo_against_ppo_on_a_mean_needs_both_groups_whole() {
+        assert_eq!(at_least_as_high(&[-0.35, -0.37], &[-0.36, -0.36], 2, 2), Verdict::Held, "equal means hold");
+        assert_eq!(at_least_as_high(&[-0.40, -0.37], &[-0.36, -0.36], 2, 2), Verdict::DidNotHold);
+        assert_eq!(at_least_as_high(&[-0.30], &[-0.36, -0.36], 2, 2), Verdict::NotEnoughRuns, "a HIPPO seed missing");
+        assert_eq!(at_least_as_high(&[-0.30, -0.3], &[-0.36, f64::NAN], 2, 2), Verdict::NotEnoughRuns);
+        assert_eq!(at_least_as_high(&[], &[], 0, 0), Verdict::NotEnoughRuns);
+        // 3x sooner on every seed: one seed short decides, a missing one does not
+        assert_eq!(speedup_on_every_seed(&[Some(3.2), Some(4.0), Some(3.0)], 3, 3.0), Verdict::Held);
+        assert_eq!(speedup_on_every_seed(&[Some(3.2), Some(2.0)], 3, 3.0), Verdict::DidNotHold);
+        assert_eq!(speedup_on_every_seed(&[Some(3.2), None, Some(5.0)], 3, 3.0), Verdict::DidNotHold, "never reached");
+        assert_eq!(speedup_on_every_seed(&[Some(3.2), Some(5.0)], 3, 3.0), Verdict::NotEnoughRuns);
+        // a setting for both algorithms: better (or equal) on every pair, or not
+        let (a, b) = ([-0.30, -0.32], [-0.35, -0.36]);
+        assert_eq!(better_on_every_pair(&[(&a, &b, 2), (&a, &a, 2)]), Verdict::Held);
+        assert_eq!(better_on_every_pair(&[(&a, &b, 2), (&b, &a, 2)]), Verdict::DidNotHold);
+        assert_eq!(better_on_every_pair(&[(&b, &a, 2), (&a[..1], &b, 2)]), Verdict::NotEnoughRuns);
+        assert_eq!(better_on_every_pair(&[]), Verdict::NotEnoughRuns);
     }
 
     #[test]
