@@ -1116,7 +1116,12 @@ mod tests {
         assert!(!config_is_default(r#"{"hindsight": {"importance": "None"}}"#));
         // every run kept in docs/runs/ for the published grids is a run of the grid as planned now
         let kept = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs");
-        for (grid, args) in [("manipulation", &["--grid", "manipulation"][..]), ("bit-flip", &["--grid", "bit-flip"])] {
+        let grids = [
+            ("reach", &["--ablate", "all"][..]),
+            ("manipulation", &["--grid", "manipulation"]),
+            ("bit-flip", &["--grid", "bit-flip"]),
+        ];
+        for (grid, args) in grids {
             let runs = plan(&opts(args));
             // the bit-flip grid's goal-as-given line is new: a run of it is checked once it is kept
             let not_yet = |r: &RunSpec| {
