@@ -1129,13 +1129,17 @@ mod tests {
                     && BitFlipSeries::of(r) == BitFlipSeries::HippoGoal
                     && !kept.join(grid).join(&r.name).is_dir()
             };
-            let mut expected = 0;
+            // a run shared by the grid and ablations is planned once per table, kept once
+            let mut theirs_names = std::collections::BTreeSet::new();
             for r in &runs {
                 let dir = kept.join(grid).join(&r.name);
                 let theirs = !not_yet(r);
                 assert_eq!(is_run_of(&dir, r), theirs, "{grid}/{}", r.name);
-                expected += theirs as usize;
+                if theirs {
+                    theirs_names.insert(r.name.clone());
+                }
             }
+            let expected = theirs_names.len();
             assert!(expected >= 12, "{grid}: {expected} kept runs");
             let refs: Vec<&RunSpec> = runs.iter().collect();
             let tmp = std::env::temp_dir().join(format!("hippo-xtask-kept-{grid}-{}", std::process::id()));
