@@ -5,6 +5,7 @@
 
 use crate::Result;
 use crate::metrics::{Run, tail_mean};
+use crate::verdict::fig;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -55,9 +56,9 @@ fn table(screens: &[Screen]) -> String {
     let mut w = String::new();
     let _ = writeln!(
         w,
-        "| run | env steps | best eval | first eval >= 0.9 | final eval (last 5) | final training success (last 5) | entropy: start, end | median KL of an update | `--config` |"
+        "| run | env steps | best eval | first eval >= 0.9 | final eval (last 5) | final training success (last 5) | final eval return (last 5) | final training reward (last 5) | entropy: start, end | median KL of an update | `--config` |"
     );
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|");
     for s in screens {
         let r = &s.run;
         let steps = r.timesteps.last().copied().unwrap_or(0.0);
@@ -65,7 +66,7 @@ fn table(screens: &[Screen]) -> String {
         let ent = |x: Option<&f64>| x.copied().map_or("-".to_string(), f2);
         let _ = writeln!(
             w,
-            "| {}{} | {:.0} | {} | {} | {} | {} | {}, {} | {} | `{}` |",
+            "| {}{} | {:.0} | {} | {} | {} | {} | {} | {} | {}, {} | {} | `{}` |",
             s.name,
             if s.finished { "" } else { " (stopped)" },
             steps,
@@ -73,6 +74,8 @@ fn table(screens: &[Screen]) -> String {
             r.first_eval_0_9().map_or_else(|| "not reached".to_string(), |x| format!("{x:.0}")),
             f2(r.final_eval()),
             f2(tail_mean(&r.success)),
+            fig(r.final_eval_return(), 3),
+            fig(r.final_return(), 3),
             ent(r.entropy.first()),
             ent(r.entropy.last()),
             median(&r.kl).map_or("-".to_string(), |m| format!("{m:.3}")),
@@ -152,6 +155,8 @@ mod tests {
             success: vec![0.0, 0.5],
             entropy: vec![3.0, 2.5],
             eval: vec![(2048.0, 0.2), (4096.0, 0.1)],
+            eval_return: vec![(2048.0, -0.5), (4096.0, -0.3)],
+            mean_return: vec![-2.0, -1.0],
             kl: vec![0.01, 0.5, f64::NAN, 0.02],
             ..Default::default()
         };
@@ -160,8 +165,11 @@ mod tests {
             Screen { name: "b".into(), config: "-".into(), finished: false, run: Run::default() },
         ];
         let t = table(&screens);
-        assert!(t.contains("| a | 4096 | 0.20 | not reached | 0.15 | 0.25 | 3.00, 2.50 | 0.020 | `{}` |"), "{t}");
-        assert!(t.contains("| b (stopped) | 0 | - | not reached | - | - | -, - | - | `-` |"), "{t}");
+        assert!(
+            t.contains("| a | 4096 | 0.20 | not reached | 0.15 | 0.25 | -0.400 | -1.500 | 3.00, 2.50 | 0.020 | `{}` |"),
+            "{t}"
+        );
+        assert!(t.contains("| b (stopped) | 0 | - | not reached | - | - | - | - | -, - | - | `-` |"), "{t}");
         let solved =
             Run { timesteps: vec![2048.0, 4096.0], eval: vec![(2048.0, 0.5), (4096.0, 0.9)], ..Default::default() };
         let t = table(&[Screen { name: "c".into(), config: "-".into(), finished: true, run: solved }]);
