@@ -375,7 +375,9 @@ pub struct HippoConfig {
     pub goal_input: GoalInput,
     /// Deterministic evaluation episodes per evaluation (0 = no evaluation).
     pub eval_episodes: usize,
-    /// Evaluate every this many iterations.
+    /// Evaluate every this many iterations (and always on the first and on the last planned one,
+    /// `ceil(total_timesteps / (n_steps * envs))`, so that a run ends with an evaluation of its
+    /// final policy).
     pub eval_every: usize,
     /// Hindsight settings.
     pub hindsight: HindsightConfig,

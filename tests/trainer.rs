@@ -48,6 +48,18 @@ fn ppo_has_no_relabelled_samples_and_hippo_doubles_the_batch() {
 }
 
 #[test]
+fn evaluation_runs_on_the_first_every_kth_and_the_last_planned_iteration() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.total_timesteps = 256 * 6;
+    cfg.eval_every = 4;
+    let st = run(cfg, 1, 7);
+    let evaluated: Vec<usize> = st.iter().filter(|s| s.eval_success_rate.is_some()).map(|s| s.iteration).collect();
+    // iteration 7 runs past the plan: not the last planned one, nor a multiple of 4
+    assert_eq!(evaluated, [1, 4, 6]);
+    assert!(st.iter().all(|s| s.eval_success_rate.is_some() == s.eval_mean_return.is_some()));
+}
+
+#[test]
 fn future_k_makes_k_copies_and_replay_adds_old_iterations() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.max_goal_log_ratio = None;

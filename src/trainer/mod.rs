@@ -867,8 +867,10 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             st.mean_return = finished.iter().map(|e| e.ret).sum::<f64>() / k;
             st.success_rate = finished.iter().filter(|e| e.success).count() as f64 / k;
         }
+        // the first iteration, every `eval_every`-th, and the last planned one (so that a run's
+        // final evaluation is of its final policy)
         if cfg.eval_episodes > 0
-            && (it.is_multiple_of(cfg.eval_every) || it == 1)
+            && (it.is_multiple_of(cfg.eval_every) || it == 1 || it == self.planned_iterations())
             && let Some(env) = self.eval_env.as_mut()
         {
             let t_eval = Instant::now();
