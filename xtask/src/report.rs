@@ -68,19 +68,16 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
 
     let recorded = read_recorded(out, &grid);
     let grid_recs: Vec<&Recorded> = recorded.values().collect();
-    // each reward's evaluation schedule, as its runs record it (the dense runs evaluate on more
-    // episodes)
-    let schedule = {
-        let of = |reward: &str| -> Vec<&Recorded> {
-            grid.iter().filter(|r| r.reward == reward).filter_map(|r| recorded.get(&r.name)).collect()
-        };
-        let parts: Vec<String> = ["dense", "sparse"]
-            .iter()
-            .filter(|reward| grid.iter().any(|r| r.reward == **reward))
-            .map(|reward| format!("{} ({reward} reward)", eval_schedule(&of(reward))))
-            .collect();
-        parts.join(" and ")
+    // each reward's records: the dense runs evaluate on more episodes
+    let recs_of = |reward: &str| -> Vec<&Recorded> {
+        grid.iter().filter(|r| r.reward == reward).filter_map(|r| recorded.get(&r.name)).collect()
     };
+    let schedule = ["dense", "sparse"]
+        .iter()
+        .filter(|reward| grid.iter().any(|r| r.reward == **reward))
+        .map(|reward| format!("{} ({reward} reward)", eval_schedule(&recs_of(reward))))
+        .collect::<Vec<_>>()
+        .join(" and ");
     let mut md = String::new();
     let w = &mut md;
     let _ = writeln!(w, "# Results: PPO and HIPPO on FetchReach-v4\n");
@@ -454,10 +451,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         ("HIPPO sparse", group("hippo", "sparse"), plotters::style::RGBColor(255, 127, 14)),
     ];
     let episodes = {
-        let of = |reward: &str| -> Vec<&Recorded> {
-            grid.iter().filter(|r| r.reward == reward).filter_map(|r| recorded.get(&r.name)).collect()
-        };
-        let (d, sp) = (eval_episodes(&of("dense")), eval_episodes(&of("sparse")));
+        let (d, sp) = (eval_episodes(&recs_of("dense")), eval_episodes(&recs_of("sparse")));
         if d == sp { d } else { format!("{d} dense, {sp} sparse") }
     };
     draw(&figure, &curves, &episodes).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
@@ -465,17 +459,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     for r in plan {
         let Some(d) = data.get(&r.name) else { continue };
         let ppo_final = (r.reward == "dense")
-            .then(|| {
-                grid.iter()
-                    .find(|p| {
-                        p.algo == "ppo"
-                            && p.reward == "dense"
-                            && p.seed == r.seed
-                            && p.state_dependent_std() == r.state_dependent_std()
-                    })
-                    .and_then(|p| data.get(&p.name))
-                    .map(Run::final_return)
-            })
+            .then(|| dense_run(&grid, &data, "ppo", r.seed, r.state_dependent_std()).map(Run::final_return))
             .flatten();
         records.push(record(out, "reach", r, d, ppo_final));
     }
@@ -483,28 +467,25 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     Ok(Report { results, figure, json, missing })
 }
 
-/// The runs of one dense line (the examples' parameter log-std, or a state-dependent one) by seed:
-/// (seed, PPO's run, HIPPO's run), each `None` until it has finished.
-fn dense_line<'a>(
+/// The finished dense run of `algo` on `seed` in the line with (or without) a state-dependent
+/// log-std.
+fn dense_run<'a>(
     grid: &[&RunSpec],
     data: &'a BTreeMap<String, Run>,
-    seeds: &[u64],
+    algo: &str,
+    seed: u64,
     state_std: bool,
-) -> Vec<(u64, Option<&'a Run>, Option<&'a Run>)> {
-    let find = |algo: &str, seed: u64| {
-        grid.iter()
-            .find(|r| r.algo == algo && r.reward == "dense" && r.seed == seed && r.state_dependent_std() == state_std)
-            .and_then(|r| data.get(&r.name))
-    };
-    seeds.iter().map(|&s| (s, find("ppo", s), find("hippo", s))).collect()
+) -> Option<&'a Run> {
+    grid.iter()
+        .find(|r| r.algo == algo && r.reward == "dense" && r.seed == seed && r.state_dependent_std() == state_std)
+        .and_then(|r| data.get(&r.name))
 }
 
-/// The steps of a run's deterministic evaluation return (3-evaluation moving average) to `level`.
-fn eval_return_at(r: &Run, level: f64) -> Option<f64> {
-    if !level.is_finite() {
-        return None;
-    }
-    first_reach(&r.eval_return, level)
+/// One line's figure (`eval` or `train`) of one algorithm over the seeds, as `dense_target` collects them.
+type Finals<'k> = BTreeMap<(bool, &'k str, &'k str), Vec<f64>>;
+
+fn finals_of(finals: &Finals<'_>, state_std: bool, algo: &str, what: &str) -> Vec<f64> {
+    finals.get(&(state_std, algo, what)).cloned().unwrap_or_default()
 }
 
 /// The dense target as restated: the final deterministic evaluation return (the mean of the
@@ -533,7 +514,7 @@ fn dense_target(
          HIPPO's (the goal: 3x). Both algorithms get the same policy in each line.\n"
     );
     let mut claims = Vec::new();
-    let mut finals: BTreeMap<(bool, &str, &str), Vec<f64>> = BTreeMap::new();
+    let mut finals: Finals<'_> = BTreeMap::new();
     for state_std in [false, true] {
         if planned(state_std) == 0 {
             continue;
@@ -552,7 +533,9 @@ fn dense_target(
         let (mut ratios_e, mut ratios_90) = (Vec::new(), Vec::new());
         let mut per =
             |key: (&'static str, &'static str), x: f64| finals.entry((state_std, key.0, key.1)).or_default().push(x);
-        for (seed, p, h) in dense_line(grid, data, seeds, state_std) {
+        for &seed in seeds {
+            let (p, h) =
+                (dense_run(grid, data, "ppo", seed, state_std), dense_run(grid, data, "hippo", seed, state_std));
             if let Some(p) = p {
                 per(("ppo", "eval"), p.final_eval_return());
                 per(("ppo", "train"), p.final_return());
@@ -566,7 +549,7 @@ fn dense_target(
                 continue;
             };
             let level = p.final_eval_return();
-            let (a, b) = (eval_return_at(p, level), eval_return_at(h, level));
+            let (a, b) = (first_reach(&p.eval_return, level), first_reach(&h.eval_return, level));
             let ratio = a.zip(b).filter(|x| x.1 > 0.0).map(|(a, b)| a / b);
             ratios_e.push(ratio);
             let (c, d) = (p.first_eval_0_9(), h.first_eval_0_9());
@@ -587,8 +570,7 @@ fn dense_target(
                 ratio90.map_or("-".into(), |x| format!("{x:.2}x")),
             );
         }
-        let get =
-            |algo: &'static str, what: &'static str| finals.get(&(state_std, algo, what)).cloned().unwrap_or_default();
+        let get = |algo: &str, what: &str| finals_of(&finals, state_std, algo, what);
         let (pe, he, pt, ht) = (get("ppo", "eval"), get("hippo", "eval"), get("ppo", "train"), get("hippo", "train"));
         let finite: Vec<f64> = ratios_e.iter().flatten().copied().collect();
         let _ = writeln!(
@@ -630,11 +612,10 @@ fn dense_target(
         ));
     }
     if planned(true) > 0 && planned(false) > 0 {
-        let get = |s: bool, a: &'static str, m: &'static str| finals.get(&(s, a, m)).cloned().unwrap_or_default();
         let pairs: Vec<(Vec<f64>, Vec<f64>, usize)> =
             [("ppo", "eval"), ("hippo", "eval"), ("ppo", "train"), ("hippo", "train")]
                 .iter()
-                .map(|&(a, m)| (get(true, a, m), get(false, a, m), planned(true)))
+                .map(|&(a, m)| (finals_of(&finals, true, a, m), finals_of(&finals, false, a, m), planned(true)))
                 .collect();
         let refs: Vec<(&[f64], &[f64], usize)> = pairs.iter().map(|p| (&p.0[..], &p.1[..], p.2)).collect();
         let delta = |i: usize| mean_std(&pairs[i].0).0 - mean_std(&pairs[i].1).0;
