@@ -90,7 +90,8 @@ pub const DENSE_EVAL_EPISODES: usize = 50;
 /// A dense run's `--config` JSON: `config` with `eval_episodes` set to [`DENSE_EVAL_EPISODES`]
 /// (evaluated after every iteration, the default schedule).
 pub fn dense_eval(config: &str) -> String {
-    let mut v: serde_json::Value = serde_json::from_str(config).unwrap_or_else(|_| serde_json::json!({}));
+    // the grids' configs are constants of this crate: one that is not JSON is a bug here
+    let mut v: serde_json::Value = serde_json::from_str(config).expect("a grid's config is JSON");
     if let Some(m) = v.as_object_mut() {
         m.insert("eval_episodes".into(), serde_json::json!(DENSE_EVAL_EPISODES));
     }
