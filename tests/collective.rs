@@ -8,6 +8,7 @@ use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::error::TrainError;
 use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, ValueNet};
 use hippo_rl::policy::{Inputs, Policy, ValueFn};
+use hippo_rl::relabel::GoalStrategy;
 use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
 use rand::{Rng, SeedableRng};
@@ -130,6 +131,45 @@ fn every_rank_holds_the_same_weights_after_every_iteration() {
         }
         // the other ranks' samples count: the job is not rank 0 alone
         assert_ne!(r0.1[0], lone(&cfg, envs[0], 1).1[0]);
+    }
+}
+
+/// The job-wide figures of an iteration.
+fn job_figures(s: &IterationStats) -> [f64; 6] {
+    [s.policy_loss, s.value_loss, s.entropy, s.approx_kl, s.clip_fraction, s.learning_rate]
+}
+
+/// The job's counts of an iteration: samples (original, relabelled), epochs, KL stops.
+fn job_counts(stats: &[&IterationStats]) -> [usize; 4] {
+    let sum = |f: fn(&IterationStats) -> usize| stats.iter().map(|s| f(s)).sum();
+    [sum(|s| s.samples_original), sum(|s| s.samples_relabelled), stats[0].epochs, stats[0].guards.kl_early_stop]
+}
+
+#[test]
+fn a_job_learns_what_one_trainer_with_all_its_actors_learns() {
+    // the same samples, relabelled with the same draws, in the same minibatches: to rounding
+    // goals drawn at random (the defaults' `Segment` goals draw nothing)
+    let mut future = hippo();
+    future.hindsight.strategy = GoalStrategy::Future { k: 2 };
+    let mut replayed = future.clone();
+    replayed.hindsight.replay_iterations = 1;
+    for (cfg, envs) in [(future, &[1, 1][..]), (replayed, &[2, 1]), (hippo(), &[1, 2]), (ppo(), &[1, 2])] {
+        let lone_run = lone(&cfg, envs.iter().sum(), 3);
+        let runs = job(&cfg, envs, 3);
+        let params =
+            |t: &Snapshot| -> Vec<f64> { t.policy.iter().chain(&t.value).map(|&b| f64::from_bits(b)).collect() };
+        for it in 0..3 {
+            let what = format!("iteration {} of {:?} on {envs:?}", it + 1, cfg.algo);
+            let ranks: Vec<&IterationStats> = runs.iter().map(|r| &r.0[it]).collect();
+            assert_eq!(job_counts(&ranks), job_counts(&[&lone_run.0[it]]), "{what}: counts");
+            for (k, (a, b)) in job_figures(ranks[0]).iter().zip(job_figures(&lone_run.0[it])).enumerate() {
+                assert_close(&[*a], &[b], &format!("{what}: figure {k}"));
+            }
+            assert_close(&params(&runs[0].1[it]), &params(&lone_run.1[it]), &format!("{what}: weights"));
+        }
+        if cfg.algo == hippo().algo {
+            assert!(lone_run.0.iter().all(|s| s.samples_relabelled > 0), "the test relabels");
+        }
     }
 }
 

@@ -29,6 +29,10 @@ struct SavedActor {
     rng: ChaCha8Rng,
     reset_rng: ChaCha8Rng,
     after_fault: bool,
+    /// The actor's relabelling generator; absent in checkpoints written before actors had one,
+    /// which resume with a fresh one (the job's actor 0 never draws from it).
+    #[serde(default)]
+    relabel_rng: Option<ChaCha8Rng>,
 }
 
 /// Everything that is not a tensor, as JSON in the metadata.
@@ -199,7 +203,7 @@ where
         self.learner.value.save_state("value.", &mut t)?;
         self.learner.norm.save_state("norm.", &mut t)?;
         let mut actors = Vec::with_capacity(self.actors.len());
-        for (i, a) in self.actors.iter().enumerate() {
+        for (i, (a, relabel)) in self.actors.iter().zip(&self.relabel_rngs).enumerate() {
             t.insert_f64(format!("actors.{i}.observation"), &[spec.obs_dim], &a.obs.observation);
             t.insert_f64(format!("actors.{i}.achieved_goal"), &[spec.goal_dim], &a.obs.achieved_goal);
             t.insert_f64(format!("actors.{i}.desired_goal"), &[spec.goal_dim], &a.obs.desired_goal);
@@ -214,6 +218,7 @@ where
                 rng: a.rng.clone(),
                 reset_rng: a.reset_rng.clone(),
                 after_fault: a.after_fault,
+                relabel_rng: Some(relabel.clone()),
             });
         }
         for (s, slot) in self.replay.iter().enumerate() {
@@ -367,12 +372,28 @@ where
         value.load_state("value.", t)?;
 
         let mut actors = Vec::with_capacity(state.n_envs);
-        for (i, ((env, saved), (obs, actions))) in envs.iter_mut().zip(state.actors).zip(saved_obs).enumerate() {
+        let mut relabel_rngs = Vec::with_capacity(state.n_envs);
+        for (i, ((env, mut saved), (obs, actions))) in envs.iter_mut().zip(state.actors).zip(saved_obs).enumerate() {
+            relabel_rngs.push(saved.relabel_rng.take());
             actors.push(restore_actor(env, i, saved, obs, actions, &spec)?);
         }
-        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None, group: None };
+        let learner = Learner {
+            policy,
+            value,
+            norm,
+            batch: Batch::default(),
+            spec,
+            pool: None,
+            group: None,
+            sections: Vec::new(),
+        };
         let mut t = Trainer::assemble(cfg, envs, actors, eval_env, learner, state.rng, state.eval_rng);
         t.replay = replay;
+        for (kept, saved) in t.relabel_rngs.iter_mut().zip(relabel_rngs) {
+            if let Some(rng) = saved {
+                *kept = rng;
+            }
+        }
         t.iteration = state.iteration;
         t.timesteps = state.timesteps;
         t.episodes = state.episodes;

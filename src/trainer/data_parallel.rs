@@ -14,7 +14,8 @@ use crate::error::{Location, ModelRole, TrainError};
 use crate::nn::RunningNorm;
 use crate::policy::{Policy, ValueFn};
 use crate::rollout::{ActorState, Rollout};
-use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::sync::Arc;
 
@@ -25,11 +26,12 @@ pub(super) fn actor_stream(i: usize) -> u64 {
     2 + i as u64
 }
 
-/// The stream index of rank `r`'s trainer generator (its hindsight goals and minibatch order):
-/// a lone trainer's stream 0 for rank 0, and for another rank one far from every actor's, so
-/// that no two ranks draw the same goals and orders for their own samples.
-pub(super) fn trainer_stream(rank: usize) -> u64 {
-    if rank == 0 { 0 } else { (1 << 40) + rank as u64 }
+/// The stream index of the generator that the job's actor `i` relabels its rollouts with, for
+/// `i > 0` (actor 0 relabels with the trainer's generator, stream 0, as a lone trainer with one
+/// actor always has): far from every actor's and the evaluation's, so that where an actor runs,
+/// in which process, never changes what its relabelling draws.
+pub(super) fn relabel_stream(i: usize) -> u64 {
+    (1 << 41) + i as u64
 }
 
 /// A trainer's data-parallel group.
@@ -38,26 +40,32 @@ pub(super) struct Group {
     pub(super) c: Arc<dyn Collective + Send + Sync>,
     /// Envs (actors) of the whole job.
     pub(super) job_envs: usize,
+    /// The job's number of this rank's first actor (the envs of the ranks before it).
+    pub(super) first_env: usize,
 }
 
 fn collective_err(iteration: usize) -> impl Fn(CollectiveError) -> TrainError {
     move |source| TrainError::Collective { iteration, source }
 }
 
-/// How an update's epochs split the job's samples into minibatches: the same number on every
-/// rank, each rank taking its share of every minibatch from its own batch.
+/// How an update's epochs split the job's samples into minibatches, the same on every rank.
 ///
-/// A lone trainer's minibatch size `mb` is [`crate::config::Minibatch::size_for`] of its batch;
-/// in a group, `mb` is that of the job's samples `N`, and rank `r` with `n_r` samples takes
-/// `ceil(mb * n_r / N)` of them per minibatch (so with one rank, `mb` itself). The count is the
-/// most minibatches any rank needs; a rank that has run out takes part with empty ones.
+/// The job's samples are numbered in the order of one trainer with all the job's actors: each
+/// *section* of the batch (the original samples, then the relabelled samples of this
+/// iteration's rollouts, then those of each replayed iteration) holds every rank's share in rank
+/// order, as that trainer holds its actors' in actor order. Each epoch, rank 0 shuffles these
+/// numbers with its generator (a lone trainer's shuffle of its own batch) and every rank takes
+/// that order; minibatch `j` is the `j`-th run of `mb` numbers of it, where `mb` is
+/// [`crate::config::Minibatch::size_for`] the job's sample count, and each rank trains on the rows
+/// of it that it holds. So a job's minibatches are those of one trainer with all its actors, and
+/// with one rank they are the lone trainer's, bit for bit.
 #[derive(Debug, Clone)]
 pub(super) struct MinibatchPlan {
-    /// Each rank's minibatch size.
-    sizes: Vec<usize>,
-    /// Each rank's batch length.
-    lens: Vec<usize>,
-    rank: usize,
+    /// The job's minibatch size.
+    mb: usize,
+    /// For each of the job's samples, in the job's order, this rank's row of it (`usize::MAX`:
+    /// another rank's).
+    rows: Vec<usize>,
     /// Minibatches per epoch.
     pub(super) count: usize,
     /// Samples of the job.
@@ -65,40 +73,52 @@ pub(super) struct MinibatchPlan {
 }
 
 impl MinibatchPlan {
-    /// The plan for ranks with batches of `lens` samples, seen from rank `rank`.
-    pub(super) fn new(cfg: &CheckedConfig, lens: Vec<usize>, rank: usize) -> Self {
-        let total: usize = lens.iter().sum();
-        let mb = cfg.minibatch.size_for(total);
-        let sizes: Vec<usize> =
-            lens.iter().map(|&n| if total == 0 { 1 } else { (mb * n).div_ceil(total).max(1) }).collect();
-        let count = lens.iter().zip(&sizes).map(|(&n, &s)| n.div_ceil(s)).max().unwrap_or(0);
-        MinibatchPlan { sizes, lens, rank, count, total }
+    /// The plan for ranks whose batches have the section lengths `sections[r]` (every rank as
+    /// many sections), seen from rank `rank`.
+    pub(super) fn new(cfg: &CheckedConfig, sections: &[Vec<usize>], rank: usize) -> Self {
+        let total: usize = sections.iter().flatten().sum();
+        let mb = cfg.minibatch.size_for(total).max(1);
+        let mut rows = Vec::with_capacity(total);
+        let mut mine = 0;
+        for s in 0..sections.first().map_or(0, Vec::len) {
+            for (r, lens) in sections.iter().enumerate() {
+                if r == rank {
+                    rows.extend(mine..mine + lens[s]);
+                    mine += lens[s];
+                } else {
+                    rows.extend(std::iter::repeat_n(usize::MAX, lens[s]));
+                }
+            }
+        }
+        MinibatchPlan { mb, rows, count: total.div_ceil(mb), total }
     }
 
-    /// This rank's minibatch size.
-    pub(super) fn local_size(&self) -> usize {
-        self.sizes[self.rank]
+    /// The most rows of one minibatch.
+    pub(super) fn size(&self) -> usize {
+        self.mb
     }
 
-    fn range(&self, rank: usize, j: usize) -> std::ops::Range<usize> {
-        let (s, n) = (self.sizes[rank], self.lens[rank]);
-        (j * s).min(n)..((j + 1) * s).min(n)
+    /// The job's samples of minibatch `j` of an epoch's `order` (of the job's numbers).
+    fn job_chunk<'a>(&self, order: &'a [usize], j: usize) -> &'a [usize] {
+        &order[(j * self.mb).min(self.total)..((j + 1) * self.mb).min(self.total)]
     }
 
-    /// This rank's rows of minibatch `j`, from the epoch's `order` (possibly none).
-    pub(super) fn chunk<'a>(&self, order: &'a [usize], j: usize) -> &'a [usize] {
-        &order[self.range(self.rank, j)]
+    /// This rank's rows of minibatch `j` of the epoch's `order`, in that order, into `out`.
+    pub(super) fn chunk(&self, order: &[usize], j: usize, out: &mut Vec<usize>) {
+        out.clear();
+        out.extend(self.job_chunk(order, j).iter().map(|&u| self.rows[u]).filter(|&l| l != usize::MAX));
     }
 
     /// Samples of minibatch `j` over every rank.
     pub(super) fn job_len(&self, j: usize) -> usize {
-        (0..self.lens.len()).map(|r| self.range(r, j).len()).sum()
+        ((j + 1) * self.mb).min(self.total) - (j * self.mb).min(self.total)
     }
 
-    /// This rank's share of minibatch `j`, `k_r / K` (exactly 1 with one rank).
-    fn weight(&self, j: usize) -> f64 {
+    /// The share `k / K` of minibatch `j` that a rank holding `k` of its rows has (exactly 1 with
+    /// one rank).
+    fn weight(&self, j: usize, k: usize) -> f64 {
         let job = self.job_len(j);
-        if job == 0 { 0.0 } else { self.range(self.rank, j).len() as f64 / job as f64 }
+        if job == 0 { 0.0 } else { k as f64 / job as f64 }
     }
 }
 
@@ -131,12 +151,51 @@ pub(super) struct GradientExchange {
 const FIGURES: usize = 6;
 
 impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
-    /// The minibatch plan of an update over this rank's `n` samples (one all-gather in a group).
-    pub(super) fn minibatch_plan(&self, cfg: &CheckedConfig, n: usize, it: usize) -> Result<MinibatchPlan, TrainError> {
-        let Some(c) = self.group.as_ref().map(|g| g.c.as_ref()) else { return Ok(MinibatchPlan::new(cfg, vec![n], 0)) };
-        let mut lens = vec![0.0; c.size()];
-        c.all_gather(&[n as f64], &mut lens).map_err(collective_err(it))?;
-        Ok(MinibatchPlan::new(cfg, lens.iter().map(|&l| l as usize).collect(), c.rank()))
+    /// The minibatch plan of an update over this rank's batch, whose sections (see
+    /// [`MinibatchPlan`]) have the lengths `sections` (two all-gathers in a group).
+    pub(super) fn minibatch_plan(
+        &self,
+        cfg: &CheckedConfig,
+        sections: &[usize],
+        it: usize,
+    ) -> Result<MinibatchPlan, TrainError> {
+        let Some(c) = self.group.as_ref().map(|g| g.c.as_ref()) else {
+            return Ok(MinibatchPlan::new(cfg, &[sections.to_vec()], 0));
+        };
+        let mut counts = vec![0.0; c.size()];
+        c.all_gather(&[sections.len() as f64], &mut counts).map_err(collective_err(it))?;
+        if let Some(r) = counts.iter().position(|&k| k != sections.len() as f64) {
+            return Err(TrainError::Setup(format!(
+                "rank {r}'s batch has {} sections, rank {}'s {}: every rank must run the same config",
+                counts[r],
+                c.rank(),
+                sections.len()
+            )));
+        }
+        let local: Vec<f64> = sections.iter().map(|&l| l as f64).collect();
+        let mut all = vec![0.0; local.len() * c.size()];
+        c.all_gather(&local, &mut all).map_err(collective_err(it))?;
+        let lens: Vec<Vec<usize>> =
+            all.chunks(local.len().max(1)).take(c.size()).map(|r| r.iter().map(|&l| l as usize).collect()).collect();
+        Ok(MinibatchPlan::new(cfg, &lens, c.rank()))
+    }
+
+    /// Shuffles an epoch's `order` of the job's samples: alone with `rng`; in a group, rank 0 with
+    /// its `rng`, and every rank takes rank 0's order.
+    pub(super) fn shuffle_epoch(&self, order: &mut [usize], rng: &mut dyn Rng, it: usize) -> Result<(), TrainError> {
+        let Some(c) = self.group.as_ref().map(|g| g.c.as_ref()) else {
+            order.shuffle(rng);
+            return Ok(());
+        };
+        if c.rank() == 0 {
+            order.shuffle(rng);
+        }
+        let mut buf: Vec<f64> = order.iter().map(|&u| u as f64).collect();
+        c.broadcast(&mut buf).map_err(collective_err(it))?;
+        for (o, b) in order.iter_mut().zip(&buf) {
+            *o = *b as usize;
+        }
+        Ok(())
     }
 
     /// Normalises the minibatch's advantages (per group with `apart`) to mean 0 and standard
@@ -203,11 +262,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         ex: &mut GradientExchange,
         plan: &MinibatchPlan,
         j: usize,
+        k: usize,
         local: MinibatchFigures,
         it: usize,
     ) -> Result<MinibatchFigures, TrainError> {
         let Some(c) = self.group.as_ref().map(|g| Arc::clone(&g.c)) else { return Ok(local) };
-        let w = plan.weight(j);
+        let w = plan.weight(j, k);
         let bad = !local.g2.is_finite();
         let (np, nv) = if c.size() > 1 { self.gradient_lens()? } else { (0, 0) };
         ex.local.clear();
@@ -308,6 +368,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 }
 
+/// The relabelling generators of `n` actors numbered from `first` in the job (see
+/// [`relabel_stream`]; the job's actor 0 keeps one too, never drawn from).
+pub(super) fn relabel_generators(seed: u64, first: usize, n: usize) -> Vec<ChaCha8Rng> {
+    (first..first + n).map(|i| ChaCha8Rng::seed_from_u64(stream_seed(seed, relabel_stream(i)))).collect()
+}
+
 /// The refusal of a model without the flat-gradient methods.
 fn missing_gradient_methods() -> String {
     "data-parallel training needs the policy and the critic to implement `gradient_len`, \
@@ -325,8 +391,11 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     /// - the job's actors are numbered over the ranks in rank order and each draws from its own
     ///   stream: rank 0 keeps a lone trainer's, and ranks with `N_r` envs collect what a lone
     ///   trainer with `sum_r N_r` envs would;
-    /// - each rank draws its hindsight goals and its minibatch order from its own generator
-    ///   (rank 0 from a lone trainer's);
+    /// - each actor relabels its rollouts with a generator of its own, whichever rank it is on
+    ///   (the job's actor 0 with the trainer's, as a lone trainer's actor 0), and every rank takes
+    ///   the minibatches that rank 0 draws over the job's samples, numbered as one trainer with
+    ///   all the job's actors numbers its own: so a job learns what that trainer learns, to
+    ///   rounding;
     /// - the input normaliser's statistics are those of every rank's samples;
     /// - each minibatch step averages the policy's and the critic's gradients over the ranks,
     ///   weighted by each rank's share of the minibatch and summed in rank order, so that it is
@@ -403,17 +472,15 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
                 "this checkpoint's job had {saved} envs in all, this one has {job_envs}: resume every rank with the envs it had"
             )));
         }
-        // a rejoining rank's actors and generator come from its checkpoint, already on the job's streams
-        if rank > 0 && !rejoining {
-            self.rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, trainer_stream(rank)));
-        }
+        // a rejoining rank's actors and generators come from its checkpoint, already on the job's streams
         if first > 0 && !rejoining {
             for (i, (env, actor)) in self.envs.iter_mut().zip(&mut self.actors).enumerate() {
                 let rng = ChaCha8Rng::seed_from_u64(stream_seed(self.cfg.seed, actor_stream(first + i)));
                 *actor = ActorState::start(env, rng, Location { iteration: 0, env_index: i, step: 0 })?;
             }
+            self.relabel_rngs = relabel_generators(self.cfg.seed, first, self.envs.len());
         }
-        self.learner.group = Some(Group { c: group, job_envs });
+        self.learner.group = Some(Group { c: group, job_envs, first_env: first });
         Ok(self)
     }
 
@@ -426,6 +493,11 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     pub(super) fn job_envs(&self) -> usize {
         self.learner.group.as_ref().map_or(self.envs.len(), |g| g.job_envs)
     }
+
+    /// The job's number of this trainer's first actor: 0 alone or on rank 0.
+    pub(super) fn first_env(&self) -> usize {
+        self.learner.group.as_ref().map_or(0, |g| g.first_env)
+    }
 }
 
 #[cfg(test)]
@@ -433,75 +505,74 @@ mod tests {
     use super::*;
     use crate::config::{HippoConfig, Minibatch};
 
-    fn plan(minibatch: Minibatch, lens: &[usize], rank: usize) -> MinibatchPlan {
+    fn plan(minibatch: Minibatch, sections: &[&[usize]], rank: usize) -> MinibatchPlan {
         let cfg = HippoConfig { minibatch, ..HippoConfig::default() }.check().unwrap();
-        MinibatchPlan::new(&cfg, lens.to_vec(), rank)
+        let sections: Vec<Vec<usize>> = sections.iter().map(|s| s.to_vec()).collect();
+        MinibatchPlan::new(&cfg, &sections, rank)
+    }
+
+    fn chunks(p: &MinibatchPlan, order: &[usize]) -> Vec<Vec<usize>> {
+        let mut out = Vec::new();
+        (0..p.count)
+            .map(|j| {
+                p.chunk(order, j, &mut out);
+                out.clone()
+            })
+            .collect()
     }
 
     #[test]
     fn one_rank_keeps_the_lone_minibatches() {
         for (minibatch, n) in [(Minibatch::Size(4), 9), (Minibatch::Count(4), 9), (Minibatch::Size(64), 10)] {
-            let p = plan(minibatch, &[n], 0);
-            let order: Vec<usize> = (0..n).collect();
-            let lone: Vec<&[usize]> = order.chunks(minibatch.size_for(n)).collect();
-            let planned: Vec<&[usize]> = (0..p.count).map(|j| p.chunk(&order, j)).collect();
-            assert_eq!(planned, lone, "{minibatch:?}");
-            assert!((0..p.count).all(|j| p.weight(j) == 1.0));
-        }
-    }
-
-    #[test]
-    fn ranks_share_every_minibatch_and_agree_on_the_count() {
-        // 30 and 10 samples, minibatches of 8: 5 minibatches of 6 + 2 samples
-        let p0 = plan(Minibatch::Size(8), &[30, 10], 0);
-        let p1 = plan(Minibatch::Size(8), &[30, 10], 1);
-        assert_eq!((p0.count, p1.count), (5, 5));
-        assert_eq!((p0.local_size(), p1.local_size()), (6, 2));
-        assert!((0..5).all(|j| p0.job_len(j) == 8 && p0.weight(j) == 0.75 && p1.weight(j) == 0.25));
-        // a rank with no samples takes part with empty minibatches
-        let p = plan(Minibatch::Count(4), &[0, 12], 0);
-        assert_eq!(p.count, 4);
-        assert!((0..4).all(|j| p.chunk(&[], j).is_empty() && p.weight(j) == 0.0));
-        // every sample of every rank is in exactly one minibatch
-        let (lens, p) = ([7usize, 3, 11], plan(Minibatch::Count(3), &[7, 3, 11], 2));
-        assert_eq!((0..p.count).map(|j| p.job_len(j)).sum::<usize>(), lens.iter().sum::<usize>());
-    }
-
-    #[test]
-    fn the_lone_streams_are_kept() {
-        assert_eq!(actor_stream(3), 5);
-        assert_eq!(trainer_stream(0), 0);
-    }
-
-    #[test]
-    fn each_rank_draws_its_goals_and_orders_from_its_own_generator() {
-        use crate::collective::ThreadGroup;
-        use crate::envs::{PointReach, RewardType};
-        use crate::nn::{GaussianPolicy, ValueNet};
-        let make = || {
-            let mut rng = ChaCha8Rng::seed_from_u64(3);
-            let (p, v) = (GaussianPolicy::new(6, 3, 3, &[8], &mut rng), ValueNet::new(6, 3, &[8], &mut rng));
-            let env = PointReach::new(RewardType::Sparse);
-            Trainer::new(HippoConfig { seed: 3, ..HippoConfig::default() }.check().unwrap(), vec![env], None, p, v)
-                .unwrap()
-        };
-        let lone = make().rng;
-        let rngs: Vec<ChaCha8Rng> = std::thread::scope(|s| {
-            let hs: Vec<_> = ThreadGroup::ranks(3)
-                .into_iter()
-                .map(|r| s.spawn(move || make().with_collective(Arc::new(r)).unwrap().rng))
-                .collect();
-            hs.into_iter().map(|h| h.join().unwrap()).collect()
-        });
-        assert_eq!(rngs[0], lone, "rank 0 keeps the lone trainer's generator");
-        assert_ne!(rngs[1], rngs[0]);
-        assert_ne!(rngs[2], rngs[0]);
-        assert_ne!(rngs[2], rngs[1]);
-        // and none is an actor's or the evaluation's
-        for (r, rng) in rngs.iter().enumerate().skip(1) {
-            for k in 1..1000 {
-                assert_ne!(*rng, ChaCha8Rng::seed_from_u64(stream_seed(3, k)), "rank {r} on stream {k}");
+            // however the batch is cut into sections
+            for sections in [vec![n], vec![2, n - 2], vec![n, 0, 0]] {
+                let p = plan(minibatch, &[&sections], 0);
+                let mut order: Vec<usize> = (0..n).collect();
+                order.shuffle(&mut ChaCha8Rng::seed_from_u64(n as u64));
+                let lone: Vec<Vec<usize>> = order.chunks(minibatch.size_for(n)).map(<[usize]>::to_vec).collect();
+                assert_eq!(chunks(&p, &order), lone, "{minibatch:?}");
+                assert!((0..p.count).all(|j| p.weight(j, lone[j].len()) == 1.0));
             }
         }
+    }
+
+    #[test]
+    fn the_job_numbers_its_samples_section_by_section_and_rank_by_rank() {
+        // rank 0: 3 original samples and 2 relabelled; rank 1: 2 and 4. The job's order is
+        // originals 0 0 0 1 1, then relabelled 0 0 1 1 1 1, as one trainer with both ranks' actors
+        let (a, b) =
+            (plan(Minibatch::Size(4), &[&[3, 2], &[2, 4]], 0), plan(Minibatch::Size(4), &[&[3, 2], &[2, 4]], 1));
+        let order: Vec<usize> = (0..11).collect();
+        assert_eq!((a.count, a.total, a.size()), (3, 11, 4));
+        assert_eq!(chunks(&a, &order), [vec![0, 1, 2], vec![3, 4], vec![]]);
+        assert_eq!(chunks(&b, &order), [vec![0], vec![1, 2], vec![3, 4, 5]]);
+        assert_eq!((0..3).map(|j| a.job_len(j)).collect::<Vec<_>>(), [4, 4, 3]);
+        assert_eq!((a.weight(0, 3), b.weight(0, 1), a.weight(2, 0), b.weight(2, 3)), (0.75, 0.25, 0.0, 1.0));
+        // any order: every sample of every rank is in exactly one minibatch, at its place
+        let mut order = order;
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(1));
+        let (ca, cb) = (chunks(&a, &order), chunks(&b, &order));
+        for j in 0..3 {
+            assert_eq!(ca[j].len() + cb[j].len(), a.job_len(j));
+        }
+        let mut seen: Vec<usize> = ca.concat();
+        seen.sort_unstable();
+        assert_eq!(seen, [0, 1, 2, 3, 4]);
+        let mut seen: Vec<usize> = cb.concat();
+        seen.sort_unstable();
+        assert_eq!(seen, [0, 1, 2, 3, 4, 5]);
+        // a rank with no samples takes part with empty minibatches
+        let p = plan(Minibatch::Count(4), &[&[0], &[12]], 0);
+        assert_eq!(p.count, 4);
+        assert!(chunks(&p, &(0..12).collect::<Vec<_>>()).iter().all(Vec::is_empty));
+    }
+
+    #[test]
+    fn the_lone_streams_are_kept_and_relabelling_streams_are_apart() {
+        assert_eq!(actor_stream(3), 5);
+        let relabel: Vec<u64> = (0..1000).map(relabel_stream).collect();
+        assert!((0..1000).all(|i| !relabel.contains(&actor_stream(i)) && !relabel.contains(&(i as u64))));
+        let g = relabel_generators(3, 2, 2);
+        assert_eq!(g, relabel_generators(3, 0, 4)[2..], "an actor's generator is its job number's");
     }
 }

@@ -18,7 +18,6 @@ use crate::ppo::{
 use crate::relabel::GoalStrategy;
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
 use crate::stats::{GuardCounts, IterationStats};
-use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -138,6 +137,10 @@ struct Learner<P, V> {
     pool: Option<std::sync::Arc<rayon::ThreadPool>>,
     /// The data-parallel group (see [`Trainer::with_collective`]); `None`: this process alone.
     group: Option<data_parallel::Group>,
+    /// The lengths of the batch's sections, in order: the original samples, then the relabelled
+    /// samples of this iteration's rollouts and of each replayed iteration's (see
+    /// [`data_parallel::MinibatchPlan`]).
+    sections: Vec<usize>,
 }
 
 /// Runs `a` and `b`, on two of `pool`'s threads when there is a pool. The two never share
@@ -366,20 +369,22 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         train_policy: bool,
     ) -> Result<usize, TrainError> {
         let n = self.batch.len();
-        let plan = self.minibatch_plan(cfg, n, it)?;
+        debug_assert_eq!(self.sections.iter().sum::<usize>(), n, "the batch's sections cover it");
+        let plan = self.minibatch_plan(cfg, &self.sections, it)?;
         if plan.total == 0 {
             return Ok(0);
         }
         let policy_err = |call| move |e| TrainError::model(ModelRole::Policy, call, it, e);
         let critic_err = |call| move |e| TrainError::model(ModelRole::Critic, call, it, e);
         let (od, gd, ad) = (self.spec.obs_dim, self.spec.goal_dim, self.spec.action_dim());
-        let mb = plan.local_size();
+        let mb = plan.size();
         let params = SurrogateParams {
             clip_range: cfg.clip_range,
             dual_clip: cfg.guards.dual_clip,
             max_log_ratio: cfg.guards.max_log_ratio,
         };
-        let mut order: Vec<usize> = (0..n).collect();
+        let mut order: Vec<usize> = (0..plan.total).collect();
+        let mut chunk = Vec::with_capacity(mb);
         let mut m = Batch::default();
         let mut exchange = GradientExchange::default();
         // the spread push of each group (see `IterationStats::log_std_push_original`)
@@ -391,12 +396,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             (0.0, 0.0, 0.0, 0.0, 0.0, 0usize);
         st.epochs = 0;
         for _epoch in 0..cfg.n_epochs {
-            order.shuffle(rng);
+            self.shuffle_epoch(&mut order, rng, it)?;
             let (mut epoch_kl, mut epoch_mbs) = (0.0, 0usize);
             for j in 0..plan.count {
-                let chunk = plan.chunk(&order, j);
+                plan.chunk(&order, j, &mut chunk);
                 let k = chunk.len();
-                m.gather(&self.batch, chunk, (od, gd, ad));
+                m.gather(&self.batch, &chunk, (od, gd, ad));
                 if cfg.normalize_advantages {
                     self.normalize_minibatch_advantages(&mut m, cfg.hindsight.normalize_relabelled_apart, it)?;
                 }
@@ -451,7 +456,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
                     clipped: s.clipped as f64,
                     g2: gp + gv,
                 };
-                let job = self.average_gradients(&mut exchange, &plan, j, local, it);
+                let job = self.average_gradients(&mut exchange, &plan, j, k, local, it);
                 let job = self.both_or_discard(job, Ok(()))?.0;
                 if !job.g2.is_finite() {
                     // nothing non-finite reaches the weights (on any rank: the decision is job-wide)
@@ -578,6 +583,9 @@ pub struct Trainer<E: GoalEnv, P: Policy, V: ValueFn> {
     eval_rng: ChaCha8Rng,
     learner: Learner<P, V>,
     rng: ChaCha8Rng,
+    /// Each actor's generator for relabelling its rollouts (see `data_parallel::relabel_stream`;
+    /// the job's actor 0 relabels with `rng`).
+    relabel_rngs: Vec<ChaCha8Rng>,
     rollouts: Vec<Rollout>,
     replay: VecDeque<Vec<Rollout>>,
     iteration: usize,
@@ -656,7 +664,16 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             .with_goal_periods(&spec.goal_periods);
         let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
         let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
-        let learner = Learner { policy, value, norm, batch: Batch::default(), spec, pool: None, group: None };
+        let learner = Learner {
+            policy,
+            value,
+            norm,
+            batch: Batch::default(),
+            spec,
+            pool: None,
+            group: None,
+            sections: Vec::new(),
+        };
         Ok(Self::assemble(cfg, envs, actors, eval_env, learner, rng, eval_rng))
     }
 
@@ -673,6 +690,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         let spec = &learner.spec;
         let rollouts = envs.iter().map(|_| Rollout::new(spec.obs_dim, spec.goal_dim, spec.action_dim())).collect();
         let lr_base = cfg.learning_rate;
+        let relabel_rngs = data_parallel::relabel_generators(cfg.seed, 0, envs.len());
         Trainer {
             learner,
             rollouts,
@@ -682,6 +700,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             eval_env,
             eval_rng,
             rng,
+            relabel_rngs,
             replay: VecDeque::new(),
             iteration: 0,
             timesteps: 0,
@@ -892,32 +911,41 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
     /// iteration's and the replayed ones), ratio recomputation and GAE, then the update epochs.
     fn learn(&mut self, cfg: &CheckedConfig, it: usize, st: &mut IterationStats) -> Result<(), TrainError> {
         self.learner.batch.clear();
+        self.learner.sections.clear();
         let mut logp_orig = Vec::with_capacity(self.rollouts.len());
         for r in &self.rollouts {
             logp_orig.push(self.learner.add_original(r, cfg, it, &mut st.guards)?);
         }
         st.samples_original = self.learner.batch.len();
+        self.learner.sections.push(st.samples_original);
         let relabel = cfg.hindsight.relabel_until.is_none_or(|until| self.timesteps <= until);
         if cfg.algo == Algo::Hippo && relabel {
             let (mut kept, mut wsum, mut w2sum) = (0usize, 0.0, 0.0);
+            let first = self.first_env();
             let env = &self.envs[0];
-            let fresh = self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice())));
-            let old = self.replay.iter().flatten().map(|r| (r, None));
             let strategy = cfg.hindsight.strategy;
-            for (r, lo) in fresh.chain(old) {
-                let shared = hindsight::shared_goals(r, strategy, &mut self.rng);
-                let copies: Vec<Option<&[f64]>> = match strategy {
-                    GoalStrategy::Shared { .. } if shared.is_empty() => vec![None],
-                    GoalStrategy::Shared { .. } => shared.chunks_exact(r.goal_dim).map(Some).collect(),
-                    _ => vec![None; strategy.copies()],
-                };
-                for goal in copies {
-                    let (k, w, w2) =
-                        self.learner.add_relabelled(r, goal, lo, env, cfg, it, &mut self.rng, &mut st.guards)?;
-                    kept += k;
-                    wsum += w;
-                    w2sum += w2;
+            // one section per iteration of rollouts, this one's first, each in actor order
+            let fresh: Vec<(&Rollout, Option<&[f64]>)> =
+                self.rollouts.iter().zip(logp_orig.iter().map(|l| Some(l.as_slice()))).collect();
+            let old = self.replay.iter().map(|slot| slot.iter().map(|r| (r, None)).collect::<Vec<_>>());
+            for section in std::iter::once(fresh).chain(old) {
+                let before = self.learner.batch.len();
+                for (a, (r, lo)) in section.into_iter().enumerate() {
+                    let rng = if first + a == 0 { &mut self.rng } else { &mut self.relabel_rngs[a] };
+                    let shared = hindsight::shared_goals(r, strategy, rng);
+                    let copies: Vec<Option<&[f64]>> = match strategy {
+                        GoalStrategy::Shared { .. } if shared.is_empty() => vec![None],
+                        GoalStrategy::Shared { .. } => shared.chunks_exact(r.goal_dim).map(Some).collect(),
+                        _ => vec![None; strategy.copies()],
+                    };
+                    for goal in copies {
+                        let (k, w, w2) = self.learner.add_relabelled(r, goal, lo, env, cfg, it, rng, &mut st.guards)?;
+                        kept += k;
+                        wsum += w;
+                        w2sum += w2;
+                    }
                 }
+                self.learner.sections.push(self.learner.batch.len() - before);
             }
             st.samples_relabelled = kept;
             st.mean_relabelled_weight = if kept > 0 { wsum / kept as f64 } else { f64::NAN };
