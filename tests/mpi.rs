@@ -13,12 +13,15 @@
 //! - two runs of the job are identical;
 //! - the averaged gradient of a minibatch equals the gradient of the lone trainer on the union of
 //!   the ranks' samples, to 1e-9 relative;
+//! - a job learns what the lone trainer with every rank's envs learns: its weights and losses
+//!   over three iterations, with goals drawn at random and replay, to 1e-9 relative;
 //! - with one process, the job is the plain trainer bit for bit.
 
 use hippo_rl::collective::{Collective, Mpi};
 use hippo_rl::config::{HippoConfig, Minibatch};
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
+use hippo_rl::relabel::GoalStrategy;
 use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
 use serde_json::Value;
@@ -189,6 +192,30 @@ fn the_averaged_gradient_is_the_gradient_of_the_union_of_the_ranks_samples(group
     Ok(())
 }
 
+fn a_job_learns_what_one_trainer_with_all_its_actors_learns(group: &Group) -> Check {
+    // the same samples, relabelled with the same (random) goals, in the same minibatches, over
+    // three iterations: the weights to 1e-9 relative
+    let union_envs: usize = (0..group.size()).map(envs_of).sum();
+    let mut cfg = hippo();
+    cfg.hindsight.strategy = GoalStrategy::Future { k: 2 };
+    cfg.hindsight.replay_iterations = 1;
+    for cfg in [cfg, ppo()] {
+        let (stats, snaps) = iterate(trainer(&cfg, union_envs), 3)?;
+        let (g_stats, g_snaps) = job(group, &cfg, 3)?;
+        let params =
+            |s: &Snapshot| -> Vec<f64> { s.policy.iter().chain(&s.value).map(|&b| f64::from_bits(b)).collect() };
+        for it in 0..3 {
+            let what = format!("{:?}, iteration {}", cfg.algo, it + 1);
+            close(&params(&g_snaps[it]), &params(&snaps[it]), &format!("{what}: weights"))?;
+            let (a, b) = (&g_stats[it], &stats[it]);
+            for (x, y) in [(a.policy_loss, b.policy_loss), (a.value_loss, b.value_loss), (a.approx_kl, b.approx_kl)] {
+                close(&[x], &[y], &format!("{what}: losses and KL"))?;
+            }
+        }
+    }
+    Ok(())
+}
+
 fn a_job_of_one_process_is_the_plain_trainer(group: &Group) -> Check {
     if group.size() != 1 {
         return Ok(()); // checked under `mpirun -np 1`
@@ -212,7 +239,7 @@ fn main() -> ExitCode {
         }
     };
     let (rank, size) = (group.rank(), group.size());
-    let checks: [NamedCheck; 4] = [
+    let checks: [NamedCheck; 5] = [
         (
             "every rank holds the same weights after every iteration",
             every_rank_holds_the_same_weights_after_every_iteration,
@@ -221,6 +248,10 @@ fn main() -> ExitCode {
         (
             "the averaged gradient is the gradient of the union of the ranks' samples",
             the_averaged_gradient_is_the_gradient_of_the_union_of_the_ranks_samples,
+        ),
+        (
+            "a job learns what one trainer with all its actors learns",
+            a_job_learns_what_one_trainer_with_all_its_actors_learns,
         ),
         ("a job of one process is the plain trainer", a_job_of_one_process_is_the_plain_trainer),
     ];
