@@ -1,10 +1,10 @@
 //! The trainer's collective steps (see [`Trainer::with_collective`] and `docs/distributed.md`):
 //! each is a small function that, without a collective, does exactly what a lone trainer does.
 //!
-//! Every rank makes the same sequence of collective calls: one all-gather of the batch sizes per
-//! update, two sums per minibatch for the advantages (when they are normalised) and one for the
-//! gradients and the minibatch's figures, and one all-gather of the normaliser's moments per
-//! iteration.
+//! Every rank makes the same sequence of collective calls: two all-gathers of the batch's section
+//! lengths per update, one broadcast of rank 0's order of the job's samples per epoch, two sums
+//! per minibatch for the advantages (when they are normalised) and one for the gradients and the
+//! minibatch's figures, and one all-gather of the normaliser's moments per iteration.
 
 use super::{Batch, Learner, Trainer, stream_seed};
 use crate::collective::{Collective, CollectiveError};
