@@ -7,7 +7,7 @@
 //! the saved actions), which brings any env whose reset and steps are deterministic back to
 //! exactly where it was. The resumed observation must equal the saved one bit for bit.
 
-use super::{Batch, Learner, Trainer};
+use super::{Learner, Trainer};
 use crate::checkpoint::{Checkpoint, CheckpointError, Persist, Tensors};
 use crate::config::{Algo, HippoConfig};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv, GoalObs};
@@ -377,16 +377,7 @@ where
             relabel_rngs.push(saved.relabel_rng.take());
             actors.push(restore_actor(env, i, saved, obs, actions, &spec)?);
         }
-        let learner = Learner {
-            policy,
-            value,
-            norm,
-            batch: Batch::default(),
-            spec,
-            pool: None,
-            group: None,
-            sections: Vec::new(),
-        };
+        let learner = Learner::new(policy, value, norm, spec);
         let mut t = Trainer::assemble(cfg, envs, actors, eval_env, learner, state.rng, state.eval_rng);
         t.replay = replay;
         for (kept, saved) in t.relabel_rngs.iter_mut().zip(relabel_rngs) {

@@ -156,6 +156,14 @@ fn join<A: Send, B: Send>(
     }
 }
 
+impl<P, V> Learner<P, V> {
+    /// A learner of `policy` and `value` on envs of `spec`, alone and on the calling thread, with
+    /// an empty batch.
+    fn new(policy: P, value: V, norm: InputNorm, spec: EnvSpec) -> Self {
+        Learner { policy, value, norm, batch: Batch::default(), spec, pool: None, group: None, sections: Vec::new() }
+    }
+}
+
 impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     /// Recomputes `log pi_old(a|s,g')` and `V(s,g')` for every step of `r` under `goals` (raw),
     /// then runs GAE with the given rewards and statuses.
@@ -664,16 +672,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             .with_goal_periods(&spec.goal_periods);
         let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 0));
         let eval_rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, 1));
-        let learner = Learner {
-            policy,
-            value,
-            norm,
-            batch: Batch::default(),
-            spec,
-            pool: None,
-            group: None,
-            sections: Vec::new(),
-        };
+        let learner = Learner::new(policy, value, norm, spec);
         Ok(Self::assemble(cfg, envs, actors, eval_env, learner, rng, eval_rng))
     }
 
