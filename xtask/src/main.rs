@@ -86,8 +86,11 @@ Tasks:
   reproduce [ARGS]           PPO vs HIPPO on dense and sparse FetchReach over several seeds, and
                              the ablations: runs/reproduce/{results.md,figure.svg}
                              (`cargo xtask reproduce --help` for the presets and flags).
-  screens DIR                The table and figure of a folder of screening runs (each sub-folder a
-                             run with metrics.csv and config.json): DIR/screens.md, DIR/figure.svg.
+  screens DIR [--compare A B]...
+                             The table and figure of a folder of screening runs (each sub-folder a
+                             run with metrics.csv and config.json): DIR/screens.md, DIR/figure.svg;
+                             --compare adds runs A-sN against B-sN, seed by seed, with an exact
+                             permutation test of the means.
   help                       Print this help.
 
 Environment:

@@ -188,6 +188,43 @@ pub fn pm(v: &[f64], digits: usize) -> String {
     format!("{m:.digits$} ± {s:.digits$}")
 }
 
+/// Two-sided exact permutation test of the difference of two groups' means: the share of the
+/// `C(n_a + n_b, n_a)` ways of splitting the pooled values into groups of the same sizes whose
+/// difference of means is at least as far from zero as the observed one (the observed split
+/// counts, so the least value is `1 / C`). `None` where a group is empty or a value is not finite,
+/// or where there are more than 24 values in all (the splits are enumerated).
+pub fn permutation_p(a: &[f64], b: &[f64]) -> Option<f64> {
+    let n = a.len() + b.len();
+    if a.is_empty() || b.is_empty() || n > 24 || !a.iter().chain(b).all(|x| x.is_finite()) {
+        return None;
+    }
+    let pooled: Vec<f64> = a.iter().chain(b).copied().collect();
+    let total: f64 = pooled.iter().sum();
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let gap = |sum_a: f64| (sum_a / na - (total - sum_a) / nb).abs();
+    // a split no farther out than the observed one by more than rounding does not count
+    let observed = gap(a.iter().sum()) * (1.0 - 1e-12) - 1e-15;
+    let (mut hits, mut splits) = (0u64, 0u64);
+    for mask in 0u32..(1u32 << n) {
+        if mask.count_ones() as usize != a.len() {
+            continue;
+        }
+        let sum_a: f64 = (0..n).filter(|i| mask & (1 << i) != 0).map(|i| pooled[i]).sum();
+        splits += 1;
+        hits += u64::from(gap(sum_a) >= observed);
+    }
+    Some(hits as f64 / splits as f64)
+}
+
+/// The mean of all evaluations of a run (they are evenly spaced in env steps, so this is the area
+/// under the evaluation curve over its length); NaN without any.
+pub fn mean_eval(r: &Run) -> f64 {
+    if r.eval.is_empty() {
+        return f64::NAN;
+    }
+    r.eval.iter().map(|e| e.1).sum::<f64>() / r.eval.len() as f64
+}
+
 pub fn steps(x: Option<f64>) -> String {
     x.map_or("never".into(), |v| format!("{}", v as u64))
 }
@@ -228,6 +265,25 @@ pub fn first_reach(curve: &[(f64, f64)], level: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_permutation_test_counts_the_splits_as_far_out_as_the_observed_one() {
+        // 3 against 3, fully apart: of the 20 splits only the observed one and its mirror are as
+        // far out
+        let p = permutation_p(&[1.0, 2.0, 3.0], &[10.0, 11.0, 12.0]).unwrap();
+        assert!((p - 2.0 / 20.0).abs() < 1e-12, "{p}");
+        // the same values in both groups: every split is at least as far out as a gap of 0
+        assert_eq!(permutation_p(&[1.0, 2.0], &[2.0, 1.0]), Some(1.0));
+        // a, b = [0, 1], [2]: splits {0,1}|{2} gap 1.5, {0,2}|{1} gap 0, {1,2}|{0} gap 1.5
+        let p = permutation_p(&[0.0, 1.0], &[2.0]).unwrap();
+        assert!((p - 2.0 / 3.0).abs() < 1e-12, "{p}");
+        assert_eq!(permutation_p(&[], &[1.0]), None);
+        assert_eq!(permutation_p(&[f64::NAN], &[1.0]), None);
+        assert_eq!(permutation_p(&[0.0; 13], &[0.0; 12]), None);
+        let r = run_with_evals(&[0.0, 0.5, 1.0]);
+        assert_eq!(mean_eval(&r), 0.5);
+        assert!(mean_eval(&run_with_evals(&[])).is_nan());
+    }
 
     #[test]
     fn one_run_has_no_spread_to_show() {

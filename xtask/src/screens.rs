@@ -2,9 +2,13 @@
 //! run's own `metrics.csv` (and `config.json`, the `--config` it was started with). A run that was
 //! stopped before its end (no `summary.json`) is shown as far as it got, marked "stopped".
 //! Writes `DIR/screens.md` and `DIR/figure.svg`; the table is also printed.
+//!
+//! `--compare A B` (repeatable) adds a comparison of two groups of finished runs, the folders
+//! named `A-sN` and `B-sN` (`N` the seed): per seed, and over the seeds with an exact permutation
+//! test of the difference of the means.
 
 use crate::Result;
-use crate::metrics::{Run, tail_mean};
+use crate::metrics::{Run, mean_eval, mean_std, permutation_p, tail_mean};
 use crate::verdict::fig;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -121,20 +125,120 @@ fn draw(path: &Path, title: &str, screens: &[Screen]) -> std::result::Result<(),
     Ok(())
 }
 
-pub fn run(args: &[String]) -> Result<()> {
-    let [dir] = args else {
-        return Err("usage: cargo xtask screens DIR (a folder of run folders, each with metrics.csv)".into());
+/// The seed of a run named `{prefix}-s{seed}`.
+fn seed_of(name: &str, prefix: &str) -> Option<u64> {
+    name.strip_prefix(prefix)?.strip_prefix("-s")?.parse().ok()
+}
+
+/// A group's figure as mean ± std, or "-".
+fn group(v: &[f64]) -> String {
+    if v.is_empty() {
+        return "-".into();
+    }
+    let (m, sd) = mean_std(v);
+    format!("{m:.2} ± {sd:.2}")
+}
+
+/// The comparison of the finished runs `a-sN` against `b-sN`.
+fn compare(screens: &[Screen], a: &str, b: &str) -> String {
+    let finished = |prefix: &str| -> Vec<(u64, &Run)> {
+        let mut v: Vec<(u64, &Run)> = screens
+            .iter()
+            .filter(|s| s.finished)
+            .filter_map(|s| seed_of(&s.name, prefix).map(|seed| (seed, &s.run)))
+            .collect();
+        v.sort_by_key(|p| p.0);
+        v
     };
+    let (ga, gb) = (finished(a), finished(b));
+    let mut seeds: Vec<u64> = ga.iter().chain(&gb).map(|p| p.0).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let cell = |g: &[(u64, &Run)], seed: u64| {
+        g.iter().find(|p| p.0 == seed).map_or("not run".to_string(), |(_, r)| {
+            format!(
+                "{}, {}, {}, {}",
+                f2(r.best_eval()),
+                f2(r.final_eval()),
+                f2(mean_eval(r)),
+                r.first_eval_0_9().map_or_else(|| "not reached".to_string(), |x| format!("{x:.0}"))
+            )
+        })
+    };
+    let mut w = String::new();
+    let _ = writeln!(w, "## `{a}` against `{b}`\n");
+    let _ = writeln!(
+        w,
+        "Finished runs only. Each cell: best evaluation, final (mean of the last 5), mean of all \
+         evaluations (the area under the curve over its length), first evaluation >= 0.9.\n"
+    );
+    let _ = writeln!(w, "| seed | `{a}` | `{b}` |\n|---|---|---|");
+    for &seed in &seeds {
+        let _ = writeln!(w, "| {seed} | {} | {} |", cell(&ga, seed), cell(&gb, seed));
+    }
+    let figures = |g: &[(u64, &Run)], f: fn(&Run) -> f64| -> Vec<f64> { g.iter().map(|p| f(p.1)).collect() };
+    let p = |f: fn(&Run) -> f64| {
+        permutation_p(&figures(&ga, f), &figures(&gb, f)).map_or("-".to_string(), |p| format!("{p:.3}"))
+    };
+    let reached = |g: &[(u64, &Run)]| g.iter().filter(|p| p.1.first_eval_0_9().is_some()).count();
+    let _ = writeln!(
+        w,
+        "\n| over the seeds | `{a}` ({} runs) | `{b}` ({} runs) | exact permutation test, two-sided p |\n|---|---|---|---|",
+        ga.len(),
+        gb.len()
+    );
+    let best: fn(&Run) -> f64 = Run::best_eval;
+    let fin: fn(&Run) -> f64 = Run::final_eval;
+    let whole: fn(&Run) -> f64 = mean_eval;
+    for (what, f) in [("best evaluation", best), ("final evaluation", fin), ("mean of all evaluations", whole)] {
+        let _ = writeln!(w, "| {what} | {} | {} | {} |", group(&figures(&ga, f)), group(&figures(&gb, f)), p(f));
+    }
+    let _ =
+        writeln!(w, "| runs reaching 0.9 | {} of {} | {} of {} | |", reached(&ga), ga.len(), reached(&gb), gb.len());
+    w
+}
+
+pub fn run(args: &[String]) -> Result<()> {
+    const USAGE: &str = "usage: cargo xtask screens DIR [--compare A B]... (DIR a folder of run folders, each with \
+                         metrics.csv; A and B name groups of runs A-sN and B-sN)";
+    let Some((dir, mut rest)) = args.split_first() else {
+        return Err(USAGE.into());
+    };
+    let mut pairs = Vec::new();
+    while let Some((flag, tail)) = rest.split_first() {
+        match (flag.as_str(), tail) {
+            ("--compare", [a, b, more @ ..]) => {
+                pairs.push((a.clone(), b.clone()));
+                rest = more;
+            }
+            _ => return Err(USAGE.into()),
+        }
+    }
     let dir = Path::new(dir);
     let screens = read(dir)?;
-    let t = table(&screens);
+    let mut t = table(&screens);
+    for (a, b) in &pairs {
+        if !screens.iter().any(|s| seed_of(&s.name, a).is_some())
+            || !screens.iter().any(|s| seed_of(&s.name, b).is_some())
+        {
+            return Err(format!("--compare {a} {b}: {} has no runs named {a}-sN or none named {b}-sN", dir.display()));
+        }
+        t.push('\n');
+        t.push_str(&compare(&screens, a, b));
+    }
     print!("{t}");
     let title =
         format!("Screening runs in {}", dir.file_name().map_or_else(String::new, |n| n.to_string_lossy().into()));
     let figure = dir.join("figure.svg");
     draw(&figure, &title, &screens).map_err(|e| format!("cannot draw {}: {e}", figure.display()))?;
+    let written_by = if pairs.is_empty() {
+        "`cargo xtask screens`".to_string()
+    } else {
+        let flags: Vec<String> = pairs.iter().map(|(a, b)| format!("--compare {a} {b}")).collect();
+        format!("`cargo xtask screens DIR {}`", flags.join(" "))
+    };
     let md = format!(
-        "# {title}\n\nWritten by `cargo xtask screens` from each run's `metrics.csv` and `config.json`; do not edit by hand. \
+        "# {title}\n\nWritten by {written_by} from each run's `metrics.csv` and `config.json`; do not edit by hand. \
          \"final\" figures are the mean of the last 5 evaluations (or iterations); a stopped run is shown as far as it got.\n\n\
          ![evaluation success of each run](figure.svg)\n\n{t}"
     );
@@ -174,5 +278,37 @@ mod tests {
             Run { timesteps: vec![2048.0, 4096.0], eval: vec![(2048.0, 0.5), (4096.0, 0.9)], ..Default::default() };
         let t = table(&[Screen { name: "c".into(), config: "-".into(), finished: true, run: solved }]);
         assert!(t.contains("| c | 4096 | 0.90 | 4096 | 0.70 |"), "{t}");
+    }
+
+    #[test]
+    fn a_comparison_pairs_finished_runs_by_seed_and_tests_the_means() {
+        let with = |evals: &[f64]| Run {
+            eval: evals.iter().enumerate().map(|(i, &e)| ((i + 1) as f64 * 1000.0, e)).collect(),
+            ..Default::default()
+        };
+        let screen = |name: &str, finished: bool, evals: &[f64]| Screen {
+            name: name.into(),
+            config: "-".into(),
+            finished,
+            run: with(evals),
+        };
+        let screens = vec![
+            screen("job-s1", true, &[0.0, 0.2]),
+            screen("job-s2", true, &[0.1, 0.4]),
+            screen("job-s3", false, &[0.9, 0.9]),
+            screen("proc-s1", true, &[0.5, 0.9]),
+            screen("proc-s2", true, &[0.0, 1.0]),
+            screen("proc-other", true, &[1.0]),
+        ];
+        let c = compare(&screens, "job", "proc");
+        assert!(c.contains("| 1 | 0.20, 0.10, 0.10, not reached | 0.90, 0.70, 0.70, 2000 |"), "{c}");
+        assert!(c.contains("| 2 | 0.40, 0.25, 0.25, not reached | 1.00, 0.50, 0.50, 2000 |"), "{c}");
+        assert!(!c.contains("| 3 |"), "a stopped run is left out: {c}");
+        // finals 0.10, 0.25 against 0.70, 0.50: of the 6 splits, the observed one and its mirror
+        assert!(c.contains("| final evaluation | 0.17 ± 0.11 | 0.60 ± 0.14 | 0.333 |"), "{c}");
+        assert!(c.contains("| runs reaching 0.9 | 0 of 2 | 2 of 2 | |"), "{c}");
+        assert_eq!(seed_of("proc-other", "proc"), None);
+        assert_eq!(seed_of("proc-s12", "proc"), Some(12));
+        assert_eq!(seed_of("proc-s1", "pro"), None);
     }
 }
