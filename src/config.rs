@@ -61,6 +61,23 @@ pub enum ImportanceCorrection {
     PerDecisionWeighted,
 }
 
+/// The reward that HIPPO's samples are trained with ([`HindsightConfig::reward_form`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum RewardForm {
+    /// The env's own reward, `env.reward(ag_{t+1}, g)` (the paper).
+    #[default]
+    Env,
+    /// HTRPO's sparse reward ([`crate::relabel::steps_left_rewards`]): 0 on every step, except a
+    /// step that reaches its goal (`env.is_success(ag_{t+1}, g)`), which earns the steps left in
+    /// its episode, `T - s` (`T` the env's `max_episode_steps`, `s` the step's index in its
+    /// episode from 0). A trajectory that never reaches its goal has return 0; one that does, the
+    /// sooner the more. Meant with [`HindsightConfig::end_at_goal`] (and, for the original samples,
+    /// an env whose episodes end at their first success), where only a trajectory's first success
+    /// is in the batch.
+    StepsLeft,
+}
+
 /// What training does when an env's step fails or gives a non-finite value (a simulation that
 /// went unstable, say).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -138,6 +155,9 @@ pub struct HindsightConfig {
     /// in its configs); the original samples still give the behaviour's log-probabilities, and
     /// PPO, which has no relabelled samples, ignores the setting. `true` (the paper).
     pub keep_original: bool,
+    /// The reward of the samples HIPPO trains on, original and relabelled: the env's own (`Env`,
+    /// the paper) or HTRPO's `StepsLeft`. PPO always has the env's.
+    pub reward_form: RewardForm,
 }
 
 impl HindsightConfig {
@@ -168,6 +188,7 @@ impl Default for HindsightConfig {
             guard_spares_positive: false,
             end_at_goal: false,
             keep_original: true,
+            reward_form: RewardForm::Env,
         }
     }
 }

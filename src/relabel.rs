@@ -246,6 +246,18 @@ pub fn constant_goals(goal: &[f64], episode_ends: bool, goals: &mut [f64], close
     }
 }
 
+/// HTRPO's sparse reward ([`RewardForm::StepsLeft`](crate::config::RewardForm::StepsLeft)): for
+/// each step, `horizon - episode_step[t]` where `reached[t]` (the step's next achieved goal reaches
+/// its goal), 0 elsewhere. `episode_step[t]` counts from 0, so a goal reached on the first step
+/// earns `horizon`, and one reached on the last step of a full episode earns 1.
+#[track_caller]
+pub fn steps_left_rewards(reached: &[bool], episode_step: &[usize], horizon: usize, rewards: &mut [f64]) {
+    assert!(reached.len() == rewards.len() && episode_step.len() == rewards.len(), "steps_left_rewards: lengths");
+    for ((r, &hit), &s) in rewards.iter_mut().zip(reached).zip(episode_step) {
+        *r = if hit { horizon.saturating_sub(s) as f64 } else { 0.0 };
+    }
+}
+
 /// `r'_t = reward(ag_{t+1}, g'_t)` for each step of a piece.
 pub fn relabel_rewards(
     next_achieved: &[f64],

@@ -12,7 +12,7 @@ use hippo_rl::ppo::{
 };
 use hippo_rl::relabel::{
     SegmentEnd, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
-    relabel_rewards, relabelled_status, segment_goals, spread_goals,
+    relabel_rewards, relabelled_status, segment_goals, spread_goals, steps_left_rewards,
 };
 use hippo_rl::schedule::adapt_to_kl;
 use proptest::prelude::*;
@@ -285,6 +285,32 @@ proptest! {
             prop_assert_eq!(after[t], earlier, "step {}", t);
             let expected = if reached[t] && !earlier { Terminated } else { s[t] };
             prop_assert_eq!(out[t], expected, "step {}", t);
+        }
+    }
+
+    #[test]
+    fn steps_left_rewards_pay_the_steps_left_at_a_success_and_nothing_elsewhere(
+        reached in prop::collection::vec(any::<bool>(), 1..60), horizon in 1usize..60, start in 0usize..60,
+    ) {
+        // one episode from step `start`, cut (as `end_at_goal` cuts it) at its first success
+        let steps: Vec<usize> = (start..start + reached.len()).collect();
+        let mut r = vec![f64::NAN; reached.len()];
+        steps_left_rewards(&reached, &steps, horizon, &mut r);
+        for t in 0..r.len() {
+            let expected = if reached[t] { horizon.saturating_sub(steps[t]) as f64 } else { 0.0 };
+            prop_assert_eq!(r[t], expected, "step {}", t);
+        }
+        // the undiscounted return of the cut trajectory is the steps left at its first success, 0
+        // without one; reaching one step later never pays more
+        let first = reached.iter().position(|&h| h);
+        let ret: f64 = r[..first.map_or(r.len(), |f| f + 1)].iter().sum();
+        prop_assert_eq!(ret, first.map_or(0.0, |f| horizon.saturating_sub(start + f) as f64));
+        if let Some(f) = first {
+            let mut later = vec![false; reached.len() + 1];
+            later[f + 1] = true;
+            let mut r2 = vec![0.0; later.len()];
+            steps_left_rewards(&later, &(start..start + later.len()).collect::<Vec<_>>(), horizon, &mut r2);
+            prop_assert!(r2[f + 1] <= r[f]);
         }
     }
 

@@ -2,12 +2,12 @@
 //! hindsight goals, the rewards and statuses under them, then (after the recomputation under `g'`)
 //! the filters that leave a sample out, each with its own counter.
 
-use crate::config::HindsightConfig;
+use crate::config::{HindsightConfig, RewardForm};
 use crate::env::{EpisodeStatus, GoalEnv};
 use crate::importance::{Rejection, guard};
 use crate::relabel::{
     GoalStrategy, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
-    relabel_rewards, relabelled_status, segment_goals, spread_goals,
+    relabel_rewards, relabelled_status, segment_goals, spread_goals, steps_left_rewards,
 };
 use crate::rollout::Rollout;
 use crate::stats::GuardCounts;
@@ -86,6 +86,29 @@ pub(super) fn relabelled_outcome<E: GoalEnv>(
     };
     goal_termination(&r.status, &ends(&r.desired), &ends(goals), &mut status);
     (rewards, status)
+}
+
+/// `hindsight.reward_form`: the rewards of `r` under `goals` (its own goals or hindsight ones) in
+/// that form; `env_rewards` are the env's, `env.reward(ag_{t+1}, g_t)`.
+pub(super) fn formed_rewards<E: GoalEnv>(
+    r: &Rollout,
+    goals: &[f64],
+    env_rewards: Vec<f64>,
+    form: RewardForm,
+    env: &E,
+) -> Vec<f64> {
+    match form {
+        RewardForm::StepsLeft => {
+            let gd = r.goal_dim;
+            let reached: Vec<bool> = (0..r.len())
+                .map(|t| env.is_success(&r.next_achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd]))
+                .collect();
+            let mut out = vec![0.0; r.len()];
+            steps_left_rewards(&reached, &r.episode_step, env.spec().max_episode_steps, &mut out);
+            out
+        }
+        RewardForm::Env => env_rewards,
+    }
 }
 
 /// `hindsight.end_at_goal`: ends each relabelled trajectory at the first step that reaches its
@@ -216,6 +239,22 @@ mod tests {
         r.status = vec![Running, Terminated, Running, Running, Running, Running];
         r.episode_step = vec![8, 9, 0, 1, 2, 3];
         r
+    }
+
+    #[test]
+    fn the_reward_form_takes_success_and_the_episode_length_from_the_env() {
+        // one bit: the episode lasts T = 1 step, and a step succeeds where its next bit is the goal's
+        let env = crate::envs::BitFlip::new(1).unwrap();
+        let mut r = rollout();
+        r.next_achieved = vec![1.0, 0.0, 1.0, 1.0, 0.0, 1.0];
+        let goals = vec![1.0; 6];
+        let env_rewards = vec![-7.0; 6];
+        assert_eq!(formed_rewards(&r, &goals, env_rewards.clone(), RewardForm::Env, &env), env_rewards);
+        // episode steps 8, 9, 0, 1, 2, 3: only the reached step at index 0 of its episode has a step left
+        assert_eq!(
+            formed_rewards(&r, &goals, env_rewards, RewardForm::StepsLeft, &env),
+            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+        );
     }
 
     #[test]

@@ -249,15 +249,20 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
 
     /// Original samples: the rollout under its own goals, into the batch unless HIPPO's
     /// `hindsight.keep_original` is off. Returns `log pi_old(a|s,g)`.
-    fn add_original(
+    fn add_original<E: GoalEnv>(
         &mut self,
         r: &Rollout,
+        env: &E,
         cfg: &CheckedConfig,
         it: usize,
         counts: &mut GuardCounts,
     ) -> Result<Vec<f64>, TrainError> {
         let norm_obs = self.normalized_obs(r);
-        let e = self.recompute(r, &norm_obs, &r.desired, &r.rewards, &r.status, cfg, it)?;
+        let rewards = match cfg.algo {
+            Algo::Hippo => hindsight::formed_rewards(r, &r.desired, r.rewards.clone(), cfg.hindsight.reward_form, env),
+            _ => r.rewards.clone(),
+        };
+        let e = self.recompute(r, &norm_obs, &r.desired, &rewards, &r.status, cfg, it)?;
         let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
         for t in 0..r.len() {
             if !keep {
@@ -293,6 +298,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let no = || vec![false; n];
         let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, shared, rng);
         let (rewards, mut status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
+        let rewards = hindsight::formed_rewards(r, &goals, rewards, h.reward_form, env);
         let after_goal =
             if h.end_at_goal { hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status) } else { no() };
         // ratio recomputation and GAE under g'
@@ -913,7 +919,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         self.learner.sections.clear();
         let mut logp_orig = Vec::with_capacity(self.rollouts.len());
         for r in &self.rollouts {
-            logp_orig.push(self.learner.add_original(r, cfg, it, &mut st.guards)?);
+            logp_orig.push(self.learner.add_original(r, &self.envs[0], cfg, it, &mut st.guards)?);
         }
         st.samples_original = self.learner.batch.len();
         self.learner.sections.push(st.samples_original);
