@@ -89,14 +89,8 @@ pub(super) fn relabelled_outcome<E: GoalEnv>(
 }
 
 /// `hindsight.reward_form`: the rewards of `r` under `goals` (its own goals or hindsight ones) in
-/// that form; `env_rewards` are the env's, `env.reward(ag_{t+1}, g_t)`.
-pub(super) fn formed_rewards<E: GoalEnv>(
-    r: &Rollout,
-    goals: &[f64],
-    env_rewards: Vec<f64>,
-    form: RewardForm,
-    env: &E,
-) -> Vec<f64> {
+/// that form, or `None` for the env's own (`env.reward(ag_{t+1}, g_t)`, which the caller has).
+pub(super) fn formed_rewards<E: GoalEnv>(r: &Rollout, goals: &[f64], form: RewardForm, env: &E) -> Option<Vec<f64>> {
     match form {
         RewardForm::StepsLeft => {
             let gd = r.goal_dim;
@@ -105,9 +99,9 @@ pub(super) fn formed_rewards<E: GoalEnv>(
                 .collect();
             let mut out = vec![0.0; r.len()];
             steps_left_rewards(&reached, &r.episode_step, env.spec().max_episode_steps, &mut out);
-            out
+            Some(out)
         }
-        RewardForm::Env => env_rewards,
+        RewardForm::Env => None,
     }
 }
 
@@ -248,13 +242,9 @@ mod tests {
         let mut r = rollout();
         r.next_achieved = vec![1.0, 0.0, 1.0, 1.0, 0.0, 1.0];
         let goals = vec![1.0; 6];
-        let env_rewards = vec![-7.0; 6];
-        assert_eq!(formed_rewards(&r, &goals, env_rewards.clone(), RewardForm::Env, &env), env_rewards);
+        assert_eq!(formed_rewards(&r, &goals, RewardForm::Env, &env), None, "the env's rewards stand");
         // episode steps 8, 9, 0, 1, 2, 3: only the reached step at index 0 of its episode has a step left
-        assert_eq!(
-            formed_rewards(&r, &goals, env_rewards, RewardForm::StepsLeft, &env),
-            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
-        );
+        assert_eq!(formed_rewards(&r, &goals, RewardForm::StepsLeft, &env).unwrap(), [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
     }
 
     #[test]

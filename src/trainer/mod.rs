@@ -258,11 +258,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         counts: &mut GuardCounts,
     ) -> Result<Vec<f64>, TrainError> {
         let norm_obs = self.normalized_obs(r);
-        let rewards = match cfg.algo {
-            Algo::Hippo => hindsight::formed_rewards(r, &r.desired, r.rewards.clone(), cfg.hindsight.reward_form, env),
-            _ => r.rewards.clone(),
+        let formed = match cfg.algo {
+            Algo::Hippo => hindsight::formed_rewards(r, &r.desired, cfg.hindsight.reward_form, env),
+            _ => None,
         };
-        let e = self.recompute(r, &norm_obs, &r.desired, &rewards, &r.status, cfg, it)?;
+        let rewards = formed.as_deref().unwrap_or(&r.rewards);
+        let e = self.recompute(r, &norm_obs, &r.desired, rewards, &r.status, cfg, it)?;
         let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
         for t in 0..r.len() {
             if !keep {
@@ -298,7 +299,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let no = || vec![false; n];
         let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, shared, rng);
         let (rewards, mut status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
-        let rewards = hindsight::formed_rewards(r, &goals, rewards, h.reward_form, env);
+        let rewards = hindsight::formed_rewards(r, &goals, h.reward_form, env).unwrap_or(rewards);
         let after_goal =
             if h.end_at_goal { hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status) } else { no() };
         // ratio recomputation and GAE under g'

@@ -8,7 +8,7 @@
 //! test of the difference of the means.
 
 use crate::Result;
-use crate::metrics::{Run, mean_eval, mean_std, permutation_p, tail_mean};
+use crate::metrics::{Run, mean_eval, permutation_p, pm, tail_mean};
 use crate::verdict::fig;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -130,15 +130,6 @@ fn seed_of(name: &str, prefix: &str) -> Option<u64> {
     name.strip_prefix(prefix)?.strip_prefix("-s")?.parse().ok()
 }
 
-/// A group's figure as mean ± std, or "-".
-fn group(v: &[f64]) -> String {
-    if v.is_empty() {
-        return "-".into();
-    }
-    let (m, sd) = mean_std(v);
-    format!("{m:.2} ± {sd:.2}")
-}
-
 /// The comparison of the finished runs `a-sN` against `b-sN`.
 fn compare(screens: &[Screen], a: &str, b: &str) -> String {
     let finished = |prefix: &str| -> Vec<(u64, &Run)> {
@@ -191,7 +182,7 @@ fn compare(screens: &[Screen], a: &str, b: &str) -> String {
     let fin: fn(&Run) -> f64 = Run::final_eval;
     let whole: fn(&Run) -> f64 = mean_eval;
     for (what, f) in [("best evaluation", best), ("final evaluation", fin), ("mean of all evaluations", whole)] {
-        let _ = writeln!(w, "| {what} | {} | {} | {} |", group(&figures(&ga, f)), group(&figures(&gb, f)), p(f));
+        let _ = writeln!(w, "| {what} | {} | {} | {} |", pm(&figures(&ga, f), 2), pm(&figures(&gb, f), 2), p(f));
     }
     let _ =
         writeln!(w, "| runs reaching 0.9 | {} of {} | {} of {} | |", reached(&ga), ga.len(), reached(&gb), gb.len());
