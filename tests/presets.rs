@@ -1,5 +1,6 @@
 //! The examples' presets: which one a Fetch task gets, and that a run trains with the preset's
-//! settings, widths and initial log-std unless the command line replaces them, and records its name.
+//! settings, widths and initial log-std unless the command line replaces them, and records its name
+//! and initial log-std.
 #![cfg(feature = "plot")]
 
 #[path = "../examples/common/mod.rs"]
@@ -59,6 +60,7 @@ fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
     let (s, entropy) = run(&dir.join("preset"), &preset, &[]);
     assert_eq!(s.metadata.get("preset").map(String::as_str), Some("test-preset"));
     assert_eq!(s.metadata.get("hidden").map(String::as_str), Some("8"));
+    assert_eq!(s.metadata.get("log_std_init").map(String::as_str), Some("-1"));
     assert_eq!(s.config["n_steps"], 128);
     assert_eq!(s.config["eval_every"], 3);
 
@@ -69,6 +71,7 @@ fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
     let (t, entropy_std1) = run(&dir.join("flags"), &preset, &flags);
     assert_eq!(t.metadata.get("preset").map(String::as_str), Some("test-preset"));
     assert_eq!(t.metadata.get("hidden").map(String::as_str), Some("4,4"));
+    assert_eq!(t.metadata.get("log_std_init").map(String::as_str), Some("0"));
     assert_eq!(t.config["n_steps"], 64);
     assert_eq!(t.config["eval_every"], HippoConfig::default().eval_every);
     // a Gaussian's entropy grows by 1 per action dimension when its log-std does: PointReach has 3,

@@ -545,6 +545,9 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     let mut checkpoint_every = args.checkpoint_every;
     let mut hidden = args.hidden.as_ref().map_or_else(|| preset.hidden.clone(), |h| h.0.clone());
     let mut preset_name = preset.name.to_string();
+    // the Gaussian policy's initial log-std, kept in the metadata so that a run's directory says
+    // how to start it again (the checkpoint's weights carry the std it has now, not where it began)
+    let mut initial_log_std = preset.log_std_init.map(|preset_value| args.log_std_init.unwrap_or(preset_value));
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
             let path = match &group {
@@ -575,6 +578,7 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             hidden = parse_hidden(user.get("hidden").map_or("", String::as_str))?;
             // a checkpoint written before presets were named ran with the example's defaults
             preset_name = user.get("preset").cloned().unwrap_or_else(|| "unrecorded".to_string());
+            initial_log_std = user.get("log_std_init").and_then(|v| v.parse().ok());
             let n_envs: usize = user.get("n_envs").map_or(Ok(0), |n| n.parse())?;
             let envs = (0..n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
             let eval_env = make_env(reward)?;
@@ -656,6 +660,9 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     ]);
     if let Some(k) = checkpoint_every {
         user.insert("checkpoint_every".to_string(), k.to_string());
+    }
+    if let Some(log_std) = initial_log_std {
+        user.insert("log_std_init".to_string(), log_std.to_string());
     }
     trainer.policy().describe(&mut user);
     if ranks > 1 {
