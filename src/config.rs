@@ -78,6 +78,24 @@ pub enum RewardForm {
     StepsLeft,
 }
 
+/// The return a relabelled step of a one-step segment (`Future` goals) is trained on
+/// ([`HindsightConfig::future_return`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum FutureReturn {
+    /// The step's own reward under its goal, `r(ag_{t+1}, g')`, then its segment end (the paper's
+    /// one-step segment): an action whose effect reaches `g'` only some steps later (a strike that
+    /// sends an object sliding, a grasp before a lift) earns what any other action there earns.
+    #[default]
+    OneStep,
+    /// The discounted return of the way the episode took from the step to the first later step
+    /// that reaches the step's goal ([`crate::relabel::return_to_arrival`], with the rewards in
+    /// `reward_form`), and the step terminates: a `Future` goal is where the episode went, so it
+    /// is always reached, and the return says how soon. A Monte Carlo return, with no critic
+    /// between the step and the arrival.
+    ToArrival,
+}
+
 /// What training does when an env's step fails or gives a non-finite value (a simulation that
 /// went unstable, say).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -158,6 +176,11 @@ pub struct HindsightConfig {
     /// The reward of the samples HIPPO trains on, original and relabelled: the env's own (`Env`,
     /// the paper) or HTRPO's `StepsLeft`. PPO always has the env's.
     pub reward_form: RewardForm,
+    /// With `Future` goals, what a relabelled step's return is: its own reward under its goal
+    /// (`OneStep`, the paper) or the return of the way to the first arrival at its goal
+    /// (`ToArrival`). Only `Future` takes `ToArrival`: the other strategies' segments already run
+    /// over several steps.
+    pub future_return: FutureReturn,
 }
 
 impl HindsightConfig {
@@ -189,6 +212,7 @@ impl Default for HindsightConfig {
             end_at_goal: false,
             keep_original: true,
             reward_form: RewardForm::Env,
+            future_return: FutureReturn::OneStep,
         }
     }
 }
@@ -650,6 +674,16 @@ impl HippoConfig {
             }
             GoalStrategy::Shared { goals } => at_least("hindsight.strategy.Shared.goals", goals, 1)?,
             GoalStrategy::Final | GoalStrategy::Original | GoalStrategy::Closest => {}
+        }
+        if h.future_return == FutureReturn::ToArrival && !matches!(h.strategy, GoalStrategy::Future { .. }) {
+            return Err(err(
+                "hindsight.future_return",
+                format!(
+                    "ToArrival is the return of a one-step segment, which only Future goals make; {:?} goals' segments \
+                     already run over several steps: leave it OneStep",
+                    h.strategy
+                ),
+            ));
         }
         if let ImportanceCorrection::Truncated { max } = h.importance {
             positive("hindsight.importance.Truncated.max", max)?;

@@ -258,6 +258,26 @@ pub fn steps_left_rewards(reached: &[bool], episode_step: &[usize], horizon: usi
     }
 }
 
+/// The return of one relabelled step under
+/// [`FutureReturn::ToArrival`](crate::config::FutureReturn::ToArrival). `rewards[i]` and
+/// `reached[i]` are the reward and the arrival of step `t + i` of the episode under step `t`'s
+/// hindsight goal (`reached[i]`: `ag_{t+i+1}` reaches it). The result is
+/// `sum_{i <= a} gamma^i rewards[i]` for the first `a` with `reached[a]`, the return of the way the
+/// episode took to that goal, ended at its first arrival; `None` where no step reaches it.
+///
+/// ```
+/// use hippo_rl::relabel::return_to_arrival;
+/// // a -1/0 reward: two steps short of the goal, then there
+/// assert_eq!(return_to_arrival(&[-1.0, -1.0, 0.0, -1.0], &[false, false, true, false], 0.5), Some(-1.5));
+/// assert_eq!(return_to_arrival(&[-1.0], &[false], 0.5), None);
+/// ```
+#[track_caller]
+pub fn return_to_arrival(rewards: &[f64], reached: &[bool], gamma: f64) -> Option<f64> {
+    assert_eq!(rewards.len(), reached.len(), "return_to_arrival: one reward per step");
+    let arrival = reached.iter().position(|&hit| hit)?;
+    Some(rewards[..=arrival].iter().rev().fold(0.0, |later, &r| r + gamma * later))
+}
+
 /// `r'_t = reward(ag_{t+1}, g'_t)` for each step of a piece.
 pub fn relabel_rewards(
     next_achieved: &[f64],

@@ -1,6 +1,6 @@
 //! The config: serde round trip, unknown fields rejected, errors that name the field.
 
-use hippo_rl::config::{AdaptiveLr, Algo, GoalInput, HippoConfig, ImportanceCorrection, Minibatch};
+use hippo_rl::config::{AdaptiveLr, Algo, FutureReturn, GoalInput, HippoConfig, ImportanceCorrection, Minibatch};
 use hippo_rl::relabel::{GoalStrategy, SegmentEnd};
 
 #[test]
@@ -10,6 +10,7 @@ fn serde_round_trip_keeps_every_field() {
     cfg.hindsight.segment_end = SegmentEnd::Bootstrap;
     cfg.hindsight.importance = ImportanceCorrection::Truncated { max: 1.5 };
     cfg.hindsight.replay_iterations = 3;
+    cfg.hindsight.future_return = FutureReturn::ToArrival;
     cfg.guards.target_kl = Some(0.05);
     let json = serde_json::to_string_pretty(&cfg).unwrap();
     let back: HippoConfig = serde_json::from_str(&json).unwrap();
@@ -87,6 +88,14 @@ fn errors_name_the_field() {
     let mut c = HippoConfig::default();
     c.hindsight.strategy = GoalStrategy::Segment { horizon: 0 };
     assert_eq!(c.check().unwrap_err().field, "hindsight.strategy.Segment.horizon");
+    // the return to arrival is for Future's one-step segments only
+    let mut c = HippoConfig::default();
+    c.hindsight.future_return = FutureReturn::ToArrival;
+    assert_eq!(c.check().unwrap_err().field, "hindsight.future_return");
+    c.hindsight.strategy = GoalStrategy::Future { k: 4 };
+    assert!(c.check().is_ok());
+    let read: HippoConfig = serde_json::from_str(r#"{"hindsight": {"future_return": "ToArrival"}}"#).unwrap();
+    assert_eq!(read.hindsight.future_return, FutureReturn::ToArrival);
     let mut c = HippoConfig::default();
     c.guards.dual_clip = Some(0.5);
     assert_eq!(c.check().unwrap_err().field, "guards.dual_clip");

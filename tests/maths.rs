@@ -12,7 +12,7 @@ use hippo_rl::ppo::{
 };
 use hippo_rl::relabel::{
     SegmentEnd, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
-    relabel_rewards, relabelled_status, segment_goals, spread_goals, steps_left_rewards,
+    relabel_rewards, relabelled_status, return_to_arrival, segment_goals, spread_goals, steps_left_rewards,
 };
 use hippo_rl::schedule::adapt_to_kl;
 use proptest::prelude::*;
@@ -311,6 +311,41 @@ proptest! {
             let mut r2 = vec![0.0; later.len()];
             steps_left_rewards(&later, &(start..start + later.len()).collect::<Vec<_>>(), horizon, &mut r2);
             prop_assert!(r2[f + 1] <= r[f]);
+        }
+    }
+
+    #[test]
+    fn the_return_to_arrival_is_the_gae_return_of_the_way_cut_at_its_first_arrival(
+        rewards in prop::collection::vec(-2.0..1.0f64, 1..60), reached in prop::collection::vec(any::<bool>(), 60),
+        gamma in 0.0..1.0f64,
+    ) {
+        let reached = &reached[..rewards.len()];
+        let got = return_to_arrival(&rewards, reached, gamma);
+        match reached.iter().position(|&h| h) {
+            None => prop_assert_eq!(got, None),
+            Some(a) => {
+                // the relabelled trajectory up to its arrival, terminated there: with values 0 and
+                // lambda 1 its GAE advantage at the first step is its discounted return
+                let n = a + 1;
+                let mut status = vec![Running; n];
+                status[a] = Terminated;
+                let mut adv = vec![0.0; n];
+                gae(&rewards[..n], &vec![0.0; n], &vec![0.0; n], &status, gamma, 1.0, &mut adv);
+                let got = got.unwrap();
+                prop_assert!((got - adv[0]).abs() <= 1e-9 * (1.0 + adv[0].abs()), "{} against {}", got, adv[0]);
+                // what comes after the arrival does not count
+                let mut longer = rewards.clone();
+                longer.push(-5.0);
+                let mut reached_longer = reached.to_vec();
+                reached_longer.push(true);
+                prop_assert_eq!(return_to_arrival(&longer, &reached_longer, gamma), Some(got));
+                // with a -1/0 reward (-1 until the arrival, 0 at it) the return counts the steps
+                // short of it: -(1 - gamma^a) / (1 - gamma)
+                let sparse: Vec<f64> = (0..n).map(|i| if i == a { 0.0 } else { -1.0 }).collect();
+                let expected: f64 = -(0..a).map(|i| gamma.powi(i as i32)).sum::<f64>();
+                let sparse_ret = return_to_arrival(&sparse, &reached[..n], gamma).unwrap();
+                prop_assert!((sparse_ret - expected).abs() <= 1e-9 * (1.0 + expected.abs()));
+            }
         }
     }
 

@@ -7,7 +7,7 @@ use crate::env::{EpisodeStatus, GoalEnv};
 use crate::importance::{Rejection, guard};
 use crate::relabel::{
     GoalStrategy, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
-    relabel_rewards, relabelled_status, segment_goals, spread_goals, steps_left_rewards,
+    relabel_rewards, relabelled_status, return_to_arrival, segment_goals, spread_goals, steps_left_rewards,
 };
 use crate::rollout::Rollout;
 use crate::stats::GuardCounts;
@@ -102,6 +102,48 @@ pub(super) fn formed_rewards<E: GoalEnv>(r: &Rollout, goals: &[f64], form: Rewar
             Some(out)
         }
         RewardForm::Env => None,
+    }
+}
+
+/// `hindsight.future_return: ToArrival`: each relabelled step's reward becomes the discounted
+/// return of the way its episode took from the step to the first step of its piece that reaches
+/// the step's goal, under that goal (the env's rewards, or `form`'s), and the step terminates
+/// there. A step whose goal no later step of its piece reaches keeps its one-step reward and status.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn returns_to_arrival<E: GoalEnv>(
+    r: &Rollout,
+    pieces: &[Range<usize>],
+    goals: &[f64],
+    form: RewardForm,
+    gamma: f64,
+    env: &E,
+    rewards: &mut [f64],
+    status: &mut [EpisodeStatus],
+) {
+    let gd = r.goal_dim;
+    let horizon = env.spec().max_episode_steps;
+    let (mut way, mut hit) = (Vec::new(), Vec::new());
+    for p in pieces {
+        for t in p.clone() {
+            let goal = &goals[t * gd..(t + 1) * gd];
+            way.clear();
+            hit.clear();
+            for j in t..p.end {
+                let ag = &r.next_achieved[j * gd..(j + 1) * gd];
+                way.push(env.reward(ag, goal));
+                hit.push(env.is_success(ag, goal));
+                if hit[hit.len() - 1] {
+                    break;
+                }
+            }
+            if form == RewardForm::StepsLeft {
+                steps_left_rewards(&hit, &r.episode_step[t..t + hit.len()], horizon, &mut way);
+            }
+            if let Some(ret) = return_to_arrival(&way, &hit, gamma) {
+                rewards[t] = ret;
+                status[t] = EpisodeStatus::Terminated;
+            }
+        }
     }
 }
 
@@ -245,6 +287,31 @@ mod tests {
         assert_eq!(formed_rewards(&r, &goals, RewardForm::Env, &env), None, "the env's rewards stand");
         // episode steps 8, 9, 0, 1, 2, 3: only the reached step at index 0 of its episode has a step left
         assert_eq!(formed_rewards(&r, &goals, RewardForm::StepsLeft, &env).unwrap(), [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn the_return_to_arrival_runs_each_step_to_its_goal_within_its_piece() {
+        // one bit (-1/0 reward, success where the bit is the goal's); pieces [0, 2) and [2, 6)
+        let env = crate::envs::BitFlip::new(1).unwrap();
+        let mut r = rollout();
+        r.next_achieved = vec![0.0, 1.0, 0.0, 0.0, 1.0, 0.0];
+        let goals = vec![1.0; 6];
+        let mut rewards = vec![7.0; 6];
+        let mut status = vec![EpisodeStatus::Truncated; 6];
+        returns_to_arrival(&r, &r.pieces(), &goals, RewardForm::Env, 0.5, &env, &mut rewards, &mut status);
+        // step 0 arrives a step later, step 1 at once; the second piece arrives at its step 4 (index
+        // 4), and not again: step 5 keeps its one-step reward and status (the piece ends first)
+        assert_eq!(rewards, [-1.0, 0.0, -1.5, -1.0, 0.0, 7.0]);
+        use EpisodeStatus::{Terminated, Truncated};
+        assert_eq!(status, [Terminated, Terminated, Terminated, Terminated, Terminated, Truncated]);
+        // the first piece does not look into the second: its goal there is reached only at index 4
+        let mut goals = goals;
+        goals[0] = 0.0; // reached at once (index 0)
+        goals[1] = 0.0; // its bit is 1, and its piece ends there: no arrival
+        let (mut rewards, mut status) = (vec![7.0; 6], vec![Truncated; 6]);
+        returns_to_arrival(&r, &r.pieces(), &goals, RewardForm::Env, 0.5, &env, &mut rewards, &mut status);
+        assert_eq!((rewards[0], status[0]), (0.0, Terminated));
+        assert_eq!((rewards[1], status[1]), (7.0, Truncated));
     }
 
     #[test]

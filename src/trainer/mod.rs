@@ -4,7 +4,7 @@
 //! each step is a well-named function in this module or a pure one in [`crate::gae`],
 //! [`crate::relabel`], [`crate::importance`] and [`crate::ppo`].
 
-use crate::config::{Algo, CheckedConfig, PolicyStep};
+use crate::config::{Algo, CheckedConfig, FutureReturn, PolicyStep};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
@@ -299,9 +299,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let no = || vec![false; n];
         let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, shared, rng);
         let (rewards, mut status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
-        let rewards = hindsight::formed_rewards(r, &goals, h.reward_form, env).unwrap_or(rewards);
+        let mut rewards = hindsight::formed_rewards(r, &goals, h.reward_form, env).unwrap_or(rewards);
         let after_goal =
             if h.end_at_goal { hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status) } else { no() };
+        if h.future_return == FutureReturn::ToArrival {
+            hindsight::returns_to_arrival(r, &pieces, &goals, h.reward_form, cfg.gamma, env, &mut rewards, &mut status);
+        }
         // ratio recomputation and GAE under g'
         let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
