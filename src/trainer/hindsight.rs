@@ -304,7 +304,7 @@ mod tests {
         assert_eq!(rewards, [-1.0, 0.0, -1.5, -1.0, 0.0, 7.0]);
         use EpisodeStatus::{Terminated, Truncated};
         assert_eq!(status, [Terminated, Terminated, Terminated, Terminated, Terminated, Truncated]);
-        // the first piece does not look into the second: its goal there is reached only at index 4
+        // the first piece does not look into the second (where goal 0 is reached at index 2)
         let mut goals = goals;
         goals[0] = 0.0; // reached at once (index 0)
         goals[1] = 0.0; // its bit is 1, and its piece ends there: no arrival
