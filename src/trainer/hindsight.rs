@@ -130,9 +130,10 @@ pub(super) fn returns_to_arrival<E: GoalEnv>(
             hit.clear();
             for j in t..p.end {
                 let ag = &r.next_achieved[j * gd..(j + 1) * gd];
+                let reached = env.is_success(ag, goal);
                 way.push(env.reward(ag, goal));
-                hit.push(env.is_success(ag, goal));
-                if hit[hit.len() - 1] {
+                hit.push(reached);
+                if reached {
                     break;
                 }
             }
