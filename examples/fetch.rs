@@ -7,8 +7,9 @@
 //! ```
 //!
 //! Without `--preset`, each task trains with the preset that solved it here: `defaults` for reach
-//! (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch-manipulation` for push, slide and
-//! pick-and-place (`HippoConfig::fetch_manipulation()`, 64 x 64 networks, initial log-std -0.5).
+//! (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch-push` for push
+//! (`HippoConfig::fetch_push()`), `fetch-manipulation` for slide and pick-and-place
+//! (`HippoConfig::fetch_manipulation()`); both with 64 x 64 networks and initial log-std -0.5.
 //! The run says at its start which one it uses; `--config`, `--hidden` and `--log-std-init` replace
 //! parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
 //! is an error).
@@ -38,7 +39,8 @@ enum Task {
 /// The `--preset` values.
 #[derive(Clone, Copy, PartialEq, Eq, Debug, ValueEnum)]
 enum PresetArg {
-    /// The preset proven for the task: `defaults` for reach, `fetch-manipulation` for the others.
+    /// The preset proven for the task: `defaults` for reach, `fetch-push` for push,
+    /// `fetch-manipulation` for slide and pick-and-place.
     Task,
     /// `HippoConfig::default()`, 64 x 64 networks, std 1.
     Defaults,
@@ -46,6 +48,8 @@ enum PresetArg {
     Paper,
     /// `HippoConfig::fetch_manipulation()`, 64 x 64 networks, initial log-std -0.5.
     FetchManipulation,
+    /// `HippoConfig::fetch_push()`, 64 x 64 networks, initial log-std -0.5.
+    FetchPush,
 }
 
 impl Task {
@@ -167,6 +171,7 @@ fn main() -> ExitCode {
             PresetArg::Defaults => common::Preset::defaults(),
             PresetArg::Paper => common::Preset::paper(),
             PresetArg::FetchManipulation => common::Preset::fetch_manipulation(),
+            PresetArg::FetchPush => common::Preset::fetch_push(),
         };
         match task {
             Task::Reach => run::<Reach>(&args.common, &preset, end_at_success),

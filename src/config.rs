@@ -549,6 +549,22 @@ impl HippoConfig {
         }
     }
 
+    /// The preset for sparse FetchPush: [`HippoConfig::fetch_manipulation`] with `Bootstrap` segment
+    /// ends and [`HindsightConfig::end_at_goal`]. A relabelled step that does not reach its goal `g'`
+    /// bootstraps from the critic, `r + gamma V(s', g')`, and one that reaches it ends there, so the
+    /// critic carries the arrival back to the steps before it (a TD target, as HER's critic
+    /// learns it). On FetchPush it passes 0.9 sooner than `fetch_manipulation()` (docs/experiments.md,
+    /// "Manipulation, eleventh"); on FetchSlide and FetchPickAndPlace it does not help. Use it with a
+    /// log-std that starts at -0.5, as the other preset. As JSON: `{"eval_episodes": 50,
+    /// "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Bootstrap",
+    /// "importance": "None", "drop_achieved_goals": true, "end_at_goal": true}}`.
+    pub fn fetch_push() -> Self {
+        let mut c = HippoConfig::fetch_manipulation();
+        c.hindsight.segment_end = SegmentEnd::Bootstrap;
+        c.hindsight.end_at_goal = true;
+        c
+    }
+
     /// The preset of the bit-flip grid (see `docs/results-bit-flip.md` and `docs/experiments.md`,
     /// "Bit flipping"): HTRPO's batch and step sizes for bit flipping (512-step iterations, learning
     /// rate 1e-3, `gamma = 0.98`), a learning rate that **adapts to a KL of 0.02** per update

@@ -188,8 +188,8 @@ impl Preset {
         Preset { name: "paper", source: "HippoConfig::paper()", config: HippoConfig::paper(), ..Preset::defaults() }
     }
 
-    /// The preset that solves sparse FetchPush: `HippoConfig::fetch_manipulation()`, 64 x 64
-    /// networks, initial log-std -0.5.
+    /// The manipulation preset: `HippoConfig::fetch_manipulation()`, 64 x 64 networks, initial
+    /// log-std -0.5.
     pub fn fetch_manipulation() -> Preset {
         Preset {
             name: "fetch-manipulation",
@@ -200,14 +200,26 @@ impl Preset {
         }
     }
 
+    /// The FetchPush preset: `HippoConfig::fetch_push()` (the manipulation preset with `Bootstrap`
+    /// segment ends cut at the goal), 64 x 64 networks, initial log-std -0.5.
+    pub fn fetch_push() -> Preset {
+        Preset {
+            name: "fetch-push",
+            source: "HippoConfig::fetch_push()",
+            config: HippoConfig::fetch_push(),
+            ..Preset::fetch_manipulation()
+        }
+    }
+
     /// The preset that the grids proved for a Fetch task (by its env name, e.g. `FetchPush`):
-    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch_manipulation`] for
-    /// FetchPush, FetchSlide and FetchPickAndPlace (docs/results-manipulation.md); `None` for
-    /// another name.
+    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch_push`] for FetchPush
+    /// and [`Preset::fetch_manipulation`] for FetchSlide and FetchPickAndPlace
+    /// (docs/results-manipulation.md); `None` for another name.
     pub fn for_fetch_task(env_name: &str) -> Option<Preset> {
         match env_name {
             "FetchReach" => Some(Preset::defaults()),
-            "FetchPush" | "FetchSlide" | "FetchPickAndPlace" => Some(Preset::fetch_manipulation()),
+            "FetchPush" => Some(Preset::fetch_push()),
+            "FetchSlide" | "FetchPickAndPlace" => Some(Preset::fetch_manipulation()),
             _ => None,
         }
     }

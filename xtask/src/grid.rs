@@ -243,10 +243,17 @@ pub fn same_config(a: &str, b: &str) -> bool {
     }
 }
 
-/// The HIPPO settings of the manipulation grid (PPO runs the same config, whose hindsight fields
-/// it ignores): `HippoConfig::fetch_manipulation()`.
+/// The settings of the manipulation grid: `HippoConfig::fetch_manipulation()`, which PPO runs on
+/// every task (it ignores the hindsight fields) and HIPPO on FetchSlide and FetchPickAndPlace.
 pub fn manipulation_config() -> String {
     config_json(&HippoConfig::fetch_manipulation())
+}
+
+/// The config of the manipulation grid's run of `algo` on `task` (the example's `--task`): HIPPO on
+/// FetchPush runs its own preset, `HippoConfig::fetch_push()`; every other run
+/// [`manipulation_config`].
+pub fn manipulation_config_for(task: &str, algo: &str) -> String {
+    if task == "push" && algo == "hippo" { config_json(&HippoConfig::fetch_push()) } else { manipulation_config() }
 }
 
 /// The settings of the bit-flip grid: `HippoConfig::bit_flip()` (PPO runs the same config, whose

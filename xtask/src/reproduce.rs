@@ -340,7 +340,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                         seed,
                         steps,
                         ablation: None,
-                        config: manipulation_config(),
+                        config: manipulation_config_for(task, algo),
                     });
                 }
             }
@@ -886,12 +886,19 @@ mod tests {
     }
 
     #[test]
-    fn the_manipulation_grid_runs_every_task_with_the_preset() {
+    fn the_manipulation_grid_runs_every_task_with_its_preset() {
         let o = opts(&["--grid", "manipulation"]);
         assert_eq!((o.seeds, o.steps), (3, 2_000_000));
         let runs = plan(&o);
         assert_eq!(runs.len(), 3 * 2 * 3);
-        assert!(runs.iter().all(|r| r.reward == "sparse" && r.config == manipulation_config() && r.ablation.is_none()));
+        assert!(runs.iter().all(|r| r.reward == "sparse" && r.ablation.is_none()));
+        // HIPPO on FetchPush runs its own preset; every other run the manipulation preset
+        for r in &runs {
+            let own = r.task == "push" && r.algo == "hippo";
+            let want = if own { config_json(&HippoConfig::fetch_push()) } else { manipulation_config() };
+            assert_eq!(r.config, want, "{}", r.name);
+        }
+        assert_ne!(config_json(&HippoConfig::fetch_push()), manipulation_config());
         assert!(runs.iter().any(|r| r.name == "pick-and-place-hippo-sparse-s3" && r.task == "pick-and-place"));
         let push = plan(&opts(&["--grid", "manipulation", "--tasks", "push", "--seeds", "1"]));
         assert_eq!(
@@ -1061,7 +1068,8 @@ mod tests {
         };
         // the PPO run is finished as planned; the HIPPO run ran with another budget
         write(&out.join("runs/push-ppo-sparse-s1"), &manipulation_config(), 2_000_000);
-        write(&out.join("runs/push-hippo-sparse-s1"), &manipulation_config(), 1_000);
+        let hippo = runs.iter().find(|r| r.algo == "hippo").unwrap();
+        write(&out.join("runs/push-hippo-sparse-s1"), &hippo.config, 1_000);
         std::fs::write(out.join("start_solved-push.json"), "{}").unwrap();
         assert_eq!(keep_runs(&out, &kept, &refs).unwrap(), 1);
         assert!(kept.join("push-ppo-sparse-s1/metrics.csv").is_file());
@@ -1108,7 +1116,12 @@ mod tests {
 
     #[test]
     fn the_presets_come_from_the_crate_and_the_kept_runs_are_still_theirs() {
-        for preset in [HippoConfig::fetch_manipulation(), HippoConfig::bit_flip(), HippoConfig::paper()] {
+        for preset in [
+            HippoConfig::fetch_manipulation(),
+            HippoConfig::fetch_push(),
+            HippoConfig::bit_flip(),
+            HippoConfig::paper(),
+        ] {
             assert_eq!(resolve(&config_json(&preset)), Some(preset));
         }
         assert_eq!(config_json(&HippoConfig::default()), "{}");
