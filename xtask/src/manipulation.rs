@@ -120,6 +120,15 @@ fn start_share(out: &Path, task: &str) -> Option<(f64, u64)> {
     Some((v["share"].as_f64()?, v["episodes"].as_u64()?))
 }
 
+/// The env steps of a run's first evaluation at or above 0.9, with the wall-clock seconds into the
+/// run at that point: `802816 (651 s)`, or `never`.
+fn first_with_wall(r: &Run) -> String {
+    match (r.first_eval_0_9(), r.wall_s_to_0_9()) {
+        (Some(t), Some(s)) => format!("{} ({s:.0} s)", t as u64),
+        (t, _) => steps(t),
+    }
+}
+
 /// Which config each task's runs started with, in words: one sentence when every run shares one,
 /// else one clause per config naming the algorithm and task groups that ran it (from the runs'
 /// records, the planned config where a group has none yet).
@@ -197,11 +206,12 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         w,
         "\"final\" is the mean of the last 5 evaluations (\"-\": no evaluations). The share of starts already solved is counted over \
          fresh resets drawn by the env (object within 5 cm of the goal before any step): a policy that never \
-         touches the object succeeds about that often.\n"
+         touches the object succeeds about that often. The wall time beside a first 0.9 is the run's own clock \
+         at that evaluation (evaluations included), with the grid's other runs sharing the machine.\n"
     );
     let _ = writeln!(
         w,
-        "| task | starts already solved | algo | seeds x env steps | runs finished | final eval success | first eval >= 0.9 at (per seed) | collapsed after 0.9 | non-finite | wall s per run |"
+        "| task | starts already solved | algo | seeds x env steps | runs finished | final eval success | first eval >= 0.9 at, steps (wall s), per seed | collapsed after 0.9 | non-finite | wall s per run |"
     );
     let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|");
     for &task in &tasks {
@@ -222,7 +232,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
                 continue;
             }
             let fe: Vec<f64> = g.iter().map(|r| r.final_eval()).collect();
-            let firsts: Vec<String> = g.iter().map(|r| steps(r.first_eval_0_9())).collect();
+            let firsts: Vec<String> = g.iter().map(|r| first_with_wall(r)).collect();
             let collapsed = g.iter().filter(|r| r.collapsed()).count();
             let nf = g.iter().filter(|r| r.non_finite).count();
             let wall: Vec<f64> = g.iter().map(|r| r.wall_s).collect();
@@ -241,7 +251,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let _ = writeln!(w, "\n## Every run\n");
     let _ = writeln!(
         w,
-        "| run | env steps | final eval success | best eval | first eval >= 0.9 at | lowest eval after (single / 5-mean) | final training success | final entropy | relabelled steps dropped (goal already achieved) | collapsed | non-finite | wall s |"
+        "| run | env steps | final eval success | best eval | first eval >= 0.9 at, steps (wall s) | lowest eval after (single / 5-mean) | final training success | final entropy | relabelled steps dropped (goal already achieved) | collapsed | non-finite | wall s |"
     );
     let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in plan {
@@ -257,7 +267,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
             r.name,
             d.timesteps.last().map_or(0, |&t| t as u64),
             fig(d.final_eval(), 2),
-            steps(d.first_eval_0_9()),
+            first_with_wall(d),
             fig(tail_mean(&d.success), 2),
             fig(tail_mean(&d.entropy), 2),
             d.dropped_achieved,

@@ -13,6 +13,8 @@ pub struct Run {
     pub success: Vec<f64>,
     /// Evaluations: (timesteps, success).
     pub eval: Vec<(f64, f64)>,
+    /// The run's wall-clock seconds (`wall_s`) at each evaluation of `eval`.
+    pub eval_wall_s: Vec<f64>,
     /// Evaluations: (timesteps, mean return of the deterministic episodes).
     pub eval_return: Vec<(f64, f64)>,
     /// Policy entropy per iteration.
@@ -72,6 +74,7 @@ impl Run {
             r.success.push(f(2));
             if let Some(e) = cells.get(c[3]).and_then(|v| v.parse::<f64>().ok()) {
                 r.eval.push((t, e));
+                r.eval_wall_s.push(f(12));
             }
             if let Some(e) = cells.get(c[14]).and_then(|v| v.parse::<f64>().ok()) {
                 r.eval_return.push((t, e));
@@ -96,6 +99,13 @@ impl Run {
     /// First evaluation at or above 0.9.
     pub fn first_eval_0_9(&self) -> Option<f64> {
         self.first_eval_at(0.9)
+    }
+
+    /// Wall-clock seconds into the run at its first evaluation at or above 0.9 (`None` if none, or
+    /// if the run's metrics have no wall time there).
+    pub fn wall_s_to_0_9(&self) -> Option<f64> {
+        let i = self.eval.iter().position(|e| e.1 >= 0.9)?;
+        self.eval_wall_s.get(i).copied().filter(|s| s.is_finite())
     }
 
     /// Env steps of the first evaluation at or above `level`.
@@ -322,6 +332,11 @@ mod tests {
         assert!(fall.collapsed());
         let never = run_with_evals(&[0.1, 0.5, 0.8]);
         assert!(!never.collapsed() && never.first_eval_0_9().is_none());
+        // the wall time at the first 0.9, where the metrics give one
+        assert_eq!(dip.wall_s_to_0_9(), None);
+        let timed = Run { eval_wall_s: vec![10.0, 25.0, 40.0], ..run_with_evals(&[0.5, 0.95, 1.0]) };
+        assert_eq!(timed.wall_s_to_0_9(), Some(25.0));
+        assert_eq!(Run { eval_wall_s: vec![1.0, 2.0, 3.0], ..never.clone() }.wall_s_to_0_9(), None);
         assert!((never.final_eval() - (0.1 + 0.5 + 0.8) / 3.0).abs() < 1e-12);
     }
 
