@@ -158,8 +158,12 @@ fn configs_used(plan: &[RunSpec], recorded: &std::collections::BTreeMap<String, 
     match groups.as_slice() {
         [] => format!("The runs use the manipulation preset: `--config` `{}`", manipulation_config()),
         [(config, _)] => format!(
-            "{} run the manipulation preset: `--config` `{config}`",
-            if plan.iter().any(|r| r.algo == "ppo") { "Both algorithms" } else { "HIPPO's runs" }
+            "{} run {}`--config` `{config}`",
+            if plan.iter().any(|r| r.algo == "ppo") { "Both algorithms" } else { "HIPPO's runs" },
+            match named(config) {
+                "" => "the settings ",
+                name => name,
+            }
         ),
         many => {
             let parts: Vec<String> = many
@@ -357,4 +361,42 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
         .collect();
     let json = records::write_records(out, command, commit, records)?;
     Ok(Report { results, figure, json, missing })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::config_json;
+    use std::collections::BTreeMap;
+
+    fn spec(task: &'static str, algo: &'static str, config: String) -> RunSpec {
+        let name = format!("{task}-{algo}-sparse-s1");
+        RunSpec { name, task, extra: Vec::new(), algo, reward: "sparse", seed: 1, steps: 1000, ablation: None, config }
+    }
+
+    #[test]
+    fn the_report_names_the_config_of_each_group_of_runs() {
+        let none = BTreeMap::new();
+        let push = config_json(&HippoConfig::fetch_push());
+        let plan = vec![
+            spec("push", "ppo", manipulation_config()),
+            spec("push", "hippo", push.clone()),
+            spec("slide", "hippo", manipulation_config()),
+        ];
+        let text = configs_used(&plan, &none, &["push", "slide"]);
+        let shared = format!(
+            "PPO on FetchPush, HIPPO on FetchSlide: the manipulation preset, `HippoConfig::fetch_manipulation()`, \
+             `--config` `{}`",
+            manipulation_config()
+        );
+        assert!(text.contains(&shared), "{text}");
+        let own = format!("HIPPO on FetchPush: the FetchPush preset, `HippoConfig::fetch_push()`, `--config` `{push}`");
+        assert!(text.contains(&own), "{text}");
+        // one config for every run is one sentence, with the preset's name where it is one
+        let one = configs_used(&plan[2..], &none, &["slide"]);
+        assert!(one.starts_with("HIPPO's runs run the manipulation preset, "), "{one}");
+        let other = [spec("slide", "hippo", r#"{"n_steps": 512}"#.to_string())];
+        let text = configs_used(&other, &none, &["slide"]);
+        assert_eq!(text, r#"HIPPO's runs run the settings `--config` `{"n_steps": 512}`"#);
+    }
 }
