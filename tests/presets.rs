@@ -18,14 +18,15 @@ use std::path::Path;
 fn each_fetch_task_gets_the_preset_that_solved_it() {
     let reach = Preset::for_fetch_task("FetchReach").unwrap();
     assert_eq!((reach.name, reach.config, reach.log_std_init), ("defaults", HippoConfig::default(), Some(0.0)));
-    let push = Preset::for_fetch_task("FetchPush").unwrap();
-    assert_eq!((push.name, push.config), ("fetch-push", HippoConfig::fetch_push()));
-    for task in ["FetchPush", "FetchSlide", "FetchPickAndPlace"] {
+    let manipulation = ("fetch-manipulation", HippoConfig::fetch_manipulation());
+    let expected = [
+        ("FetchPush", ("fetch-push", HippoConfig::fetch_push())),
+        ("FetchSlide", manipulation.clone()),
+        ("FetchPickAndPlace", manipulation),
+    ];
+    for (task, (name, config)) in expected {
         let p = Preset::for_fetch_task(task).unwrap();
-        if task != "FetchPush" {
-            assert_eq!(p.name, "fetch-manipulation", "{task}");
-            assert_eq!(p.config, HippoConfig::fetch_manipulation(), "{task}");
-        }
+        assert_eq!((p.name, &p.config), (name, &config), "{task}");
         assert_eq!(p.config.hindsight.strategy, GoalStrategy::Future { k: 4 });
         assert_eq!((p.hidden.as_slice(), p.log_std_init), (&[64, 64][..], Some(-0.5)), "{task}");
     }
