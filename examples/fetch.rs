@@ -7,9 +7,10 @@
 //! ```
 //!
 //! Without `--preset`, each task trains with the preset that solved it here: `defaults` for reach
-//! (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch-push` for push
-//! (`HippoConfig::fetch_push()`), `fetch-manipulation` for slide and pick-and-place
-//! (`HippoConfig::fetch_manipulation()`); both with 64 x 64 networks and initial log-std -0.5.
+//! (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch` for push and slide
+//! (`HippoConfig::fetch()`; it solves push, not yet slide) and `fetch-manipulation` for
+//! pick-and-place (`HippoConfig::fetch_manipulation()`, until the grid has run `fetch` there);
+//! both with 64 x 64 networks and initial log-std -0.5.
 //! The run says at its start which one it uses; `--config`, `--hidden` and `--log-std-init` replace
 //! parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
 //! is an error).
@@ -39,8 +40,8 @@ enum Task {
 /// The `--preset` values.
 #[derive(Clone, Copy, PartialEq, Eq, Debug, ValueEnum)]
 enum PresetArg {
-    /// The preset proven for the task: `defaults` for reach, `fetch-push` for push,
-    /// `fetch-manipulation` for slide and pick-and-place.
+    /// The preset the grids ran for the task: `defaults` for reach, `fetch` for push and slide,
+    /// `fetch-manipulation` for pick-and-place.
     Task,
     /// `HippoConfig::default()`, 64 x 64 networks, std 1.
     Defaults,
@@ -48,8 +49,8 @@ enum PresetArg {
     Paper,
     /// `HippoConfig::fetch_manipulation()`, 64 x 64 networks, initial log-std -0.5.
     FetchManipulation,
-    /// `HippoConfig::fetch_push()`, 64 x 64 networks, initial log-std -0.5.
-    FetchPush,
+    /// `HippoConfig::fetch()`, 64 x 64 networks, initial log-std -0.5.
+    Fetch,
 }
 
 impl Task {
@@ -171,7 +172,7 @@ fn main() -> ExitCode {
             PresetArg::Defaults => common::Preset::defaults(),
             PresetArg::Paper => common::Preset::paper(),
             PresetArg::FetchManipulation => common::Preset::fetch_manipulation(),
-            PresetArg::FetchPush => common::Preset::fetch_push(),
+            PresetArg::Fetch => common::Preset::fetch(),
         };
         match task {
             Task::Reach => run::<Reach>(&args.common, &preset, end_at_success),

@@ -528,7 +528,9 @@ impl HippoConfig {
         HippoConfig { hindsight: HindsightConfig::paper(), ..HippoConfig::default() }
     }
 
-    /// The preset that solves sparse FetchPush (see `docs/results-manipulation.md`): the paper's
+    /// The first preset that solved sparse FetchPush, kept for its runs and for PPO's (the
+    /// manipulation grid's PPO runs use it); [`HippoConfig::fetch`] solves FetchPush sooner (see
+    /// `docs/results-manipulation.md`). It is the paper's
     /// settings ([`HippoConfig::paper`]: `Terminal` segment ends, no importance correction) with
     /// HER's `future` goals (`k = 4`), relabelled steps whose goal was already achieved dropped
     /// ([`HindsightConfig::drop_achieved_goals`]), and 50 evaluation episodes every 8 iterations.
@@ -549,16 +551,18 @@ impl HippoConfig {
         }
     }
 
-    /// The preset for sparse FetchPush: [`HippoConfig::fetch_manipulation`] with `Bootstrap` segment
-    /// ends and [`HindsightConfig::end_at_goal`]. A relabelled step that does not reach its goal `g'`
+    /// The preset of the Fetch manipulation tasks (FetchPush, FetchSlide, FetchPickAndPlace):
+    /// [`HippoConfig::fetch_manipulation`] with `Bootstrap` segment ends and
+    /// [`HindsightConfig::end_at_goal`]. A relabelled step that does not reach its goal `g'`
     /// bootstraps from the critic, `r + gamma V(s', g')`, and one that reaches it ends there, so the
-    /// critic carries the arrival back to the steps before it (a TD target, as HER's critic
-    /// learns it). On FetchPush it passes 0.9 sooner than `fetch_manipulation()` (docs/experiments.md,
-    /// "Manipulation, eleventh"); on FetchSlide and FetchPickAndPlace it does not help. Use it with a
-    /// log-std that starts at -0.5, as the other preset. As JSON: `{"eval_episodes": 50,
-    /// "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Bootstrap",
-    /// "importance": "None", "drop_achieved_goals": true, "end_at_goal": true}}`.
-    pub fn fetch_push() -> Self {
+    /// critic carries the arrival back to the steps before it (a TD target, as HER's critic learns
+    /// it). On sparse FetchPush it passes 0.9 sooner than `fetch_manipulation()`; on FetchSlide and
+    /// FetchPickAndPlace neither preset solves the task (docs/results-manipulation.md); on sparse
+    /// FetchReach it passes 0.9 by 4,096 steps. Use it with a log-std that starts at -0.5, as
+    /// the other preset. As JSON: `{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy":
+    /// {"Future": {"k": 4}}, "segment_end": "Bootstrap", "importance": "None",
+    /// "drop_achieved_goals": true, "end_at_goal": true}}`.
+    pub fn fetch() -> Self {
         let mut c = HippoConfig::fetch_manipulation();
         c.hindsight.segment_end = SegmentEnd::Bootstrap;
         c.hindsight.end_at_goal = true;

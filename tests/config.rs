@@ -141,12 +141,12 @@ fn the_named_presets_are_what_their_docs_say() {
     let from_json: HippoConfig = serde_json::from_str(json).unwrap();
     assert_eq!(HippoConfig::fetch_manipulation(), from_json);
     assert!(HippoConfig::fetch_manipulation().check().is_ok());
-    // the FetchPush preset is the same with bootstrapped segment ends cut at the goal
+    // the Fetch preset is the same with bootstrapped segment ends cut at the goal
     let json = r#"{"eval_episodes": 50, "eval_every": 8, "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Bootstrap", "importance": "None", "drop_achieved_goals": true, "end_at_goal": true}}"#;
     let from_json: HippoConfig = serde_json::from_str(json).unwrap();
-    assert_eq!(HippoConfig::fetch_push(), from_json);
-    assert!(HippoConfig::fetch_push().check().is_ok());
-    assert_ne!(HippoConfig::fetch_push(), HippoConfig::fetch_manipulation());
+    assert_eq!(HippoConfig::fetch(), from_json);
+    assert!(HippoConfig::fetch().check().is_ok());
+    assert_ne!(HippoConfig::fetch(), HippoConfig::fetch_manipulation());
     assert!(!HippoConfig::default().hindsight.drop_achieved_goals);
     // the bit-flip preset is the JSON that `cargo xtask reproduce --grid bit-flip` runs
     let json = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05, "goal_input": "Relative"}"#;

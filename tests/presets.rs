@@ -18,11 +18,11 @@ use std::path::Path;
 fn each_fetch_task_gets_the_preset_that_solved_it() {
     let reach = Preset::for_fetch_task("FetchReach").unwrap();
     assert_eq!((reach.name, reach.config, reach.log_std_init), ("defaults", HippoConfig::default(), Some(0.0)));
-    let manipulation = ("fetch-manipulation", HippoConfig::fetch_manipulation());
+    let fetch = ("fetch", HippoConfig::fetch());
     let expected = [
-        ("FetchPush", ("fetch-push", HippoConfig::fetch_push())),
-        ("FetchSlide", manipulation.clone()),
-        ("FetchPickAndPlace", manipulation),
+        ("FetchPush", fetch.clone()),
+        ("FetchSlide", fetch),
+        ("FetchPickAndPlace", ("fetch-manipulation", HippoConfig::fetch_manipulation())),
     ];
     for (task, (name, config)) in expected {
         let p = Preset::for_fetch_task(task).unwrap();

@@ -200,26 +200,26 @@ impl Preset {
         }
     }
 
-    /// The FetchPush preset: `HippoConfig::fetch_push()` (the manipulation preset with `Bootstrap`
-    /// segment ends cut at the goal), 64 x 64 networks, initial log-std -0.5.
-    pub fn fetch_push() -> Preset {
+    /// The Fetch preset: `HippoConfig::fetch()` (the manipulation preset with `Bootstrap` segment
+    /// ends cut at the goal), 64 x 64 networks, initial log-std -0.5.
+    pub fn fetch() -> Preset {
         Preset {
-            name: "fetch-push",
-            source: "HippoConfig::fetch_push()",
-            config: HippoConfig::fetch_push(),
+            name: "fetch",
+            source: "HippoConfig::fetch()",
+            config: HippoConfig::fetch(),
             ..Preset::fetch_manipulation()
         }
     }
 
-    /// The preset that the grids proved for a Fetch task (by its env name, e.g. `FetchPush`):
-    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch_push`] for FetchPush
-    /// and [`Preset::fetch_manipulation`] for FetchSlide and FetchPickAndPlace
-    /// (docs/results-manipulation.md); `None` for another name.
+    /// The preset that the grids ran for a Fetch task (by its env name, e.g. `FetchPush`):
+    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch`] for FetchPush and
+    /// FetchSlide, and [`Preset::fetch_manipulation`] for FetchPickAndPlace until the grid's runs
+    /// of the Fetch preset on it are in (docs/results-manipulation.md); `None` for another name.
     pub fn for_fetch_task(env_name: &str) -> Option<Preset> {
         match env_name {
             "FetchReach" => Some(Preset::defaults()),
-            "FetchPush" => Some(Preset::fetch_push()),
-            "FetchSlide" | "FetchPickAndPlace" => Some(Preset::fetch_manipulation()),
+            "FetchPush" | "FetchSlide" => Some(Preset::fetch()),
+            "FetchPickAndPlace" => Some(Preset::fetch_manipulation()),
             _ => None,
         }
     }

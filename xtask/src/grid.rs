@@ -243,17 +243,18 @@ pub fn same_config(a: &str, b: &str) -> bool {
     }
 }
 
-/// The settings of the manipulation grid: `HippoConfig::fetch_manipulation()`, which PPO runs on
-/// every task (it ignores the hindsight fields) and HIPPO on FetchSlide and FetchPickAndPlace.
+/// The settings of the manipulation grid's PPO runs: `HippoConfig::fetch_manipulation()` (PPO
+/// ignores the hindsight fields).
 pub fn manipulation_config() -> String {
     config_json(&HippoConfig::fetch_manipulation())
 }
 
-/// The config of the manipulation grid's run of `algo` on `task` (the example's `--task`): HIPPO on
-/// FetchPush runs its own preset, `HippoConfig::fetch_push()`; every other run
-/// [`manipulation_config`].
+/// The config of the manipulation grid's run of `algo` on `task` (the example's `--task`): HIPPO
+/// runs the Fetch preset, `HippoConfig::fetch()`, on FetchPush and FetchSlide, and the manipulation
+/// preset on FetchPickAndPlace until the Fetch preset's runs on it are in; PPO runs
+/// [`manipulation_config`] everywhere.
 pub fn manipulation_config_for(task: &str, algo: &str) -> String {
-    if task == "push" && algo == "hippo" { config_json(&HippoConfig::fetch_push()) } else { manipulation_config() }
+    if algo == "hippo" && task != "pick-and-place" { config_json(&HippoConfig::fetch()) } else { manipulation_config() }
 }
 
 /// The settings of the bit-flip grid: `HippoConfig::bit_flip()` (PPO runs the same config, whose

@@ -152,7 +152,7 @@ fn configs_used(plan: &[RunSpec], recorded: &std::collections::BTreeMap<String, 
         Some(c) if c == HippoConfig::fetch_manipulation() => {
             "the manipulation preset, `HippoConfig::fetch_manipulation()`, "
         }
-        Some(c) if c == HippoConfig::fetch_push() => "the FetchPush preset, `HippoConfig::fetch_push()`, ",
+        Some(c) if c == HippoConfig::fetch() => "the Fetch preset, `HippoConfig::fetch()`, ",
         _ => "",
     };
     match groups.as_slice() {
@@ -326,7 +326,7 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
          first step within the threshold and counts that episode a success (in training and evaluation), \
          where the runs above count a success only if the object is at the target at the 50th step. The \
          `fetch` example's `--end-at-success` makes HTRPO's task (docs/fetch_manipulation.md); its runs are \
-         recorded under their own env name (`FetchSlideEndAtSuccess`). HIPPO's runs of the preset on that task, \
+         recorded under their own env name (`FetchSlideEndAtSuccess`). HIPPO's runs of the manipulation preset on that task, \
          3 seeds per task, are in [runs/issue33-eas/](runs/issue33-eas/screens.md) (table and figure written by \
          `cargo xtask screens docs/runs/issue33-eas`; docs/experiments.md, sixth manipulation screens).",
         &PUBLISHED,
@@ -377,7 +377,7 @@ mod tests {
     #[test]
     fn the_report_names_the_config_of_each_group_of_runs() {
         let none = BTreeMap::new();
-        let push = config_json(&HippoConfig::fetch_push());
+        let push = config_json(&HippoConfig::fetch());
         let plan = vec![
             spec("push", "ppo", manipulation_config()),
             spec("push", "hippo", push.clone()),
@@ -390,7 +390,7 @@ mod tests {
             manipulation_config()
         );
         assert!(text.contains(&shared), "{text}");
-        let own = format!("HIPPO on FetchPush: the FetchPush preset, `HippoConfig::fetch_push()`, `--config` `{push}`");
+        let own = format!("HIPPO on FetchPush: the Fetch preset, `HippoConfig::fetch()`, `--config` `{push}`");
         assert!(text.contains(&own), "{text}");
         // one config for every run is one sentence, with the preset's name where it is one
         let one = configs_used(&plan[2..], &none, &["slide"]);

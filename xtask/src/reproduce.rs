@@ -33,7 +33,9 @@ Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's setting
 defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one record per run).
 
   --grid manipulation  instead: {ppo, hippo} x sparse x seeds on FetchPush, FetchSlide and
-                     FetchPickAndPlace with the manipulation preset (see docs/results-manipulation.md),
+                     FetchPickAndPlace, HIPPO with the Fetch preset (the manipulation preset on
+                     FetchPickAndPlace), PPO with the manipulation preset (see
+                     docs/results-manipulation.md),
                      3 seeds x 2M steps by default, into runs/reproduce-manipulation; writes
                      results-manipulation.md, figure-manipulation.svg and results.json
   --tasks LIST       with --grid manipulation: a comma-separated subset of push, slide,
@@ -892,13 +894,13 @@ mod tests {
         let runs = plan(&o);
         assert_eq!(runs.len(), 3 * 2 * 3);
         assert!(runs.iter().all(|r| r.reward == "sparse" && r.ablation.is_none()));
-        // HIPPO on FetchPush runs its own preset; every other run the manipulation preset
+        // HIPPO runs the Fetch preset on FetchPush and FetchSlide; every other run the manipulation preset
         for r in &runs {
-            let own = r.task == "push" && r.algo == "hippo";
-            let want = if own { config_json(&HippoConfig::fetch_push()) } else { manipulation_config() };
+            let fetch = r.algo == "hippo" && r.task != "pick-and-place";
+            let want = if fetch { config_json(&HippoConfig::fetch()) } else { manipulation_config() };
             assert_eq!(r.config, want, "{}", r.name);
         }
-        assert_ne!(config_json(&HippoConfig::fetch_push()), manipulation_config());
+        assert_ne!(config_json(&HippoConfig::fetch()), manipulation_config());
         assert!(runs.iter().any(|r| r.name == "pick-and-place-hippo-sparse-s3" && r.task == "pick-and-place"));
         let push = plan(&opts(&["--grid", "manipulation", "--tasks", "push", "--seeds", "1"]));
         assert_eq!(
@@ -1116,12 +1118,9 @@ mod tests {
 
     #[test]
     fn the_presets_come_from_the_crate_and_the_kept_runs_are_still_theirs() {
-        for preset in [
-            HippoConfig::fetch_manipulation(),
-            HippoConfig::fetch_push(),
-            HippoConfig::bit_flip(),
-            HippoConfig::paper(),
-        ] {
+        for preset in
+            [HippoConfig::fetch_manipulation(), HippoConfig::fetch(), HippoConfig::bit_flip(), HippoConfig::paper()]
+        {
             assert_eq!(resolve(&config_json(&preset)), Some(preset));
         }
         assert_eq!(config_json(&HippoConfig::default()), "{}");
