@@ -7,10 +7,9 @@
 //! ```
 //!
 //! Without `--preset`, each task trains with the preset that solved it here: `defaults` for reach
-//! (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch` for push and slide
-//! (`HippoConfig::fetch()`; it solves push, not yet slide) and `fetch-manipulation` for
-//! pick-and-place (`HippoConfig::fetch_manipulation()`, until the grid has run `fetch` there);
-//! both with 64 x 64 networks and initial log-std -0.5.
+//! (`HippoConfig::default()`, 64 x 64 networks, std 1) and `fetch` for push, slide and
+//! pick-and-place (`HippoConfig::fetch()`, 64 x 64 networks, initial log-std -0.5; it solves
+//! push, not yet slide or pick-and-place).
 //! The run says at its start which one it uses; `--config`, `--hidden` and `--log-std-init` replace
 //! parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
 //! is an error).
@@ -40,8 +39,8 @@ enum Task {
 /// The `--preset` values.
 #[derive(Clone, Copy, PartialEq, Eq, Debug, ValueEnum)]
 enum PresetArg {
-    /// The preset the grids ran for the task: `defaults` for reach, `fetch` for push and slide,
-    /// `fetch-manipulation` for pick-and-place.
+    /// The preset the grids ran for the task: `defaults` for reach, `fetch` for push, slide and
+    /// pick-and-place.
     Task,
     /// `HippoConfig::default()`, 64 x 64 networks, std 1.
     Defaults,

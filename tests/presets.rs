@@ -19,11 +19,7 @@ fn each_fetch_task_gets_the_preset_that_solved_it() {
     let reach = Preset::for_fetch_task("FetchReach").unwrap();
     assert_eq!((reach.name, reach.config, reach.log_std_init), ("defaults", HippoConfig::default(), Some(0.0)));
     let fetch = ("fetch", HippoConfig::fetch());
-    let expected = [
-        ("FetchPush", fetch.clone()),
-        ("FetchSlide", fetch),
-        ("FetchPickAndPlace", ("fetch-manipulation", HippoConfig::fetch_manipulation())),
-    ];
+    let expected = [("FetchPush", fetch.clone()), ("FetchSlide", fetch.clone()), ("FetchPickAndPlace", fetch)];
     for (task, (name, config)) in expected {
         let p = Preset::for_fetch_task(task).unwrap();
         assert_eq!((p.name, &p.config), (name, &config), "{task}");
@@ -83,5 +79,29 @@ fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
     // and one iteration of 1-2 small epochs moves the log-std by far less than 0.5
     let gap = entropy_std1 - entropy;
     assert!((gap - 3.0).abs() < 0.5, "entropy {entropy} with log-std -1, {entropy_std1} with 0");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_start_line_says_whether_a_config_file_holds_the_preset() {
+    let dir = std::env::temp_dir().join(format!("hippo-rl-describe-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let preset = Preset::fetch();
+    let file = dir.join("fetch.json");
+    std::fs::write(&file, serde_json::to_string(&HippoConfig::fetch()).unwrap()).unwrap();
+    let line = |flags: &[&str]| {
+        let args =
+            common::Args::parse_from(["x", "--out", "o", "--config", file.to_str().unwrap()].iter().chain(flags));
+        let cfg = args.config(&preset.config).unwrap();
+        preset.describe(&args, &cfg)
+    };
+    // the run's own flags (steps, seed, algorithm) are not settings of the file
+    let same = line(&["--steps", "5000", "--seed", "3"]);
+    assert!(same.contains("(the same as HippoConfig::fetch())"), "{same}");
+    std::fs::write(&file, r#"{"n_epochs": 3}"#).unwrap();
+    let other = line(&[]);
+    assert!(other.contains("(not HippoConfig::fetch())"), "{other}");
+    let none = preset.describe(&common::Args::parse_from(["x", "--out", "o"]), &HippoConfig::fetch());
+    assert!(none.contains("settings HippoConfig::fetch()"), "{none}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

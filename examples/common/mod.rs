@@ -212,23 +212,27 @@ impl Preset {
     }
 
     /// The preset that the grids ran for a Fetch task (by its env name, e.g. `FetchPush`):
-    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch`] for FetchPush and
-    /// FetchSlide, and [`Preset::fetch_manipulation`] for FetchPickAndPlace until the grid's runs
-    /// of the Fetch preset on it are in (docs/results-manipulation.md); `None` for another name.
+    /// [`Preset::defaults`] for FetchReach (docs/results.md) and [`Preset::fetch`] for FetchPush,
+    /// FetchSlide and FetchPickAndPlace (docs/results-manipulation.md); `None` for another name.
     pub fn for_fetch_task(env_name: &str) -> Option<Preset> {
         match env_name {
             "FetchReach" => Some(Preset::defaults()),
-            "FetchPush" | "FetchSlide" => Some(Preset::fetch()),
-            "FetchPickAndPlace" => Some(Preset::fetch_manipulation()),
+            "FetchPush" | "FetchSlide" | "FetchPickAndPlace" => Some(Preset::fetch()),
             _ => None,
         }
     }
 
-    /// One line for the start of a run: which preset, and what the command line replaced.
-    pub fn describe(&self, args: &Args) -> String {
+    /// One line for the start of a run: which preset, and what the command line replaced. `cfg` is
+    /// the config the run trains with; a `--config` file that holds the preset's settings is said
+    /// to be the same as the preset.
+    pub fn describe(&self, args: &Args, cfg: &HippoConfig) -> String {
         let mut parts = vec![format!("preset `{}`", self.name)];
         match &args.config {
-            Some(p) => parts.push(format!("settings from {} (not {})", p.display(), self.source)),
+            Some(p) => {
+                let same = args.with_flags(self.config.clone()) == *cfg;
+                let relation = if same { "the same as" } else { "not" };
+                parts.push(format!("settings from {} ({relation} {})", p.display(), self.source));
+            }
             None => parts.push(format!("settings {}", self.source)),
         }
         let hidden = args.hidden.as_ref().map_or(&self.hidden, |h| &h.0);
@@ -261,9 +265,9 @@ impl Args {
         }
     }
 
-    /// The `--config` file's settings, or `base` without one.
-    fn config(&self, base: &HippoConfig) -> Result<HippoConfig, Box<dyn Error>> {
-        let mut cfg = match &self.config {
+    /// The `--config` file's settings, or `base` without one, with the command line's flags.
+    pub fn config(&self, base: &HippoConfig) -> Result<HippoConfig, Box<dyn Error>> {
+        let cfg = match &self.config {
             Some(p) => {
                 let text =
                     std::fs::read_to_string(p).map_err(|e| format!("cannot read config {}: {e}", p.display()))?;
@@ -271,6 +275,11 @@ impl Args {
             }
             None => base.clone(),
         };
+        Ok(self.with_flags(cfg))
+    }
+
+    /// `cfg` with what the command line sets: the algorithm, steps, seed and goal input.
+    fn with_flags(&self, mut cfg: HippoConfig) -> HippoConfig {
         cfg.algo = match self.algo {
             AlgoArg::Ppo => Algo::Ppo,
             AlgoArg::Hippo => Algo::Hippo,
@@ -282,7 +291,7 @@ impl Args {
             Some(GoalInputArg::Relative) => cfg.goal_input = GoalInput::Relative,
             None => {}
         }
-        Ok(cfg)
+        cfg
     }
 }
 
@@ -646,7 +655,7 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
                 } else {
                     String::new()
                 };
-                eprintln!("{env_name}: {}{job}", preset.describe(args));
+                eprintln!("{env_name}: {}{job}", preset.describe(args, &cfg));
             }
             let value = ValueNet::new(spec.obs_dim, spec.goal_dim, &hidden, &mut init_rng).cast::<P::Scalar>();
             let mut trainer =

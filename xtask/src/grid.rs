@@ -249,12 +249,10 @@ pub fn manipulation_config() -> String {
     config_json(&HippoConfig::fetch_manipulation())
 }
 
-/// The config of the manipulation grid's run of `algo` on `task` (the example's `--task`): HIPPO
-/// runs the Fetch preset, `HippoConfig::fetch()`, on FetchPush and FetchSlide, and the manipulation
-/// preset on FetchPickAndPlace until the Fetch preset's runs on it are in; PPO runs
-/// [`manipulation_config`] everywhere.
-pub fn manipulation_config_for(task: &str, algo: &str) -> String {
-    if algo == "hippo" && task != "pick-and-place" { config_json(&HippoConfig::fetch()) } else { manipulation_config() }
+/// The config of the manipulation grid's run of `algo` on a task: HIPPO runs the Fetch preset,
+/// `HippoConfig::fetch()`, on every manipulation task; PPO runs [`manipulation_config`].
+pub fn manipulation_config_for(algo: &str) -> String {
+    if algo == "hippo" { config_json(&HippoConfig::fetch()) } else { manipulation_config() }
 }
 
 /// The settings of the bit-flip grid: `HippoConfig::bit_flip()` (PPO runs the same config, whose

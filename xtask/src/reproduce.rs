@@ -33,8 +33,8 @@ Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's setting
 defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one record per run).
 
   --grid manipulation  instead: {ppo, hippo} x sparse x seeds on FetchPush, FetchSlide and
-                     FetchPickAndPlace, HIPPO with the Fetch preset (the manipulation preset on
-                     FetchPickAndPlace), PPO with the manipulation preset (see
+                     FetchPickAndPlace, HIPPO with the Fetch preset, PPO with the manipulation
+                     preset (see
                      docs/results-manipulation.md),
                      3 seeds x 2M steps by default, into runs/reproduce-manipulation; writes
                      results-manipulation.md, figure-manipulation.svg and results.json
@@ -342,7 +342,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                         seed,
                         steps,
                         ablation: None,
-                        config: manipulation_config_for(task, algo),
+                        config: manipulation_config_for(algo),
                     });
                 }
             }
@@ -894,10 +894,9 @@ mod tests {
         let runs = plan(&o);
         assert_eq!(runs.len(), 3 * 2 * 3);
         assert!(runs.iter().all(|r| r.reward == "sparse" && r.ablation.is_none()));
-        // HIPPO runs the Fetch preset on FetchPush and FetchSlide; every other run the manipulation preset
+        // HIPPO runs the Fetch preset on every task, PPO the manipulation preset
         for r in &runs {
-            let fetch = r.algo == "hippo" && r.task != "pick-and-place";
-            let want = if fetch { config_json(&HippoConfig::fetch()) } else { manipulation_config() };
+            let want = if r.algo == "hippo" { config_json(&HippoConfig::fetch()) } else { manipulation_config() };
             assert_eq!(r.config, want, "{}", r.name);
         }
         assert_ne!(config_json(&HippoConfig::fetch()), manipulation_config());
