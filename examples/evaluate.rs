@@ -98,7 +98,7 @@ fn report<E: GoalEnv>(
     let mut goals = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let t0 = std::time::Instant::now();
     // the policy in the precision it was trained in
-    let (success, mean_return) = match common::checkpoint_precision(ck)? {
+    let e = match common::checkpoint_precision(ck)? {
         Precision::F64 => {
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
             evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
@@ -111,13 +111,18 @@ fn report<E: GoalEnv>(
         other => return Err(format!("{}: the examples do not build {other} networks", path.display()).into()),
     };
     println!(
-        "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {success:.3} over {episodes} episodes, mean return {mean_return:.2} ({:.1} s)",
+        "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {:.3} over {episodes} episodes, mean return {:.2}, \
+         final distance to the goal {:.3}, achieved goal moved {:.3} ({:.1} s)",
         path.display(),
         user.get("algo").map_or("?", String::as_str),
         user.get("reward").map_or("?", String::as_str),
         user.get("env").map_or("?", String::as_str),
         user.get("seed").map_or("?", String::as_str),
         user.get("timesteps").map_or("?", String::as_str),
+        e.success_rate,
+        e.mean_return,
+        e.final_distance,
+        e.goal_travel,
         t0.elapsed().as_secs_f64()
     );
     Ok(())

@@ -206,6 +206,10 @@ columns! {
     "eval_s" => eval_s as Secs,
     "env_steps_per_s" => env_steps_per_s as Tenths,
     "rss_mib" => rss_mib as Tenths,
+    "final_distance" => final_distance as Plain,
+    "goal_travel" => goal_travel as Plain,
+    "eval_final_distance" => eval_final_distance as Optional,
+    "eval_goal_travel" => eval_goal_travel as Optional,
 }
 
 /// Columns renamed since an earlier version, `(old, new)`: a header with the old name reads as
@@ -251,6 +255,8 @@ pub fn parse_csv_row_with(header: &[&str], line: &str) -> Result<IterationStats,
         log_std_push_original: f64::NAN,
         log_std_push_relabelled: f64::NAN,
         ent_coef: f64::NAN,
+        final_distance: f64::NAN,
+        goal_travel: f64::NAN,
         ..Default::default()
     };
     for (&name, &cell) in header.iter().zip(&cells) {

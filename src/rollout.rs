@@ -6,6 +6,7 @@ use crate::env::{EnvSpec, EpisodeStatus, GoalEnv, GoalObs};
 use crate::error::{Location, ModelRole, TrainError};
 use crate::normalize::InputNorm;
 use crate::policy::{Inputs, Policy};
+use crate::stats::goal_distance;
 use rand_chacha::ChaCha8Rng;
 use std::ops::Range;
 use std::sync::Mutex;
@@ -145,6 +146,10 @@ pub struct EpisodeRecord {
     pub length: usize,
     /// Whether the last step was a success (gymnasium's `is_success` at the episode's end).
     pub success: bool,
+    /// Distance between the achieved and the desired goal at the episode's end.
+    pub final_distance: f64,
+    /// Distance between the achieved goal at the episode's reset and at its end.
+    pub travel: f64,
 }
 
 /// The state an actor carries between iterations: its env's current observation and episode.
@@ -166,6 +171,8 @@ pub struct ActorState {
     /// Whether the current episode began with a reset after an env fault and has not yet
     /// completed a step (a second fault then stops training).
     pub after_fault: bool,
+    /// The achieved goal the current episode's reset returned.
+    pub start_achieved: Vec<f64>,
 }
 
 impl ActorState {
@@ -173,6 +180,7 @@ impl ActorState {
     pub fn start_episode<E: GoalEnv>(&mut self, env: &mut E, at: Location) -> Result<(), TrainError> {
         self.reset_rng.clone_from(&self.rng);
         self.obs = reset_actor(env, &mut self.rng, at)?;
+        self.start_achieved.clone_from(&self.obs.achieved_goal);
         self.episode_actions.clear();
         self.episode_step = 0;
         self.episode_return = 0.0;
@@ -189,6 +197,7 @@ impl ActorState {
             rng,
             episode_actions: Vec::new(),
             after_fault: false,
+            start_achieved: Vec::new(),
         };
         actor.start_episode(env, at)?;
         Ok(actor)
@@ -260,10 +269,13 @@ impl<E: GoalEnv> Lane<'_, E> {
         actor.episode_actions.extend_from_slice(&self.clipped);
         actor.after_fault = false;
         if status.is_done() {
+            let (achieved, desired) = (&result.obs.achieved_goal, &result.obs.desired_goal);
             self.episodes.push(EpisodeRecord {
                 ret: actor.episode_return,
                 length: actor.episode_step,
-                success: self.env.is_success(&result.obs.achieved_goal, &result.obs.desired_goal),
+                success: self.env.is_success(achieved, desired),
+                final_distance: goal_distance(achieved, desired),
+                travel: goal_distance(&actor.start_achieved, achieved),
             });
             actor.start_episode(self.env, at)?;
         } else {

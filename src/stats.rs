@@ -83,6 +83,23 @@ pub struct IterationStats {
     pub eval_success_rate: Option<f64>,
     /// Mean deterministic-evaluation return.
     pub eval_mean_return: Option<f64>,
+    /// Mean distance, at the end of this iteration's finished episodes, between the achieved and
+    /// the desired goal ([`goal_distance`]); NaN when none finished, and in stats recorded before
+    /// it was kept. On a sparse task whose success rate stays near 0 it shows whether the object
+    /// ends nearer its target as training goes.
+    #[serde(default = "unknown")]
+    pub final_distance: f64,
+    /// Mean distance between the achieved goal at the reset and at the end of this iteration's
+    /// finished episodes: how far the policy moves what the goal measures (the object, on the
+    /// Fetch manipulation tasks). NaN when none finished, and in stats recorded before it was kept.
+    #[serde(default = "unknown")]
+    pub goal_travel: f64,
+    /// [`IterationStats::final_distance`] of the deterministic evaluation's episodes.
+    #[serde(default)]
+    pub eval_final_distance: Option<f64>,
+    /// [`IterationStats::goal_travel`] of the deterministic evaluation's episodes.
+    #[serde(default)]
+    pub eval_goal_travel: Option<f64>,
     /// Mean policy (clipped surrogate) loss (`train/policy_gradient_loss`).
     pub policy_loss: f64,
     /// Mean value loss (`train/value_loss`).
@@ -154,6 +171,14 @@ fn unknown() -> f64 {
     f64::NAN
 }
 
+/// The Euclidean distance between two goals of the same length (the Fetch tasks' success test
+/// compares it with 0.05). The stats' distance columns use it for every env, whatever its own
+/// success test.
+pub fn goal_distance(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>().sqrt()
+}
+
 /// The effective share of `n` weighted samples from their weights' sum and sum of squares,
 /// `(sum w)^2 / (n * sum w^2)` ([`IterationStats::relabelled_weight_ess`]); NaN for `n = 0` or a
 /// zero sum of squares.
@@ -163,7 +188,15 @@ pub fn effective_share(n: usize, sum: f64, sum_sq: f64) -> f64 {
 
 #[cfg(test)]
 mod tests {
-    use super::effective_share;
+    use super::{effective_share, goal_distance};
+
+    #[test]
+    fn the_goal_distance_is_euclidean() {
+        assert_eq!(goal_distance(&[1.0, 2.0, 3.0], &[4.0, 6.0, 3.0]), 5.0);
+        assert_eq!(goal_distance(&[0.5], &[0.5]), 0.0);
+        assert_eq!(goal_distance(&[], &[]), 0.0);
+        assert_eq!(goal_distance(&[1.0, -1.0], &[-2.0, 3.0]), goal_distance(&[-2.0, 3.0], &[1.0, -1.0]));
+    }
 
     #[test]
     fn the_effective_share_is_one_for_equal_weights_and_one_over_n_for_a_single_one() {

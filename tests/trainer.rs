@@ -573,3 +573,58 @@ fn the_guard_spares_exactly_the_positive_advantage_samples_it_would_drop() {
     assert_eq!(spared[0].samples_relabelled, base[0].samples_relabelled + s.spared_log_ratio);
     assert!(spared[0].policy_loss.is_finite());
 }
+
+/// An env whose achieved goal moves by 0.5 a step whatever the action, from 1 towards a goal at
+/// 10: every 4-step episode travels 2 and ends 7 from its goal.
+#[derive(Clone)]
+struct Conveyor {
+    spec: EnvSpec,
+    at: f64,
+}
+
+impl Conveyor {
+    fn obs(&self) -> GoalObs {
+        GoalObs { observation: vec![self.at], achieved_goal: vec![self.at], desired_goal: vec![10.0] }
+    }
+}
+
+impl GoalEnv for Conveyor {
+    type Error = Boom;
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+    fn reset(&mut self, _: &mut dyn Rng) -> Result<GoalObs, Boom> {
+        self.at = 1.0;
+        Ok(self.obs())
+    }
+    fn step(&mut self, _: &[f64]) -> Result<Step, Boom> {
+        self.at += 0.5;
+        Ok(Step { obs: self.obs(), reward: -1.0, status: EpisodeStatus::Running })
+    }
+    fn reward(&self, a: &[f64], d: &[f64]) -> f64 {
+        if (a[0] - d[0]).abs() > 0.1 { -1.0 } else { 0.0 }
+    }
+    fn is_success(&self, a: &[f64], d: &[f64]) -> bool {
+        (a[0] - d[0]).abs() <= 0.1
+    }
+}
+
+#[test]
+fn the_distance_columns_measure_the_episodes_ends() {
+    let env = Conveyor { spec: EnvSpec::new(1, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 4), at: 0.0 };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let p = GaussianPolicy::new(1, 1, 1, &[8], &mut rng);
+    let v = ValueNet::new(1, 1, &[8], &mut rng);
+    // 3 steps an iteration per actor: episodes of 4 steps run across iterations, and none ends in
+    // the first
+    let cfg = HippoConfig { n_steps: 3, total_timesteps: 3 * 2 * 4, eval_episodes: 3, ..small(Algo::Hippo) };
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone(), env.clone()], Some(env), p, v).unwrap();
+    let stats = t.run(4, &mut ()).unwrap();
+    assert!(stats[0].final_distance.is_nan() && stats[0].goal_travel.is_nan(), "{:?}", stats[0]);
+    for s in &stats[1..] {
+        assert_eq!((s.final_distance, s.goal_travel), (7.0, 2.0), "iteration {}", s.iteration);
+    }
+    for s in &stats {
+        assert_eq!((s.eval_final_distance, s.eval_goal_travel), (Some(7.0), Some(2.0)));
+    }
+}

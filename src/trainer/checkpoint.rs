@@ -158,6 +158,7 @@ fn restore_actor<E: GoalEnv>(
     let fail = |reason: String| CheckpointError::EnvRestore { env_index: i, reason };
     let mut rng = saved.reset_rng.clone();
     let mut now = env.reset(&mut rng).map_err(|e| fail(format!("its reset failed: {e}")))?;
+    let start_achieved = now.achieved_goal.clone();
     for (k, a) in actions.chunks_exact(spec.action_dim().max(1)).enumerate() {
         let step = env.step(a).map_err(|e| fail(format!("replaying step {k} of its episode failed: {e}")))?;
         if step.status.is_done() && k + 1 < saved.episode_step {
@@ -185,6 +186,7 @@ fn restore_actor<E: GoalEnv>(
         reset_rng: saved.reset_rng,
         episode_actions: actions.to_vec(),
         after_fault: saved.after_fault,
+        start_achieved,
     })
 }
 

@@ -17,7 +17,7 @@ use crate::ppo::{
 };
 use crate::relabel::GoalStrategy;
 use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
-use crate::stats::{GuardCounts, IterationStats};
+use crate::stats::{GuardCounts, IterationStats, goal_distance};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::VecDeque;
@@ -540,7 +540,23 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 }
 
-/// Runs deterministic (mean-action) episodes on `env`; returns (success rate, mean return).
+/// What a deterministic evaluation measured, averaged over its episodes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct Evaluation {
+    /// Share of the episodes that ended in success.
+    pub success_rate: f64,
+    /// Mean return.
+    pub mean_return: f64,
+    /// Mean distance between the achieved and the desired goal at the episodes' ends
+    /// ([`crate::stats::goal_distance`]).
+    pub final_distance: f64,
+    /// Mean distance between the achieved goal at the reset and at the end.
+    pub goal_travel: f64,
+}
+
+/// Runs deterministic (mean-action) episodes on `env` and averages what they did; every figure is
+/// NaN for 0 episodes.
 pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
     env: &mut E,
     policy: &mut P,
@@ -548,14 +564,15 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
     episodes: usize,
     rng: &mut ChaCha8Rng,
     iteration: usize,
-) -> Result<(f64, f64), TrainError> {
+) -> Result<Evaluation, TrainError> {
     let spec = env.spec().clone();
     let (od, gd, ad) = (spec.obs_dim, spec.goal_dim, spec.action_dim());
     let (mut nobs, mut ngoal, mut act, mut clipped) = (vec![0.0; od], vec![0.0; gd], vec![0.0; ad], vec![0.0; ad]);
-    let (mut successes, mut total) = (0usize, 0.0);
+    let (mut successes, mut total, mut distance, mut travel) = (0usize, 0.0, 0.0, 0.0);
     for ep in 0..episodes {
         let at = Location { iteration, env_index: Location::EVAL_ENV, step: 0 };
         let mut obs = reset_actor(env, rng, at)?;
+        let start = obs.achieved_goal.clone();
         for step in 0..spec.max_episode_steps {
             norm.normalize_obs(&obs.observation, &mut nobs);
             norm.goal_rows(&obs.desired_goal, &obs.achieved_goal, &mut ngoal);
@@ -570,13 +587,20 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
             let done = s.status.is_done() || step + 1 == spec.max_episode_steps;
             if done {
                 successes += env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) as usize;
+                distance += goal_distance(&s.obs.achieved_goal, &s.obs.desired_goal);
+                travel += goal_distance(&start, &s.obs.achieved_goal);
                 break;
             }
             obs = s.obs;
         }
     }
-    let n = episodes.max(1) as f64;
-    Ok((successes as f64 / n, total / n))
+    let n = episodes as f64;
+    Ok(Evaluation {
+        success_rate: successes as f64 / n,
+        mean_return: total / n,
+        final_distance: distance / n,
+        goal_travel: travel / n,
+    })
 }
 
 /// Trains a policy and a critic on `N` envs (actors) with PPO or HIPPO.
@@ -887,14 +911,13 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         // report
         st.timesteps = self.timesteps;
         st.episodes = self.episodes;
-        if finished.is_empty() {
-            st.mean_return = f64::NAN;
-            st.success_rate = f64::NAN;
-        } else {
-            let k = finished.len() as f64;
-            st.mean_return = finished.iter().map(|e| e.ret).sum::<f64>() / k;
-            st.success_rate = finished.iter().filter(|e| e.success).count() as f64 / k;
-        }
+        // means over the finished episodes (NaN when none finished)
+        let k = finished.len() as f64;
+        let mean = |f: fn(&EpisodeRecord) -> f64| finished.iter().map(f).sum::<f64>() / k;
+        st.mean_return = mean(|e| e.ret);
+        st.success_rate = mean(|e| e.success as u8 as f64);
+        st.final_distance = mean(|e| e.final_distance);
+        st.goal_travel = mean(|e| e.travel);
         // the first iteration, every `eval_every`-th, and the last planned one (so that a run's
         // final evaluation is of its final policy)
         if cfg.eval_episodes > 0
@@ -902,10 +925,12 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             && let Some(env) = self.eval_env.as_mut()
         {
             let t_eval = Instant::now();
-            let (s, r) =
+            let e =
                 evaluate(env, &mut self.learner.policy, &self.learner.norm, cfg.eval_episodes, &mut self.eval_rng, it)?;
-            st.eval_success_rate = Some(s);
-            st.eval_mean_return = Some(r);
+            st.eval_success_rate = Some(e.success_rate);
+            st.eval_mean_return = Some(e.mean_return);
+            st.eval_final_distance = Some(e.final_distance);
+            st.eval_goal_travel = Some(e.goal_travel);
             st.eval_s = t_eval.elapsed().as_secs_f64();
         }
         let now = Instant::now();
