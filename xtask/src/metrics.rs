@@ -17,6 +17,9 @@ pub struct Run {
     pub eval_wall_s: Vec<f64>,
     /// Evaluations: (timesteps, mean return of the deterministic episodes).
     pub eval_return: Vec<(f64, f64)>,
+    /// Evaluations: the mean distance from the goal at the episodes' ends, and how far the achieved
+    /// goal moved (`eval_final_distance`, `eval_goal_travel`; empty for runs made before them).
+    pub eval_distance: Vec<(f64, f64)>,
     /// Policy entropy per iteration.
     pub entropy: Vec<f64>,
     pub non_finite: bool,
@@ -61,8 +64,12 @@ impl Run {
             col("entropy")?,
             col("eval_mean_return")?,
         ];
-        // absent from runs of before `drop_achieved_goals`
+        // absent from runs of before `drop_achieved_goals`, and of before the distance columns
         let achieved_col = header.iter().position(|&c| c == "dropped_achieved");
+        let distance_cols = header
+            .iter()
+            .position(|&c| c == "eval_final_distance")
+            .zip(header.iter().position(|&c| c == "eval_goal_travel"));
         let mut r = Run { max_kl: 0.0, max_clip_fraction: 0.0, ..Default::default() };
         for line in lines {
             let cells: Vec<&str> = line.split(',').collect();
@@ -78,6 +85,10 @@ impl Run {
             }
             if let Some(e) = cells.get(c[14]).and_then(|v| v.parse::<f64>().ok()) {
                 r.eval_return.push((t, e));
+            }
+            let cell = |k: usize| cells.get(k).and_then(|v| v.parse::<f64>().ok());
+            if let Some((d, g)) = distance_cols.and_then(|(d, g)| cell(d).zip(cell(g))) {
+                r.eval_distance.push((d, g));
             }
             let (pl, vl, kl, ent) = (f(4), f(5), f(6), f(13));
             r.entropy.push(ent);
@@ -166,6 +177,13 @@ impl Run {
     /// Mean of the last `WINDOW` deterministic evaluation returns.
     pub fn final_eval_return(&self) -> f64 {
         tail_mean(&self.eval_return.iter().map(|e| e.1).collect::<Vec<_>>())
+    }
+
+    /// The evaluations' distance from the goal and the achieved goal's travel, each the mean of
+    /// the last `WINDOW` (NaN for a run without them).
+    pub fn final_eval_distance(&self) -> (f64, f64) {
+        let (d, g): (Vec<f64>, Vec<f64>) = self.eval_distance.iter().copied().unzip();
+        (tail_mean(&d), tail_mean(&g))
     }
 }
 
@@ -385,6 +403,12 @@ mod tests {
         assert!(r.non_finite, "a NaN policy loss is non-finite");
         assert_eq!((r.skipped_updates, r.dropped_log_ratio, r.dual_clipped), (2, 7, 1));
         assert_eq!((r.max_kl, r.max_clip_fraction, r.wall_s), (0.02, 0.3, 3.0));
+        assert!(r.eval_distance.is_empty() && r.final_eval_distance().0.is_nan(), "no distance columns");
+        // the distance columns, where a run has them, in any order
+        let with = format!("{header},eval_goal_travel,eval_final_distance");
+        std::fs::write(&p, format!("{with}\n{},0.6,0.25\n{},,\n", rows[0], rows[1])).unwrap();
+        let r = Run::read(&p).unwrap();
+        assert_eq!((r.eval_distance.clone(), r.final_eval_distance()), (vec![(0.25, 0.6)], (0.25, 0.6)));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

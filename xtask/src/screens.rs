@@ -60,9 +60,9 @@ fn table(screens: &[Screen]) -> String {
     let mut w = String::new();
     let _ = writeln!(
         w,
-        "| run | env steps | best eval | first eval >= 0.9 | final eval (last 5) | final training success (last 5) | final eval return (last 5) | final training reward (last 5) | entropy: start, end | median KL of an update | `--config` |"
+        "| run | env steps | best eval | first eval >= 0.9 | final eval (last 5) | final training success (last 5) | final eval return (last 5) | final training reward (last 5) | entropy: start, end | median KL of an update | final eval distance to the goal, goal travel (last 5) | `--config` |"
     );
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for s in screens {
         let r = &s.run;
         let steps = r.timesteps.last().copied().unwrap_or(0.0);
@@ -70,7 +70,7 @@ fn table(screens: &[Screen]) -> String {
         let ent = |x: Option<&f64>| x.copied().map_or("-".to_string(), f2);
         let _ = writeln!(
             w,
-            "| {}{} | {:.0} | {} | {} | {} | {} | {} | {} | {}, {} | {} | `{}` |",
+            "| {}{} | {:.0} | {} | {} | {} | {} | {} | {} | {}, {} | {} | {} | `{}` |",
             s.name,
             if s.finished { "" } else { " (stopped)" },
             steps,
@@ -83,6 +83,10 @@ fn table(screens: &[Screen]) -> String {
             ent(r.entropy.first()),
             ent(r.entropy.last()),
             median(&r.kl).map_or("-".to_string(), |m| format!("{m:.3}")),
+            match r.final_eval_distance() {
+                (d, g) if d.is_finite() && g.is_finite() => format!("{d:.3}, {g:.3}"),
+                _ => "-".to_string(),
+            },
             s.config
         );
     }
@@ -253,6 +257,7 @@ mod tests {
             eval_return: vec![(2048.0, -0.5), (4096.0, -0.3)],
             mean_return: vec![-2.0, -1.0],
             kl: vec![0.01, 0.5, f64::NAN, 0.02],
+            eval_distance: vec![(0.4, 0.1), (0.2, 0.3)],
             ..Default::default()
         };
         let screens = vec![
@@ -261,10 +266,12 @@ mod tests {
         ];
         let t = table(&screens);
         assert!(
-            t.contains("| a | 4096 | 0.20 | not reached | 0.15 | 0.25 | -0.400 | -1.500 | 3.00, 2.50 | 0.020 | `{}` |"),
+            t.contains(
+                "| a | 4096 | 0.20 | not reached | 0.15 | 0.25 | -0.400 | -1.500 | 3.00, 2.50 | 0.020 | 0.300, 0.200 | `{}` |"
+            ),
             "{t}"
         );
-        assert!(t.contains("| b (stopped) | 0 | - | not reached | - | - | - | - | -, - | - | `-` |"), "{t}");
+        assert!(t.contains("| b (stopped) | 0 | - | not reached | - | - | - | - | -, - | - | - | `-` |"), "{t}");
         let solved =
             Run { timesteps: vec![2048.0, 4096.0], eval: vec![(2048.0, 0.5), (4096.0, 0.9)], ..Default::default() };
         let t = table(&[Screen { name: "c".into(), config: "-".into(), finished: true, run: solved }]);
