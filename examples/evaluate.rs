@@ -19,7 +19,7 @@ use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::PointReach;
 use hippo_rl::nn::{GaussianPolicy, Precision};
 use hippo_rl::normalize::InputNorm;
-use hippo_rl::trainer::evaluate;
+use hippo_rl::trainer::{EvalEpisode, evaluate_each};
 use rand::SeedableRng;
 use std::error::Error;
 use std::path::PathBuf;
@@ -37,6 +37,28 @@ struct Args {
     /// Seed of the episodes' goals.
     #[arg(long, default_value_t = 12345)]
     seed: u64,
+    /// Also write one row per episode to this CSV file: success, return, and the desired goal,
+    /// the achieved goal at the reset and at the end, one column per coordinate.
+    #[arg(long)]
+    episodes_csv: Option<PathBuf>,
+}
+
+/// The `--episodes-csv` table: a header and one row per episode.
+fn episodes_csv(each: &[EvalEpisode]) -> String {
+    let dim = each.first().map_or(0, |e| e.desired_goal.len());
+    let mut header = vec!["episode".to_string(), "success".into(), "return".into()];
+    for what in ["desired", "start_achieved", "final_achieved"] {
+        header.extend((0..dim).map(|i| format!("{what}_{i}")));
+    }
+    let mut out = header.join(",") + "\n";
+    for (i, e) in each.iter().enumerate() {
+        let mut row = vec![i.to_string(), (e.success as u8).to_string(), e.ret.to_string()];
+        for goal in [&e.desired_goal, &e.start_achieved, &e.final_achieved] {
+            row.extend(goal.iter().map(|x| x.to_string()));
+        }
+        out += &(row.join(",") + "\n");
+    }
+    out
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn Error>> {
@@ -49,27 +71,15 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
     let env_name = user.get("env").cloned().unwrap_or_default();
     let reward = common::checkpoint_reward(&ck)?;
     match env_name.as_str() {
-        "PointReach" => report(&args.episodes, args.seed, &ck, &path, PointReach::new(reward)),
+        "PointReach" => report(args, &ck, &path, PointReach::new(reward)),
         #[cfg(feature = "mujoco")]
-        "FetchReach" => {
-            report(&args.episodes, args.seed, &ck, &path, hippo_rl::envs::FetchReach::with_default_model(reward)?)
-        }
+        "FetchReach" => report(args, &ck, &path, hippo_rl::envs::FetchReach::with_default_model(reward)?),
         #[cfg(feature = "mujoco")]
-        "FetchPush" => {
-            report(&args.episodes, args.seed, &ck, &path, hippo_rl::envs::FetchPush::with_default_model(reward)?)
-        }
+        "FetchPush" => report(args, &ck, &path, hippo_rl::envs::FetchPush::with_default_model(reward)?),
         #[cfg(feature = "mujoco")]
-        "FetchSlide" => {
-            report(&args.episodes, args.seed, &ck, &path, hippo_rl::envs::FetchSlide::with_default_model(reward)?)
-        }
+        "FetchSlide" => report(args, &ck, &path, hippo_rl::envs::FetchSlide::with_default_model(reward)?),
         #[cfg(feature = "mujoco")]
-        "FetchPickAndPlace" => report(
-            &args.episodes,
-            args.seed,
-            &ck,
-            &path,
-            hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?,
-        ),
+        "FetchPickAndPlace" => report(args, &ck, &path, hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?),
         #[cfg(not(feature = "mujoco"))]
         name @ ("FetchReach" | "FetchPush" | "FetchSlide" | "FetchPickAndPlace") => {
             Err(format!("this checkpoint is of {name}: rebuild with `--features mujoco`").into())
@@ -78,13 +88,7 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
     }
 }
 
-fn report<E: GoalEnv>(
-    episodes: &usize,
-    seed: u64,
-    ck: &Checkpoint,
-    path: &std::path::Path,
-    mut env: E,
-) -> Result<(), Box<dyn Error>> {
+fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut env: E) -> Result<(), Box<dyn Error>> {
     let user = ck.user_metadata();
     let hidden = common::parse_hidden(user.get("hidden").map_or("", String::as_str))?;
     let spec = env.spec().clone();
@@ -95,21 +99,25 @@ fn report<E: GoalEnv>(
     }
     let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, 10.0, true);
     norm.load_state("norm.", &ck.tensors).map_err(|e| e.in_file(path))?;
-    let mut goals = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let (episodes, mut goals) = (&args.episodes, rand_chacha::ChaCha8Rng::seed_from_u64(args.seed));
     let t0 = std::time::Instant::now();
     // the policy in the precision it was trained in
-    let e = match common::checkpoint_precision(ck)? {
+    let (e, each) = match common::checkpoint_precision(ck)? {
         Precision::F64 => {
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
+            evaluate_each(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
         }
         Precision::F32 => {
             let mut policy = policy.cast::<f32>();
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            evaluate(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
+            evaluate_each(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
         }
         other => return Err(format!("{}: the examples do not build {other} networks", path.display()).into()),
     };
+    if let Some(file) = &args.episodes_csv {
+        std::fs::write(file, episodes_csv(&each)).map_err(|e| format!("cannot write {}: {e}", file.display()))?;
+        println!("episodes: {}", file.display());
+    }
     println!(
         "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {:.3} over {episodes} episodes, mean return {:.2}, \
          final distance to the goal {:.3}, achieved goal moved {:.3} ({:.1} s)",

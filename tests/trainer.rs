@@ -628,3 +628,25 @@ fn the_distance_columns_measure_the_episodes_ends() {
         assert_eq!((s.eval_final_distance, s.eval_goal_travel), (Some(7.0), Some(2.0)));
     }
 }
+
+#[test]
+fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
+    use hippo_rl::normalize::InputNorm;
+    use hippo_rl::trainer::{evaluate, evaluate_each};
+    let mut env = Conveyor { spec: EnvSpec::new(1, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 4), at: 0.0 };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let mut p = GaussianPolicy::new(1, 1, 1, &[8], &mut rng);
+    let norm = InputNorm::new(1, 1, 10.0, true);
+    let seeded = || rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (e, each) = evaluate_each(&mut env, &mut p, &norm, 3, &mut seeded(), 0).unwrap();
+    assert_eq!(e, evaluate(&mut env, &mut p, &norm, 3, &mut seeded(), 0).unwrap());
+    assert_eq!(each.len(), 3);
+    for ep in &each {
+        assert_eq!((ep.success, ep.ret), (false, -4.0));
+        assert_eq!(
+            (&ep.desired_goal[..], &ep.start_achieved[..], &ep.final_achieved[..]),
+            (&[10.0][..], &[1.0][..], &[3.0][..])
+        );
+    }
+    assert_eq!((e.success_rate, e.mean_return, e.final_distance, e.goal_travel), (0.0, -4.0, 7.0, 2.0));
+}

@@ -555,6 +555,22 @@ pub struct Evaluation {
     pub goal_travel: f64,
 }
 
+/// One episode of a deterministic evaluation ([`evaluate_each`]).
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct EvalEpisode {
+    /// Whether it ended in success.
+    pub success: bool,
+    /// Its return.
+    pub ret: f64,
+    /// The desired goal.
+    pub desired_goal: Vec<f64>,
+    /// The achieved goal its reset returned.
+    pub start_achieved: Vec<f64>,
+    /// The achieved goal at its end.
+    pub final_achieved: Vec<f64>,
+}
+
 /// Runs deterministic (mean-action) episodes on `env` and averages what they did; every figure is
 /// NaN for 0 episodes.
 pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
@@ -565,6 +581,32 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
     rng: &mut ChaCha8Rng,
     iteration: usize,
 ) -> Result<Evaluation, TrainError> {
+    evaluation(env, policy, norm, episodes, rng, iteration, None)
+}
+
+/// [`evaluate`], and each episode's goals and outcome, in the order they ran.
+pub fn evaluate_each<E: GoalEnv, P: Policy + ?Sized>(
+    env: &mut E,
+    policy: &mut P,
+    norm: &InputNorm,
+    episodes: usize,
+    rng: &mut ChaCha8Rng,
+    iteration: usize,
+) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
+    let mut each = Vec::with_capacity(episodes);
+    let e = evaluation(env, policy, norm, episodes, rng, iteration, Some(&mut each))?;
+    Ok((e, each))
+}
+
+fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
+    env: &mut E,
+    policy: &mut P,
+    norm: &InputNorm,
+    episodes: usize,
+    rng: &mut ChaCha8Rng,
+    iteration: usize,
+    mut each: Option<&mut Vec<EvalEpisode>>,
+) -> Result<Evaluation, TrainError> {
     let spec = env.spec().clone();
     let (od, gd, ad) = (spec.obs_dim, spec.goal_dim, spec.action_dim());
     let (mut nobs, mut ngoal, mut act, mut clipped) = (vec![0.0; od], vec![0.0; gd], vec![0.0; ad], vec![0.0; ad]);
@@ -573,6 +615,7 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
         let at = Location { iteration, env_index: Location::EVAL_ENV, step: 0 };
         let mut obs = reset_actor(env, rng, at)?;
         let start = obs.achieved_goal.clone();
+        let mut ret = 0.0;
         for step in 0..spec.max_episode_steps {
             norm.normalize_obs(&obs.observation, &mut nobs);
             norm.goal_rows(&obs.desired_goal, &obs.achieved_goal, &mut ngoal);
@@ -584,11 +627,22 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
             let s = env.step(&clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
             crate::rollout::check_obs(&s.obs, &spec, at)?;
             total += s.reward;
+            ret += s.reward;
             let done = s.status.is_done() || step + 1 == spec.max_episode_steps;
             if done {
-                successes += env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) as usize;
+                let success = env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal);
+                successes += success as usize;
                 distance += goal_distance(&s.obs.achieved_goal, &s.obs.desired_goal);
                 travel += goal_distance(&start, &s.obs.achieved_goal);
+                if let Some(each) = each.as_deref_mut() {
+                    each.push(EvalEpisode {
+                        success,
+                        ret,
+                        desired_goal: s.obs.desired_goal.clone(),
+                        start_achieved: start,
+                        final_achieved: s.obs.achieved_goal.clone(),
+                    });
+                }
                 break;
             }
             obs = s.obs;
