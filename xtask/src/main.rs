@@ -91,6 +91,10 @@ Tasks:
                              run with metrics.csv and config.json): DIR/screens.md, DIR/figure.svg;
                              --compare adds runs A-sN against B-sN, seed by seed, with an exact
                              permutation test of the means.
+  aim FILE...                Where a policy sends the object: from the evaluate example's
+                             --episodes-csv files, the angle off the goal's direction, the
+                             distance moved against the distance to the goal, and how the
+                             displacement follows the goal, as a table.
   help                       Print this help.
 
 Environment:
@@ -104,6 +108,7 @@ See docs/fetch_reach.md for details.
 
 type Result<T> = std::result::Result<T, String>;
 
+mod aim;
 mod api;
 mod bit_flip;
 mod grid;
@@ -145,6 +150,10 @@ fn main() -> ExitCode {
         Some("fetch-reach") => fetch_reach(&root, strip_dashdash(rest)),
         Some("fetch") => fetch(&root, strip_dashdash(rest)),
         Some("reproduce") => reproduce::run(&root, strip_dashdash(rest)),
+        Some("aim") => {
+            let args: Vec<String> = rest.iter().map(|a| a.to_string_lossy().into_owned()).collect();
+            aim::run(&args).map(|()| ExitCode::SUCCESS)
+        }
         Some("screens") => {
             let args: Vec<String> = rest.iter().map(|a| a.to_string_lossy().into_owned()).collect();
             screens::run(&args).map(|()| ExitCode::SUCCESS)

@@ -1,0 +1,199 @@
+//! Where a policy sends the object, from the `evaluate` example's `--episodes-csv` files: for each
+//! file, how far off the goal's direction the object went (in the table's plane, the first two
+//! goal coordinates), how far it went against how far the goal was, and how much the object's
+//! displacement follows the goal's, coordinate by coordinate. A leaf: it imports no other module.
+
+use std::fmt::Write;
+use std::path::Path;
+
+type Result<T> = std::result::Result<T, String>;
+
+/// An episode's goal and the object's displacement, both from the object's place at the reset.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode {
+    pub success: bool,
+    /// The desired goal minus the achieved goal at the reset (x, y).
+    pub to_goal: [f64; 2],
+    /// The achieved goal at the end minus the one at the reset (x, y).
+    pub moved: [f64; 2],
+}
+
+/// An object that moved less than this (m) has no direction to speak of.
+pub const MOVED_AT_LEAST: f64 = 0.05;
+
+/// The episodes of one `--episodes-csv` file (columns `success`, `desired_0..`,
+/// `start_achieved_0..`, `final_achieved_0..`; goals of at least two coordinates).
+pub fn read(path: &Path) -> Result<Vec<Episode>> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().ok_or_else(|| format!("{} is empty", path.display()))?.split(',').collect();
+    let col = |name: &str| {
+        header.iter().position(|&c| c == name).ok_or_else(|| format!("{}: no column {name}", path.display()))
+    };
+    let success = col("success")?;
+    let mut at = Vec::new();
+    for what in ["desired", "start_achieved", "final_achieved"] {
+        at.push([col(&format!("{what}_0"))?, col(&format!("{what}_1"))?]);
+    }
+    lines
+        .enumerate()
+        .map(|(i, line)| {
+            let cells: Vec<&str> = line.split(',').collect();
+            let f = |k: usize| {
+                cells
+                    .get(k)
+                    .and_then(|c| c.parse::<f64>().ok())
+                    .ok_or_else(|| format!("{}: row {}: column {} is not a number", path.display(), i + 1, header[k]))
+            };
+            let xy = |cols: [usize; 2]| -> Result<[f64; 2]> { Ok([f(cols[0])?, f(cols[1])?]) };
+            let (goal, start, end) = (xy(at[0])?, xy(at[1])?, xy(at[2])?);
+            Ok(Episode {
+                success: f(success)? != 0.0,
+                to_goal: [goal[0] - start[0], goal[1] - start[1]],
+                moved: [end[0] - start[0], end[1] - start[1]],
+            })
+        })
+        .collect()
+}
+
+/// What [`summarise`] reports of a file's episodes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aim {
+    pub episodes: usize,
+    pub success_rate: f64,
+    /// Episodes whose object moved at least [`MOVED_AT_LEAST`].
+    pub moved: usize,
+    /// Of those, the median angle between the displacement and the goal's direction, degrees.
+    pub median_angle_error: f64,
+    /// Of those, the median of |displacement| / |goal - start|.
+    pub median_range_ratio: f64,
+    /// Over all episodes, the correlation of the displacement with the goal's offset, per coordinate.
+    pub correlation: [f64; 2],
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+}
+
+/// Pearson's correlation; NaN when either side does not vary.
+fn correlation(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    sab / (saa * sbb).sqrt()
+}
+
+pub fn summarise(episodes: &[Episode]) -> Aim {
+    let moved: Vec<&Episode> = episodes.iter().filter(|e| e.moved[0].hypot(e.moved[1]) >= MOVED_AT_LEAST).collect();
+    let angle = |e: &Episode| {
+        let d = (e.moved[1].atan2(e.moved[0]) - e.to_goal[1].atan2(e.to_goal[0])).to_degrees();
+        ((d + 180.0).rem_euclid(360.0) - 180.0).abs()
+    };
+    let ratio = |e: &Episode| e.moved[0].hypot(e.moved[1]) / e.to_goal[0].hypot(e.to_goal[1]);
+    let coord = |k: usize| {
+        let goal: Vec<f64> = episodes.iter().map(|e| e.to_goal[k]).collect();
+        let went: Vec<f64> = episodes.iter().map(|e| e.moved[k]).collect();
+        correlation(&goal, &went)
+    };
+    Aim {
+        episodes: episodes.len(),
+        success_rate: episodes.iter().filter(|e| e.success).count() as f64 / episodes.len() as f64,
+        moved: moved.len(),
+        median_angle_error: median(moved.iter().map(|e| angle(e)).collect()),
+        median_range_ratio: median(moved.iter().map(|e| ratio(e)).collect()),
+        correlation: [coord(0), coord(1)],
+    }
+}
+
+/// The markdown table of the files' [`Aim`]s, one row each, named by the file's folder.
+pub fn table(rows: &[(String, Aim)]) -> String {
+    let mut w = String::from(
+        "| run | episodes | success | object moved >= 5 cm | median angle off the goal's direction (deg) | \
+         median distance moved / distance to the goal | correlation of the displacement with the goal's offset: x, y |\n\
+         |---|---|---|---|---|---|---|\n",
+    );
+    for (name, a) in rows {
+        let _ = writeln!(
+            w,
+            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} |",
+            a.episodes,
+            a.success_rate,
+            a.moved,
+            a.median_angle_error,
+            a.median_range_ratio,
+            a.correlation[0],
+            a.correlation[1]
+        );
+    }
+    w
+}
+
+pub fn run(args: &[String]) -> Result<()> {
+    if args.is_empty() {
+        return Err("usage: cargo xtask aim FILE... (the evaluate example's --episodes-csv files)".into());
+    }
+    let mut rows = Vec::new();
+    for a in args {
+        let path = Path::new(a);
+        let episodes = read(path)?;
+        if episodes.is_empty() {
+            return Err(format!("{}: no episodes", path.display()));
+        }
+        let name = path.parent().and_then(|p| p.file_name()).map_or_else(|| a.clone(), |n| n.to_string_lossy().into());
+        rows.push((name, summarise(&episodes)));
+    }
+    print!("{}", table(&rows));
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_aim_of_episodes_is_their_angle_range_and_correlation() {
+        let ep = |to_goal: [f64; 2], moved: [f64; 2]| Episode { success: false, to_goal, moved };
+        // on target and twice as far; 90 degrees off and half as far; one that did not move
+        let eps = [ep([0.4, 0.0], [0.8, 0.0]), ep([0.0, 0.4], [-0.2, 0.0]), ep([0.2, 0.2], [0.01, 0.0])];
+        let a = summarise(&eps);
+        assert_eq!((a.episodes, a.moved, a.success_rate), (3, 2, 0.0));
+        assert!((a.median_angle_error - 45.0).abs() < 1e-9, "{a:?}");
+        assert!((a.median_range_ratio - 1.25).abs() < 1e-12, "{a:?}");
+        // the angle wraps: 350 degrees off is 10 off
+        let wrap = summarise(&[ep([1.0, 0.0], [(-10f64).to_radians().cos(), (-10f64).to_radians().sin()])]);
+        assert!((wrap.median_angle_error - 10.0).abs() < 1e-9, "{wrap:?}");
+        // a displacement that follows the goal coordinate by coordinate correlates at 1
+        let follows = [ep([0.1, 0.3], [0.2, 0.6]), ep([0.3, -0.1], [0.6, -0.2]), ep([0.2, 0.1], [0.4, 0.2])];
+        let c = summarise(&follows).correlation;
+        assert!((c[0] - 1.0).abs() < 1e-12 && (c[1] - 1.0).abs() < 1e-12, "{c:?}");
+        assert!(table(&[("r".into(), a)]).contains("| r | 3 | 0.000 | 2 | 45 | 1.25 |"));
+    }
+
+    #[test]
+    fn episodes_are_read_from_the_evaluate_examples_csv() {
+        let dir = std::env::temp_dir().join(format!("xtask-aim-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("eval-episodes.csv");
+        let header = "episode,success,return,desired_0,desired_1,desired_2,start_achieved_0,start_achieved_1,\
+                      start_achieved_2,final_achieved_0,final_achieved_1,final_achieved_2";
+        std::fs::write(&p, format!("{header}\n0,1,-3,1.5,0.5,0.4,1.0,0.5,0.4,1.45,0.52,0.4\n")).unwrap();
+        let e = read(&p).unwrap();
+        assert_eq!(e.len(), 1);
+        assert!(e[0].success);
+        assert!((e[0].to_goal[0] - 0.5).abs() < 1e-12 && e[0].to_goal[1].abs() < 1e-12);
+        assert!((e[0].moved[0] - 0.45).abs() < 1e-12 && (e[0].moved[1] - 0.02).abs() < 1e-12);
+        std::fs::write(&p, "episode,success\n0,1\n").unwrap();
+        assert!(read(&p).unwrap_err().contains("no column desired_0"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
