@@ -168,6 +168,15 @@ pub struct HindsightConfig {
     /// own segment) only the first effect applies. `false` (the paper) lets the trajectory run on.
     #[serde(default)]
     pub end_at_goal: bool,
+    /// With [`HindsightConfig::end_at_goal`], the arrivals that end a relabelled trajectory are
+    /// only those where the achieved goal has come to rest: the step's achieved goal moved by at
+    /// most this distance (Euclidean, in the goal's units) from `ag_t` to `ag_{t+1}`
+    /// ([`crate::relabel::at_rest`]). An object that passes through `g'` on its way elsewhere (a
+    /// puck sliding on) does not end its trajectory there: the step bootstraps, and the steps after
+    /// it earn what they earn. For tasks judged where the object stops (`Fetch*-v4` FetchSlide).
+    /// `None` (the default): every arrival ends it.
+    #[serde(default)]
+    pub end_at_rest: Option<f64>,
     /// Train on the original samples (the rollout under its own goals) beside the relabelled ones.
     /// `false` trains on the relabelled samples only, as HTRPO does (`using_original_data: False`
     /// in its configs); the original samples still give the behaviour's log-probabilities, and
@@ -210,6 +219,7 @@ impl Default for HindsightConfig {
             normalize_relabelled_apart: false,
             guard_spares_positive: false,
             end_at_goal: false,
+            end_at_rest: None,
             keep_original: true,
             reward_form: RewardForm::Env,
             future_return: FutureReturn::OneStep,
@@ -704,6 +714,18 @@ impl HippoConfig {
                     h.strategy
                 ),
             ));
+        }
+        if let Some(tol) = h.end_at_rest {
+            positive("hindsight.end_at_rest", tol)?;
+            if !h.end_at_goal {
+                return Err(err(
+                    "hindsight.end_at_rest",
+                    format!(
+                        "{tol} says which arrivals end a relabelled trajectory, and without end_at_goal none does: set \
+                         \"end_at_goal\": true, or leave end_at_rest out"
+                    ),
+                ));
+            }
         }
         if let ImportanceCorrection::Truncated { max } = h.importance {
             positive("hindsight.importance.Truncated.max", max)?;

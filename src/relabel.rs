@@ -335,6 +335,22 @@ pub fn goal_termination(
     }
 }
 
+/// `hindsight.end_at_rest`: whether each step's achieved goal has come to rest, i.e. moved by at
+/// most `tol` (Euclidean) from `achieved` (`ag_t`) to `next_achieved` (`ag_{t+1}`), rows of
+/// `goal_dim`. A `tol` of infinity calls every step at rest.
+#[track_caller]
+pub fn at_rest(achieved: &[f64], next_achieved: &[f64], goal_dim: usize, tol: f64, out: &mut [bool]) {
+    assert!(
+        goal_dim > 0 && achieved.len() == next_achieved.len() && achieved.len() == out.len() * goal_dim,
+        "at_rest: lengths"
+    );
+    let rows = achieved.chunks_exact(goal_dim).zip(next_achieved.chunks_exact(goal_dim));
+    for (o, (a, b)) in out.iter_mut().zip(rows) {
+        let moved2: f64 = a.iter().zip(b).map(|(x, y)| (y - x) * (y - x)).sum();
+        *o = moved2.sqrt() <= tol;
+    }
+}
+
 /// `hindsight.end_at_goal` for one piece: with `reached[t]` = the step's next achieved goal
 /// reaches its hindsight goal, the first step of each segment that reaches it terminates (its
 /// `status` becomes `Terminated`) and every later step of that segment is marked in `after`

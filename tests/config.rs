@@ -11,6 +11,8 @@ fn serde_round_trip_keeps_every_field() {
     cfg.hindsight.importance = ImportanceCorrection::Truncated { max: 1.5 };
     cfg.hindsight.replay_iterations = 3;
     cfg.hindsight.future_return = FutureReturn::ToArrival;
+    cfg.hindsight.end_at_goal = true;
+    cfg.hindsight.end_at_rest = Some(0.002);
     cfg.guards.target_kl = Some(0.05);
     let json = serde_json::to_string_pretty(&cfg).unwrap();
     let back: HippoConfig = serde_json::from_str(&json).unwrap();
@@ -96,6 +98,19 @@ fn errors_name_the_field() {
     assert!(c.check().is_ok());
     let read: HippoConfig = serde_json::from_str(r#"{"hindsight": {"future_return": "ToArrival"}}"#).unwrap();
     assert_eq!(read.hindsight.future_return, FutureReturn::ToArrival);
+    // the arrivals at rest qualify end_at_goal, and are a distance
+    let mut c = HippoConfig::default();
+    c.hindsight.end_at_rest = Some(0.002);
+    let e = c.check().unwrap_err();
+    assert!(e.field == "hindsight.end_at_rest" && e.message.contains("end_at_goal"), "{e}");
+    c.hindsight.end_at_goal = true;
+    assert!(c.check().is_ok());
+    for bad in [0.0, -1.0, f64::NAN] {
+        c.hindsight.end_at_rest = Some(bad);
+        assert_eq!(c.check().unwrap_err().field, "hindsight.end_at_rest", "{bad}");
+    }
+    let read: HippoConfig = serde_json::from_str(r#"{"hindsight": {"end_at_rest": 0.002}}"#).unwrap();
+    assert_eq!(read.hindsight.end_at_rest, Some(0.002));
     let mut c = HippoConfig::default();
     c.guards.dual_clip = Some(0.5);
     assert_eq!(c.check().unwrap_err().field, "guards.dual_clip");

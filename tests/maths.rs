@@ -11,7 +11,7 @@ use hippo_rl::ppo::{
     SurrogateParams, clipped_surrogate, normalize_advantages, normalize_advantages_by_group, value_loss,
 };
 use hippo_rl::relabel::{
-    SegmentEnd, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
+    SegmentEnd, at_rest, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
     relabel_rewards, relabelled_status, return_to_arrival, segment_goals, spread_goals, steps_left_rewards,
 };
 use hippo_rl::schedule::adapt_to_kl;
@@ -286,6 +286,38 @@ proptest! {
             let expected = if reached[t] && !earlier { Terminated } else { s[t] };
             prop_assert_eq!(out[t], expected, "step {}", t);
         }
+    }
+
+    #[test]
+    fn at_rest_says_which_steps_moved_the_achieved_goal_by_at_most_the_tolerance(
+        rows in prop::collection::vec(
+            (
+                prop::collection::vec(-2.0..2.0f64, 3),
+                prop::collection::vec((0.2..1.0f64, any::<bool>()), 3),
+                0usize..3,
+            ),
+            1..30,
+        ),
+        tol in 1e-4..0.1f64,
+    ) {
+        // each step moves by a length well inside the tolerance (half of it), well outside it
+        // (twice), or not at all, along a direction of its own
+        let gd = 3;
+        let lengths = [0.0, 0.5 * tol, 2.0 * tol];
+        let (mut achieved, mut next, mut expected) = (Vec::new(), Vec::new(), Vec::new());
+        for (a, dir, which) in &rows {
+            let dir: Vec<f64> = dir.iter().map(|&(d, neg)| if neg { -d } else { d }).collect();
+            let norm = dir.iter().map(|d| d * d).sum::<f64>().sqrt();
+            achieved.extend_from_slice(a);
+            next.extend(a.iter().zip(&dir).map(|(x, d)| x + lengths[*which] * d / norm));
+            expected.push(*which < 2);
+        }
+        let mut out = vec![false; rows.len()];
+        at_rest(&achieved, &next, gd, tol, &mut out);
+        prop_assert_eq!(&out, &expected);
+        // an infinite tolerance calls every step at rest
+        at_rest(&achieved, &next, gd, f64::INFINITY, &mut out);
+        prop_assert!(out.iter().all(|&r| r));
     }
 
     #[test]

@@ -499,6 +499,35 @@ fn end_at_goal_keeps_each_segment_up_to_its_first_success() {
 }
 
 #[test]
+fn end_at_rest_ends_a_relabelled_trajectory_only_where_its_achieved_goal_stopped() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.max_goal_log_ratio = None;
+    cfg.hindsight.end_at_goal = true;
+    cfg.hindsight.strategy = GoalStrategy::Segment { horizon: 10 };
+    let stats = |cfg: &HippoConfig| {
+        let (p, v) = models(cfg.seed);
+        // every step reaches its goal; PointReach's point moves at every step of a random policy
+        let env = Judged(PointReach::new(RewardType::Sparse), true);
+        Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap().run(2, &mut ()).unwrap()
+    };
+    let every_arrival = stats(&cfg);
+    // a tolerance no step's move is under: no arrival ends a trajectory
+    cfg.hindsight.end_at_rest = Some(1e-12);
+    assert!(stats(&cfg).iter().all(|s| s.guards.dropped_after_goal == 0 && s.samples_relabelled > 0));
+    // one that every step's move is under: every arrival ends it, as without the tolerance
+    cfg.hindsight.end_at_rest = Some(1e9);
+    let all_at_rest = stats(&cfg);
+    for (a, b) in every_arrival.iter().zip(&all_at_rest) {
+        assert!(a.guards.dropped_after_goal > 0);
+        assert_eq!(
+            (a.guards.dropped_after_goal, a.samples_relabelled),
+            (b.guards.dropped_after_goal, b.samples_relabelled)
+        );
+        assert_eq!(a.policy_loss.to_bits(), b.policy_loss.to_bits());
+    }
+}
+
+#[test]
 fn without_the_original_samples_the_update_is_over_the_relabelled_ones_alone() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.keep_original = false;

@@ -6,7 +6,7 @@ use crate::config::{HindsightConfig, RewardForm};
 use crate::env::{EpisodeStatus, GoalEnv};
 use crate::importance::{Rejection, guard};
 use crate::relabel::{
-    GoalStrategy, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
+    GoalStrategy, at_rest, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
     relabel_rewards, relabelled_status, return_to_arrival, segment_goals, spread_goals, steps_left_rewards,
 };
 use crate::rollout::Rollout;
@@ -149,19 +149,26 @@ pub(super) fn returns_to_arrival<E: GoalEnv>(
 }
 
 /// `hindsight.end_at_goal`: ends each relabelled trajectory at the first step that reaches its
-/// goal (in `status`, piece by piece) and returns the steps after it, which are left out.
+/// goal (in `status`, piece by piece) and returns the steps after it, which are left out. With
+/// `rest_tol` (`hindsight.end_at_rest`) only a step whose achieved goal came to rest reaches it.
 pub(super) fn ended_at_goal<E: GoalEnv>(
     r: &Rollout,
     pieces: &[Range<usize>],
     goals: &[f64],
     closes: &[bool],
+    rest_tol: Option<f64>,
     env: &E,
     status: &mut [EpisodeStatus],
 ) -> Vec<bool> {
     let gd = r.goal_dim;
-    let reached: Vec<bool> = (0..r.len())
+    let mut reached: Vec<bool> = (0..r.len())
         .map(|t| env.is_success(&r.next_achieved[t * gd..(t + 1) * gd], &goals[t * gd..(t + 1) * gd]))
         .collect();
+    if let Some(tol) = rest_tol {
+        let mut rest = vec![false; r.len()];
+        at_rest(&r.achieved, &r.next_achieved, gd, tol, &mut rest);
+        reached.iter_mut().zip(&rest).for_each(|(reach, &still)| *reach &= still);
+    }
     let mut after = vec![false; r.len()];
     for p in pieces {
         end_at_goal(&reached[p.clone()], &closes[p.clone()], &mut status[p.clone()], &mut after[p.clone()]);

@@ -300,8 +300,11 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let (goals, closes) = hindsight::hindsight_goals(r, &pieces, h.strategy, shared, rng);
         let (rewards, mut status) = hindsight::relabelled_outcome(r, &goals, &closes, h, env);
         let mut rewards = hindsight::formed_rewards(r, &goals, h.reward_form, env).unwrap_or(rewards);
-        let after_goal =
-            if h.end_at_goal { hindsight::ended_at_goal(r, &pieces, &goals, &closes, env, &mut status) } else { no() };
+        let after_goal = if h.end_at_goal {
+            hindsight::ended_at_goal(r, &pieces, &goals, &closes, h.end_at_rest, env, &mut status)
+        } else {
+            no()
+        };
         if h.future_return == FutureReturn::ToArrival {
             hindsight::returns_to_arrival(r, &pieces, &goals, h.reward_form, cfg.gamma, env, &mut rewards, &mut status);
         }
