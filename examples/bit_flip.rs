@@ -59,6 +59,7 @@ fn main() -> ExitCode {
         config: HippoConfig::bit_flip(),
         hidden: HIDDEN.to_vec(),
         log_std_init: None,
+        ..common::Preset::defaults()
     };
     common::exit(common::train_from::<_, CategoricalPolicy>(&args.common, &name, &preset, |reward| match reward {
         RewardType::Sparse => Ok(BitFlip::new(bits)?.with_fixed_start(fixed)),

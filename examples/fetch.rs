@@ -6,12 +6,13 @@
 //! cargo run --release --features mujoco --example fetch -- --task push --algo hippo --reward sparse --steps 2000000 --seed 1 --out runs/push
 //! ```
 //!
-//! Without `--preset`, each task trains with the preset that solved it here: `defaults` for reach
-//! (`HippoConfig::default()`, 64 x 64 networks, std 1) and `fetch` for push, slide and
-//! pick-and-place (`HippoConfig::fetch()`, 64 x 64 networks, initial log-std -0.5; it solves
-//! push, not yet slide or pick-and-place).
-//! The run says at its start which one it uses; `--config`, `--hidden` and `--log-std-init` replace
-//! parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
+//! Without `--preset`, each task trains with the preset that did best on it here: `defaults` for
+//! reach (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch-slide` for slide
+//! (`HippoConfig::fetch_slide()`, 3 x 256 networks in f32, initial log-std -0.5; it learns slide,
+//! not yet to the target) and `fetch` for push and pick-and-place (`HippoConfig::fetch()`, 64 x 64
+//! networks, initial log-std -0.5; it solves push, not yet pick-and-place).
+//! The run says at its start which one it uses; `--config`, `--hidden`, `--precision` and
+//! `--log-std-init` replace parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
 //! is an error).
 //!
 //! `--end-at-success` trains and evaluates on another task: each episode ends at its first success
@@ -39,8 +40,8 @@ enum Task {
 /// The `--preset` values.
 #[derive(Clone, Copy, PartialEq, Eq, Debug, ValueEnum)]
 enum PresetArg {
-    /// The preset the grids ran for the task: `defaults` for reach, `fetch` for push, slide and
-    /// pick-and-place.
+    /// The preset the grids ran for the task: `defaults` for reach, `fetch-slide` for slide,
+    /// `fetch` for push and pick-and-place.
     Task,
     /// `HippoConfig::default()`, 64 x 64 networks, std 1.
     Defaults,
@@ -50,6 +51,8 @@ enum PresetArg {
     FetchManipulation,
     /// `HippoConfig::fetch()`, 64 x 64 networks, initial log-std -0.5.
     Fetch,
+    /// `HippoConfig::fetch_slide()`, 3 x 256 networks in f32, initial log-std -0.5.
+    FetchSlide,
 }
 
 impl Task {
@@ -172,6 +175,7 @@ fn main() -> ExitCode {
             PresetArg::Paper => common::Preset::paper(),
             PresetArg::FetchManipulation => common::Preset::fetch_manipulation(),
             PresetArg::Fetch => common::Preset::fetch(),
+            PresetArg::FetchSlide => common::Preset::fetch_slide(),
         };
         match task {
             Task::Reach => run::<Reach>(&args.common, &preset, end_at_success),

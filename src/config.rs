@@ -579,6 +579,26 @@ impl HippoConfig {
         c
     }
 
+    /// The preset of FetchSlide: [`HippoConfig::fetch`] without `end_at_goal` and with the learning
+    /// rate adapted to a KL of 0.03 per update ([`AdaptiveLr`]). `Fetch*-v4` judges FetchSlide by
+    /// where the puck stops; with `end_at_goal` a relabelled trajectory succeeds as soon as the puck
+    /// passes through `g'`, and its policies learn to send the puck too far. Without it, a step that
+    /// reaches `g'` bootstraps, and a puck that slides on earns -1 again. Meant for 3 x 256 networks
+    /// in `f32` (the `fetch` example's default for the task) and a log-std that starts at -0.5: at 64 x
+    /// 64 the policies miss the goal's direction by about 20 degrees. On sparse FetchSlide it is the
+    /// one setting here that learns the task at all (docs/results-manipulation.md); on FetchPush it
+    /// is far slower than `fetch()` (best evaluation 0.15 by 1M steps on the seed tried, where
+    /// `fetch()` passes 0.9; docs/experiments.md, "Manipulation (issue 33), fifteenth").
+    /// As JSON: `{"eval_episodes": 50, "eval_every": 8, "adaptive_lr": {"target_kl": 0.03},
+    /// "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Bootstrap", "importance":
+    /// "None", "drop_achieved_goals": true}}`.
+    pub fn fetch_slide() -> Self {
+        let mut c = HippoConfig::fetch();
+        c.hindsight.end_at_goal = false;
+        c.adaptive_lr = Some(AdaptiveLr { target_kl: 0.03, ..AdaptiveLr::default() });
+        c
+    }
+
     /// The preset of the bit-flip grid (see `docs/results-bit-flip.md` and `docs/experiments.md`,
     /// "Bit flipping"): HTRPO's batch and step sizes for bit flipping (512-step iterations, learning
     /// rate 1e-3, `gamma = 0.98`), a learning rate that **adapts to a KL of 0.02** per update

@@ -1,6 +1,6 @@
 //! The examples' presets: which one a Fetch task gets, and that a run trains with the preset's
-//! settings, widths and initial log-std unless the command line replaces them, and records its name
-//! and initial log-std.
+//! settings, widths, precision and initial log-std unless the command line replaces them, and
+//! records its name and initial log-std.
 #![cfg(feature = "plot")]
 
 #[path = "../examples/common/mod.rs"]
@@ -10,6 +10,7 @@ use clap::Parser;
 use common::Preset;
 use hippo_rl::config::HippoConfig;
 use hippo_rl::envs::PointReach;
+use hippo_rl::nn::Precision;
 use hippo_rl::observe::RunSummary;
 use hippo_rl::relabel::GoalStrategy;
 use std::path::Path;
@@ -18,13 +19,15 @@ use std::path::Path;
 fn each_fetch_task_gets_the_preset_that_solved_it() {
     let reach = Preset::for_fetch_task("FetchReach").unwrap();
     assert_eq!((reach.name, reach.config, reach.log_std_init), ("defaults", HippoConfig::default(), Some(0.0)));
-    let fetch = ("fetch", HippoConfig::fetch());
-    let expected = [("FetchPush", fetch.clone()), ("FetchSlide", fetch.clone()), ("FetchPickAndPlace", fetch)];
-    for (task, (name, config)) in expected {
+    assert_eq!((reach.hidden.as_slice(), reach.precision), (&[64, 64][..], Precision::F64));
+    let fetch = ("fetch", HippoConfig::fetch(), vec![64, 64], Precision::F64);
+    let slide = ("fetch-slide", HippoConfig::fetch_slide(), vec![256, 256, 256], Precision::F32);
+    let expected = [("FetchPush", fetch.clone()), ("FetchSlide", slide), ("FetchPickAndPlace", fetch)];
+    for (task, (name, config, hidden, precision)) in expected {
         let p = Preset::for_fetch_task(task).unwrap();
         assert_eq!((p.name, &p.config), (name, &config), "{task}");
         assert_eq!(p.config.hindsight.strategy, GoalStrategy::Future { k: 4 });
-        assert_eq!((p.hidden.as_slice(), p.log_std_init), (&[64, 64][..], Some(-0.5)), "{task}");
+        assert_eq!((&p.hidden, p.precision, p.log_std_init), (&hidden, precision, Some(-0.5)), "{task}");
     }
     assert!(Preset::for_fetch_task("FetchReach-v4").is_none());
 }
@@ -56,23 +59,27 @@ fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
         source: "a test",
         config: HippoConfig { n_steps: 128, n_epochs: 2, eval_episodes: 1, eval_every: 3, ..HippoConfig::default() },
         hidden: vec![8],
+        precision: Precision::F32,
         log_std_init: Some(-1.0),
     };
     let (s, entropy) = run(&dir.join("preset"), &preset, &[]);
     assert_eq!(s.metadata.get("preset").map(String::as_str), Some("test-preset"));
     assert_eq!(s.metadata.get("hidden").map(String::as_str), Some("8"));
     assert_eq!(s.metadata.get("log_std_init").map(String::as_str), Some("-1"));
+    assert_eq!(s.metadata.get("precision").map(String::as_str), Some("f32"));
     assert_eq!(s.config["n_steps"], 128);
     assert_eq!(s.config["eval_every"], 3);
 
-    // the flags replace the widths and the initial log-std; a config file replaces the settings
+    // the flags replace the widths, the precision and the initial log-std; a config file replaces
+    // the settings
     let cfg = dir.join("cfg.json");
     std::fs::write(&cfg, r#"{"n_steps": 64, "n_epochs": 1}"#).unwrap();
-    let flags = ["--hidden", "4,4", "--log-std-init", "0", "--config", cfg.to_str().unwrap()];
+    let flags = ["--hidden", "4,4", "--precision", "f64", "--log-std-init", "0", "--config", cfg.to_str().unwrap()];
     let (t, entropy_std1) = run(&dir.join("flags"), &preset, &flags);
     assert_eq!(t.metadata.get("preset").map(String::as_str), Some("test-preset"));
     assert_eq!(t.metadata.get("hidden").map(String::as_str), Some("4,4"));
     assert_eq!(t.metadata.get("log_std_init").map(String::as_str), Some("0"));
+    assert_eq!(t.metadata.get("precision").map(String::as_str), Some("f64"));
     assert_eq!(t.config["n_steps"], 64);
     assert_eq!(t.config["eval_every"], HippoConfig::default().eval_every);
     // a Gaussian's entropy grows by 1 per action dimension when its log-std does: PointReach has 3,
@@ -103,5 +110,13 @@ fn the_start_line_says_whether_a_config_file_holds_the_preset() {
     assert!(other.contains("(not HippoConfig::fetch())"), "{other}");
     let none = preset.describe(&common::Args::parse_from(["x", "--out", "o"]), &HippoConfig::fetch());
     assert!(none.contains("settings HippoConfig::fetch()"), "{none}");
+    assert!(none.contains("networks 64x64, precision f64,"), "{none}");
+    // FetchSlide's preset names its widths and precision; the flags say when they replace them
+    let slide = Preset::fetch_slide();
+    let line = slide.describe(&common::Args::parse_from(["x", "--out", "o"]), &slide.config);
+    assert!(line.contains("networks 256x256x256, precision f32, initial log-std -0.5"), "{line}");
+    let flags = common::Args::parse_from(["x", "--out", "o", "--hidden", "64,64", "--precision", "f64"]);
+    let line = slide.describe(&flags, &slide.config);
+    assert!(line.contains("networks 64x64 (--hidden), precision f64 (--precision)"), "{line}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

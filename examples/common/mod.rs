@@ -85,6 +85,16 @@ pub enum PrecisionArg {
     F64,
 }
 
+impl PrecisionArg {
+    /// The crate's name for it.
+    pub fn precision(self) -> Precision {
+        match self {
+            PrecisionArg::F32 => Precision::F32,
+            PrecisionArg::F64 => Precision::F64,
+        }
+    }
+}
+
 #[derive(Clone, Copy, ValueEnum)]
 pub enum RewardArg {
     Sparse,
@@ -133,14 +143,15 @@ pub struct Args {
     /// written after that checkpoint are dropped and computed again, identically.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
-    /// Hidden layer widths of the policy and value networks, e.g. `256,256,256` [default: 64,64;
-    /// bit_flip: 256,256].
+    /// Hidden layer widths of the policy and value networks, e.g. `256,256,256` [default: the
+    /// preset's: 64,64, but 256,256,256 for FetchSlide and 256,256 for bit_flip].
     #[arg(long, value_parser = parse_hidden_arg, conflicts_with = "resume")]
     pub hidden: Option<Hidden>,
     /// The networks' precision: f64, or f32 for about twice the learning speed with wide networks
-    /// (the same initial weights, rounded). A resumed run keeps its checkpoint's.
-    #[arg(long, value_enum, default_value = "f64", conflicts_with = "resume")]
-    pub precision: PrecisionArg,
+    /// (the same initial weights, rounded). A resumed run keeps its checkpoint's [default: the
+    /// preset's: f64, but f32 for FetchSlide's].
+    #[arg(long, value_enum, conflicts_with = "resume")]
+    pub precision: Option<PrecisionArg>,
     /// Initial log standard deviation of the Gaussian policy (0: std 1) [default: the preset's,
     /// 0 but for the Fetch manipulation tasks' -0.5].
     #[arg(long, allow_negative_numbers = true, conflicts_with = "resume")]
@@ -155,8 +166,9 @@ pub struct Args {
 pub const DEFAULT_HIDDEN: [usize; 2] = [64, 64];
 
 /// What an example trains with where the command line does not say otherwise: the settings (which a
-/// `--config` file replaces whole), the networks' widths (`--hidden`) and the policy's initial
-/// log-std (`--log-std-init`). Its name is printed at the start and kept in the run's metadata.
+/// `--config` file replaces whole), the networks' widths (`--hidden`) and precision
+/// (`--precision`), and the policy's initial log-std (`--log-std-init`). Its name is printed at the
+/// start and kept in the run's metadata.
 #[derive(Clone, Debug)]
 pub struct Preset {
     /// Short name, e.g. `defaults` or `fetch-manipulation`.
@@ -167,6 +179,8 @@ pub struct Preset {
     pub config: HippoConfig,
     /// Hidden layer widths.
     pub hidden: Vec<usize>,
+    /// The networks' precision.
+    pub precision: Precision,
     /// Initial log-std of a Gaussian policy; `None` for an example whose policy is not Gaussian.
     pub log_std_init: Option<f64>,
 }
@@ -179,6 +193,7 @@ impl Preset {
             source: "HippoConfig::default()",
             config: HippoConfig::default(),
             hidden: DEFAULT_HIDDEN.to_vec(),
+            precision: Precision::F64,
             log_std_init: Some(0.0),
         }
     }
@@ -211,13 +226,29 @@ impl Preset {
         }
     }
 
+    /// The FetchSlide preset: `HippoConfig::fetch_slide()` (the Fetch preset without
+    /// `end_at_goal`, the step bounded to a KL of 0.03), 3 x 256 networks in `f32`, initial log-std
+    /// -0.5.
+    pub fn fetch_slide() -> Preset {
+        Preset {
+            name: "fetch-slide",
+            source: "HippoConfig::fetch_slide()",
+            config: HippoConfig::fetch_slide(),
+            hidden: vec![256, 256, 256],
+            precision: Precision::F32,
+            ..Preset::fetch()
+        }
+    }
+
     /// The preset that the grids ran for a Fetch task (by its env name, e.g. `FetchPush`):
-    /// [`Preset::defaults`] for FetchReach (docs/results.md) and [`Preset::fetch`] for FetchPush,
-    /// FetchSlide and FetchPickAndPlace (docs/results-manipulation.md); `None` for another name.
+    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch_slide`] for
+    /// FetchSlide and [`Preset::fetch`] for FetchPush and FetchPickAndPlace
+    /// (docs/results-manipulation.md); `None` for another name.
     pub fn for_fetch_task(env_name: &str) -> Option<Preset> {
         match env_name {
             "FetchReach" => Some(Preset::defaults()),
-            "FetchPush" | "FetchSlide" | "FetchPickAndPlace" => Some(Preset::fetch()),
+            "FetchSlide" => Some(Preset::fetch_slide()),
+            "FetchPush" | "FetchPickAndPlace" => Some(Preset::fetch()),
             _ => None,
         }
     }
@@ -238,6 +269,8 @@ impl Preset {
         let hidden = args.hidden.as_ref().map_or(&self.hidden, |h| &h.0);
         let widths = hidden.iter().map(|w| w.to_string()).collect::<Vec<_>>().join("x");
         parts.push(format!("networks {widths}{}", if args.hidden.is_some() { " (--hidden)" } else { "" }));
+        let precision = args.precision.map_or(self.precision, PrecisionArg::precision);
+        parts.push(format!("precision {precision}{}", if args.precision.is_some() { " (--precision)" } else { "" }));
         if let Some(log_std) = args.log_std_init.or(self.log_std_init) {
             let given = if args.log_std_init.is_some() { " (--log-std-init)" } else { "" };
             parts.push(format!("initial log-std {log_std}{given}"));
@@ -514,15 +547,12 @@ pub fn train_with<E: GoalEnv + Send, P: ExamplePolicy>(
     train_from::<E, P>(args, env_name, &Preset::defaults(), make_env)
 }
 
-/// The precision a run uses: `--precision`, or the checkpoint's when resuming (`f64` for a
-/// checkpoint that does not say, written before `f32` networks existed).
-pub fn run_precision(args: &Args) -> Result<Precision, Box<dyn Error>> {
+/// The precision a run uses: `--precision`, else the preset's, or the checkpoint's when resuming
+/// (`f64` for a checkpoint that does not say, written before `f32` networks existed).
+pub fn run_precision(args: &Args, preset: &Preset) -> Result<Precision, Box<dyn Error>> {
     match &args.resume {
         Some(dir) => checkpoint_precision(&Checkpoint::read(checkpoint_path(dir))?),
-        None => Ok(match args.precision {
-            PrecisionArg::F32 => Precision::F32,
-            PrecisionArg::F64 => Precision::F64,
-        }),
+        None => Ok(args.precision.map_or(preset.precision, PrecisionArg::precision)),
     }
 }
 
@@ -543,7 +573,7 @@ pub fn train_from<E: GoalEnv + Send, P: ExamplePolicy>(
     preset: &Preset,
     make_env: impl Fn(RewardType) -> Result<E, Box<dyn Error>>,
 ) -> Result<(), Box<dyn Error>> {
-    match run_precision(args)? {
+    match run_precision(args, preset)? {
         Precision::F32 => train_in::<E, P::Cast<f32>>(args, env_name, preset, make_env),
         Precision::F64 => train_in::<E, P::Cast<f64>>(args, env_name, preset, make_env),
         other => Err(format!("the examples do not build {other} networks").into()),

@@ -249,11 +249,29 @@ pub fn manipulation_config() -> String {
     config_json(&HippoConfig::fetch_manipulation())
 }
 
-/// The config of the manipulation grid's run of `algo` on a task: HIPPO runs the Fetch preset,
-/// `HippoConfig::fetch()`, on every manipulation task; PPO runs [`manipulation_config`].
-pub fn manipulation_config_for(algo: &str) -> String {
-    if algo == "hippo" { config_json(&HippoConfig::fetch()) } else { manipulation_config() }
+/// The config of the manipulation grid's run of `algo` on `task`: HIPPO runs the FetchSlide preset,
+/// `HippoConfig::fetch_slide()`, on slide and the Fetch preset, `HippoConfig::fetch()`, on push and
+/// pick-and-place (the `fetch` example's presets for them); PPO runs [`manipulation_config`].
+pub fn manipulation_config_for(task: &str, algo: &str) -> String {
+    match (algo, task) {
+        ("hippo", "slide") => config_json(&HippoConfig::fetch_slide()),
+        ("hippo", _) => config_json(&HippoConfig::fetch()),
+        _ => manipulation_config(),
+    }
 }
+
+/// The example flags of the manipulation grid's run of `algo` on `task`: [`MANIPULATION_ARGS`],
+/// and for HIPPO on slide its preset's networks, 3 x 256 in `f32`.
+pub fn manipulation_args_for(task: &str, algo: &str) -> Vec<String> {
+    let mut args: Vec<String> = MANIPULATION_ARGS.iter().map(|s| s.to_string()).collect();
+    if (algo, task) == ("hippo", "slide") {
+        args.extend(SLIDE_NETWORK_ARGS.iter().map(|s| s.to_string()));
+    }
+    args
+}
+
+/// The networks of the FetchSlide preset, as the `fetch` example's flags.
+pub const SLIDE_NETWORK_ARGS: [&str; 4] = ["--hidden", "256,256,256", "--precision", "f32"];
 
 /// The settings of the bit-flip grid: `HippoConfig::bit_flip()` (PPO runs the same config, whose
 /// hindsight fields it ignores).

@@ -33,9 +33,9 @@ Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's setting
 defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one record per run).
 
   --grid manipulation  instead: {ppo, hippo} x sparse x seeds on FetchPush, FetchSlide and
-                     FetchPickAndPlace, HIPPO with the Fetch preset, PPO with the manipulation
-                     preset (see
-                     docs/results-manipulation.md),
+                     FetchPickAndPlace, HIPPO with the Fetch preset (on FetchSlide the
+                     FetchSlide preset, 3 x 256 networks in f32), PPO with the manipulation
+                     preset (see docs/results-manipulation.md),
                      3 seeds x 2M steps by default, into runs/reproduce-manipulation; writes
                      results-manipulation.md, figure-manipulation.svg and results.json
   --tasks LIST       with --grid manipulation: a comma-separated subset of push, slide,
@@ -284,7 +284,8 @@ fn plan(o: &Options) -> Vec<RunSpec> {
     let mut runs = grid_plan(o);
     runs.retain(|r| o.algos.contains(&r.algo));
     if let Some(p) = o.precision {
-        for r in &mut runs {
+        // a run whose preset names its precision keeps it
+        for r in runs.iter_mut().filter(|r| !r.extra.iter().any(|a| a == "--precision")) {
             r.extra.extend(["--precision".to_string(), p.to_string()]);
         }
     }
@@ -336,13 +337,13 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
                     runs.push(RunSpec {
                         name: format!("{task}-{algo}-sparse-s{seed}"),
                         task,
-                        extra: MANIPULATION_ARGS.iter().map(|s| s.to_string()).collect(),
+                        extra: manipulation_args_for(task, algo),
                         algo,
                         reward: "sparse",
                         seed,
                         steps,
                         ablation: None,
-                        config: manipulation_config_for(algo),
+                        config: manipulation_config_for(task, algo),
                     });
                 }
             }
@@ -894,12 +895,25 @@ mod tests {
         let runs = plan(&o);
         assert_eq!(runs.len(), 3 * 2 * 3);
         assert!(runs.iter().all(|r| r.reward == "sparse" && r.ablation.is_none()));
-        // HIPPO runs the Fetch preset on every task, PPO the manipulation preset
+        // HIPPO runs the FetchSlide preset (3 x 256 in f32) on slide and the Fetch preset on the
+        // other two, PPO the manipulation preset
         for r in &runs {
-            let want = if r.algo == "hippo" { config_json(&HippoConfig::fetch()) } else { manipulation_config() };
+            let (want, hidden, precision) = match (r.algo, r.task) {
+                ("hippo", "slide") => (config_json(&HippoConfig::fetch_slide()), "256,256,256", "f32"),
+                ("hippo", _) => (config_json(&HippoConfig::fetch()), "64,64", "f64"),
+                _ => (manipulation_config(), "64,64", "f64"),
+            };
             assert_eq!(r.config, want, "{}", r.name);
+            assert_eq!((r.hidden(), r.precision()), (hidden, precision), "{}", r.name);
+            assert_eq!(&r.extra[..2], MANIPULATION_ARGS.map(String::from), "{}", r.name);
         }
         assert_ne!(config_json(&HippoConfig::fetch()), manipulation_config());
+        // `--precision f32` makes every run f32, once
+        let f32_runs = plan(&opts(&["--grid", "manipulation", "--precision", "f32", "--out", "x"]));
+        for r in &f32_runs {
+            assert_eq!(r.extra.iter().filter(|a| *a == "--precision").count(), 1, "{}", r.name);
+            assert_eq!(r.precision(), "f32", "{}", r.name);
+        }
         assert!(runs.iter().any(|r| r.name == "pick-and-place-hippo-sparse-s3" && r.task == "pick-and-place"));
         let push = plan(&opts(&["--grid", "manipulation", "--tasks", "push", "--seeds", "1"]));
         assert_eq!(
