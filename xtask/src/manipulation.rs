@@ -133,26 +133,23 @@ fn first_with_wall(r: &Run) -> String {
 /// else one clause per config naming the algorithm and task groups that ran it (from the runs'
 /// records, the planned config where a group has none yet).
 fn configs_used(plan: &[RunSpec], recorded: &std::collections::BTreeMap<String, Recorded>, tasks: &[&str]) -> String {
-    let mut groups: Vec<(String, Vec<String>)> = Vec::new();
+    // a group is the runs that share a config and the example's flags
+    let mut groups: Vec<((String, String), Vec<String>)> = Vec::new();
     for &task in tasks {
         for algo in ["ppo", "hippo"] {
             let runs: Vec<&RunSpec> = plan.iter().filter(|r| r.task == task && r.algo == algo).collect();
             let Some(first) = runs.first() else { continue };
             let recs: Vec<&Recorded> = runs.iter().filter_map(|r| recorded.get(&r.name)).collect();
-            let started = records::started_with(&recs, &first.config);
-            let config = match first.extra.join(" ") {
-                flags if flags.is_empty() => format!("`{started}`"),
-                flags => format!("`{started}` and `{flags}`"),
-            };
+            let key = (records::started_with(&recs, &first.config), first.extra.join(" "));
             let who = format!("{} on {}", if algo == "ppo" { "PPO" } else { "HIPPO" }, env_name(task));
-            match groups.iter_mut().find(|g| g.0 == config) {
+            match groups.iter_mut().find(|g| g.0 == key) {
                 Some(g) => g.1.push(who),
-                None => groups.push((config, vec![who])),
+                None => groups.push((key, vec![who])),
             }
         }
     }
     // the crate's presets by name, where a config is one of them
-    let named = |group: &str| match resolve(group.split('`').nth(1).unwrap_or(group)) {
+    let named = |config: &str| match resolve(config) {
         Some(c) if c == HippoConfig::fetch_manipulation() => {
             "the manipulation preset, `HippoConfig::fetch_manipulation()`, "
         }
@@ -160,24 +157,27 @@ fn configs_used(plan: &[RunSpec], recorded: &std::collections::BTreeMap<String, 
         Some(c) if c == HippoConfig::fetch_slide() => "the FetchSlide preset, `HippoConfig::fetch_slide()`, ",
         _ => "",
     };
+    let settings = |(config, flags): &(String, String)| {
+        if flags.is_empty() { format!("`--config` `{config}`") } else { format!("`--config` `{config}` and `{flags}`") }
+    };
     match groups.as_slice() {
         [] => format!(
-            "The runs use the manipulation preset: `--config` `{}` and `{}`",
-            manipulation_config(),
-            MANIPULATION_ARGS.join(" ")
+            "The runs use the manipulation preset: {}",
+            settings(&(manipulation_config(), MANIPULATION_ARGS.join(" ")))
         ),
-        [(config, _)] => format!(
-            "{} run {}`--config` {config}",
+        [(key, _)] => format!(
+            "{} run {}{}",
             if plan.iter().any(|r| r.algo == "ppo") { "Both algorithms" } else { "HIPPO's runs" },
-            match named(config) {
+            match named(&key.0) {
                 "" => "the settings ",
                 name => name,
-            }
+            },
+            settings(key)
         ),
         many => {
             let parts: Vec<String> = many
                 .iter()
-                .map(|(config, who)| format!("{}: {}`--config` {config}", who.join(", "), named(config)))
+                .map(|(key, who)| format!("{}: {}{}", who.join(", "), named(&key.0), settings(key)))
                 .collect();
             format!("The runs' settings: {}", parts.join("; "))
         }
