@@ -38,7 +38,8 @@ struct Args {
     #[arg(long, default_value_t = 12345)]
     seed: u64,
     /// Also write one row per episode to this CSV file: success, return, and the desired goal,
-    /// the achieved goal at the reset and at the end, one column per coordinate.
+    /// the achieved goal at the reset and at the end, one column per coordinate, and
+    /// `first_success`, the first step that reached the goal (empty if none did).
     #[arg(long)]
     episodes_csv: Option<PathBuf>,
     /// FetchPickAndPlace only: start every episode with the block grasped (`GraspedStarts` with
@@ -55,12 +56,14 @@ fn episodes_csv(each: &[EvalEpisode]) -> String {
     for what in ["desired", "start_achieved", "final_achieved"] {
         header.extend((0..dim).map(|i| format!("{what}_{i}")));
     }
+    header.push("first_success".into());
     let mut out = header.join(",") + "\n";
     for (i, e) in each.iter().enumerate() {
         let mut row = vec![i.to_string(), (e.success as u8).to_string(), e.ret.to_string()];
         for goal in [&e.desired_goal, &e.start_achieved, &e.final_achieved] {
             row.extend(goal.iter().map(|x| x.to_string()));
         }
+        row.push(e.first_success.map_or(String::new(), |t| t.to_string()));
         out += &(row.join(",") + "\n");
     }
     out

@@ -609,11 +609,12 @@ fn the_guard_spares_exactly_the_positive_advantage_samples_it_would_drop() {
 struct Conveyor {
     spec: EnvSpec,
     at: f64,
+    goal: f64,
 }
 
 impl Conveyor {
     fn obs(&self) -> GoalObs {
-        GoalObs { observation: vec![self.at], achieved_goal: vec![self.at], desired_goal: vec![10.0] }
+        GoalObs { observation: vec![self.at], achieved_goal: vec![self.at], desired_goal: vec![self.goal] }
     }
 }
 
@@ -640,7 +641,7 @@ impl GoalEnv for Conveyor {
 
 #[test]
 fn the_distance_columns_measure_the_episodes_ends() {
-    let env = Conveyor { spec: EnvSpec::new(1, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 4), at: 0.0 };
+    let env = Conveyor { spec: EnvSpec::new(1, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 4), at: 0.0, goal: 10.0 };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let p = GaussianPolicy::new(1, 1, 1, &[8], &mut rng);
     let v = ValueNet::new(1, 1, &[8], &mut rng);
@@ -662,7 +663,7 @@ fn the_distance_columns_measure_the_episodes_ends() {
 fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
     use hippo_rl::normalize::InputNorm;
     use hippo_rl::trainer::{evaluate, evaluate_each};
-    let mut env = Conveyor { spec: EnvSpec::new(1, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 4), at: 0.0 };
+    let mut env = Conveyor { spec: EnvSpec::new(1, 1, ActionSpace::uniform_box(1, -1.0, 1.0), 4), at: 0.0, goal: 10.0 };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut p = GaussianPolicy::new(1, 1, 1, &[8], &mut rng);
     let norm = InputNorm::new(1, 1, 10.0, true);
@@ -671,11 +672,22 @@ fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
     assert_eq!(e, evaluate(&mut env, &mut p, &norm, 3, &mut seeded(), 0).unwrap());
     assert_eq!(each.len(), 3);
     for ep in &each {
-        assert_eq!((ep.success, ep.ret), (false, -4.0));
+        assert_eq!((ep.success, ep.ret, ep.first_success), (false, -4.0, None));
         assert_eq!(
             (&ep.desired_goal[..], &ep.start_achieved[..], &ep.final_achieved[..]),
             (&[10.0][..], &[1.0][..], &[3.0][..])
         );
     }
     assert_eq!((e.success_rate, e.mean_return, e.final_distance, e.goal_travel), (0.0, -4.0, 7.0, 2.0));
+    // a goal the object passes through at its second step (1.0, then 1.5, 2.0, 2.5, 3.0): reached
+    // at step 1, not held at the end
+    env.goal = 2.0;
+    let (_, each) = evaluate_each(&mut env, &mut p, &norm, 2, &mut seeded(), 0).unwrap();
+    for ep in &each {
+        assert_eq!((ep.success, ep.first_success), (false, Some(1)));
+    }
+    // one reached at the last step is held at the end
+    env.goal = 3.0;
+    let (_, each) = evaluate_each(&mut env, &mut p, &norm, 1, &mut seeded(), 0).unwrap();
+    assert_eq!((each[0].success, each[0].first_success), (true, Some(3)));
 }

@@ -572,6 +572,11 @@ pub struct EvalEpisode {
     pub start_achieved: Vec<f64>,
     /// The achieved goal at its end.
     pub final_achieved: Vec<f64>,
+    /// The first step (from 0) after which the achieved goal was within the env's threshold of the
+    /// desired goal ([`GoalEnv::is_success`]), if any: an episode that reached its goal at some step,
+    /// as an episode cut at its first success counts it (HTRPO's measure), whether or not the goal
+    /// was still held at the end.
+    pub first_success: Option<usize>,
 }
 
 /// Runs deterministic (mean-action) episodes on `env` and averages what they did; every figure is
@@ -619,6 +624,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
         let mut obs = reset_actor(env, rng, at)?;
         let start = obs.achieved_goal.clone();
         let mut ret = 0.0;
+        let mut first_success = None;
         for step in 0..spec.max_episode_steps {
             norm.normalize_obs(&obs.observation, &mut nobs);
             norm.goal_rows(&obs.desired_goal, &obs.achieved_goal, &mut ngoal);
@@ -631,6 +637,9 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
             crate::rollout::check_obs(&s.obs, &spec, at)?;
             total += s.reward;
             ret += s.reward;
+            if each.is_some() && first_success.is_none() && env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) {
+                first_success = Some(step);
+            }
             let done = s.status.is_done() || step + 1 == spec.max_episode_steps;
             if done {
                 let success = env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal);
@@ -644,6 +653,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
                         desired_goal: s.obs.desired_goal.clone(),
                         start_achieved: start,
                         final_achieved: s.obs.achieved_goal.clone(),
+                        first_success,
                     });
                 }
                 break;

@@ -17,6 +17,9 @@ pub struct Episode {
     pub to_goal: [f64; 2],
     /// The achieved goal at the end minus the one at the reset (x, y).
     pub moved: [f64; 2],
+    /// Whether the goal was reached at some step (the `first_success` column is not empty);
+    /// `None` for a file without that column (written before `evaluate` had it).
+    pub reached: Option<bool>,
 }
 
 /// An object that moved less than this (m) has no direction to speak of.
@@ -27,7 +30,8 @@ pub const MOVED_AT_LEAST: f64 = 0.05;
 pub const MISSED_BY: f64 = 0.05;
 
 /// The episodes of one `--episodes-csv` file (columns `success`, `desired_0..`,
-/// `start_achieved_0..`, `final_achieved_0..`; goals of at least two coordinates).
+/// `start_achieved_0..`, `final_achieved_0..`; goals of at least two coordinates; and
+/// `first_success`, where the file has it).
 pub fn read(path: &Path) -> Result<Vec<Episode>> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let mut lines = text.lines();
@@ -36,6 +40,7 @@ pub fn read(path: &Path) -> Result<Vec<Episode>> {
         header.iter().position(|&c| c == name).ok_or_else(|| format!("{}: no column {name}", path.display()))
     };
     let success = col("success")?;
+    let first_success = col("first_success").ok();
     let mut at = Vec::new();
     for what in ["desired", "start_achieved", "final_achieved"] {
         at.push([col(&format!("{what}_0"))?, col(&format!("{what}_1"))?]);
@@ -56,6 +61,7 @@ pub fn read(path: &Path) -> Result<Vec<Episode>> {
                 success: f(success)? != 0.0,
                 to_goal: [goal[0] - start[0], goal[1] - start[1]],
                 moved: [end[0] - start[0], end[1] - start[1]],
+                reached: first_success.map(|k| cells.get(k).is_some_and(|c| !c.trim().is_empty())),
             })
         })
         .collect()
@@ -85,6 +91,9 @@ pub struct Aim {
     /// The success rate of the nearest, middle and farthest third of the episodes, by the distance
     /// from the object's start to the goal (the first `n % 3` leftovers go to the nearer thirds).
     pub success_by_distance: [f64; 3],
+    /// The share of the episodes that reached the goal at some step (HTRPO's measure, where an
+    /// episode ends at its first success); `None` unless every episode says.
+    pub reached_rate: Option<f64>,
 }
 
 /// The success rates of the nearest, middle and farthest third of `episodes` by their goal's
@@ -159,6 +168,11 @@ pub fn summarise(episodes: &[Episode]) -> Aim {
         beyond: failures.iter().filter(|m| m.0 > MISSED_BY).count(),
         aside: failures.iter().filter(|m| m.1 > MISSED_BY).count(),
         success_by_distance: success_by_distance(episodes),
+        reached_rate: episodes
+            .iter()
+            .map(|e| e.reached)
+            .collect::<Option<Vec<bool>>>()
+            .map(|r| r.iter().filter(|&&x| x).count() as f64 / r.len() as f64),
     }
 }
 
@@ -167,13 +181,14 @@ pub fn table(rows: &[(String, Aim)]) -> String {
     let mut w = String::from(
         "| run | episodes | success | object moved >= 5 cm | median angle off the goal's direction (deg) | \
          median distance moved / distance to the goal | correlation of the displacement with the goal's offset: x, y | \
-         failures > 5 cm short, beyond, aside | success by the goal's distance: nearest, middle, farthest third |\n\
-         |---|---|---|---|---|---|---|---|---|\n",
+         failures > 5 cm short, beyond, aside | success by the goal's distance: nearest, middle, farthest third | \
+         reached the goal at some step |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, a) in rows {
         let _ = writeln!(
             w,
-            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} |",
+            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} | {} |",
             a.episodes,
             a.success_rate,
             a.moved,
@@ -186,7 +201,8 @@ pub fn table(rows: &[(String, Aim)]) -> String {
             a.aside,
             a.success_by_distance[0],
             a.success_by_distance[1],
-            a.success_by_distance[2]
+            a.success_by_distance[2],
+            a.reached_rate.map_or_else(|| "-".to_string(), |r| format!("{r:.3}"))
         );
     }
     w
@@ -216,7 +232,7 @@ mod tests {
 
     #[test]
     fn the_aim_of_episodes_is_their_angle_range_and_correlation() {
-        let ep = |to_goal: [f64; 2], moved: [f64; 2]| Episode { success: false, to_goal, moved };
+        let ep = |to_goal: [f64; 2], moved: [f64; 2]| Episode { success: false, to_goal, moved, reached: None };
         // on target and twice as far; 90 degrees off and half as far; one that did not move
         let eps = [ep([0.4, 0.0], [0.8, 0.0]), ep([0.0, 0.4], [-0.2, 0.0]), ep([0.2, 0.2], [0.01, 0.0])];
         let a = summarise(&eps);
@@ -252,7 +268,13 @@ mod tests {
         ];
         let s = summarise(&seven).success_by_distance;
         assert_eq!(s, [2.0 / 3.0, 1.0, 0.0], "{s:?}");
-        assert!(table(&[("r".into(), summarise(&seven))]).trim_end().ends_with("| 0.67, 1.00, 0.00 |"));
+        assert!(table(&[("r".into(), summarise(&seven))]).trim_end().ends_with("| 0.67, 1.00, 0.00 | - |"));
+        // reached at some step: a share only when every episode says
+        let said = |reached| Episode { reached: Some(reached), ..at(0.3, false) };
+        let r = summarise(&[said(true), said(false), said(false), said(true)]);
+        assert_eq!(r.reached_rate, Some(0.5));
+        assert!(table(&[("r".into(), r)]).trim_end().ends_with("| 0.500 |"));
+        assert_eq!(summarise(&[said(true), at(0.3, false)]).reached_rate, None);
     }
 
     #[test]
@@ -266,8 +288,14 @@ mod tests {
         let e = read(&p).unwrap();
         assert_eq!(e.len(), 1);
         assert!(e[0].success);
+        assert_eq!(e[0].reached, None);
         assert!((e[0].to_goal[0] - 0.5).abs() < 1e-12 && e[0].to_goal[1].abs() < 1e-12);
         assert!((e[0].moved[0] - 0.45).abs() < 1e-12 && (e[0].moved[1] - 0.02).abs() < 1e-12);
+        // the first success's step, empty for an episode that never reached its goal
+        let row = "1.5,0.5,0.4,1.0,0.5,0.4,1.45,0.52,0.4";
+        std::fs::write(&p, format!("{header},first_success\n0,1,-3,{row},7\n1,0,-50,{row},\n")).unwrap();
+        let e = read(&p).unwrap();
+        assert_eq!((e[0].reached, e[1].reached), (Some(true), Some(false)));
         std::fs::write(&p, "episode,success\n0,1\n").unwrap();
         assert!(read(&p).unwrap_err().contains("no column desired_0"));
         std::fs::remove_dir_all(&dir).unwrap();
