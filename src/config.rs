@@ -94,6 +94,17 @@ pub enum FutureReturn {
     /// is always reached, and the return says how soon. A Monte Carlo return, with no critic
     /// between the step and the arrival.
     ToArrival,
+    /// The discounted return of the way the episode took from the step to the end of its piece,
+    /// under the step's goal (the env's rewards), with the critic's `V(s, g')` after the piece's
+    /// last step where the episode goes on or was cut by its time limit, and the step terminates
+    /// ([`crate::relabel::return_to_end`]). It stops early at a step where the env would end the
+    /// episode under that goal ([`GoalEnv::terminated`](crate::env::GoalEnv::terminated)). Where
+    /// `ToArrival` counts the way to the first arrival, this counts every step the goal is held
+    /// after it: a puck that slides through `g'` and on earns the one step it was there, one that
+    /// stops on it earns the rest of the episode. A Monte Carlo return, with the critic only at
+    /// the piece's end. Not with `end_at_goal` (which ends the way at the arrival) nor with the
+    /// `StepsLeft` reward form.
+    ToEnd,
 }
 
 /// What training does when an env's step fails or gives a non-finite value (a simulation that
@@ -187,8 +198,8 @@ pub struct HindsightConfig {
     pub reward_form: RewardForm,
     /// With `Future` goals, what a relabelled step's return is: its own reward under its goal
     /// (`OneStep`, the paper) or the return of the way to the first arrival at its goal
-    /// (`ToArrival`). Only `Future` takes `ToArrival`: the other strategies' segments already run
-    /// over several steps.
+    /// (`ToArrival`), or to the end of its piece (`ToEnd`). Only `Future` takes these two: the
+    /// other strategies' segments already run over several steps.
     pub future_return: FutureReturn,
 }
 
@@ -729,13 +740,30 @@ impl HippoConfig {
             GoalStrategy::Shared { goals } => at_least("hindsight.strategy.Shared.goals", goals, 1)?,
             GoalStrategy::Final | GoalStrategy::Original | GoalStrategy::Closest => {}
         }
-        if h.future_return == FutureReturn::ToArrival && !matches!(h.strategy, GoalStrategy::Future { .. }) {
+        if h.future_return != FutureReturn::OneStep && !matches!(h.strategy, GoalStrategy::Future { .. }) {
             return Err(err(
                 "hindsight.future_return",
                 format!(
-                    "ToArrival is the return of a one-step segment, which only Future goals make; {:?} goals' segments \
+                    "{:?} is the return of a one-step segment, which only Future goals make; {:?} goals' segments \
                      already run over several steps: leave it OneStep",
-                    h.strategy
+                    h.future_return, h.strategy
+                ),
+            ));
+        }
+        if h.future_return == FutureReturn::ToEnd && h.end_at_goal {
+            return Err(err(
+                "hindsight.future_return",
+                "ToEnd runs each relabelled step's return past its goal to the end of the piece, and end_at_goal \
+                 ends it at the goal: use ToArrival with end_at_goal, or set \"end_at_goal\": false"
+                    .to_string(),
+            ));
+        }
+        if h.future_return == FutureReturn::ToEnd && h.reward_form != RewardForm::Env {
+            return Err(err(
+                "hindsight.future_return",
+                format!(
+                    "ToEnd sums the env's own rewards, and reward_form is {:?}: leave reward_form Env",
+                    h.reward_form
                 ),
             ));
         }

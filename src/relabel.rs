@@ -278,6 +278,22 @@ pub fn return_to_arrival(rewards: &[f64], reached: &[bool], gamma: f64) -> Optio
     Some(rewards[..=arrival].iter().rev().fold(0.0, |later, &r| r + gamma * later))
 }
 
+/// The return of one relabelled step under
+/// [`FutureReturn::ToEnd`](crate::config::FutureReturn::ToEnd): `rewards[i]` is the reward of step
+/// `t + i` of the episode under step `t`'s hindsight goal, up to the end of the way, and
+/// `bootstrap` the critic's value after its last step (0 where the way ends in a termination). The
+/// result is `sum_i gamma^i rewards[i] + gamma^n bootstrap`, `n = rewards.len()`.
+///
+/// ```
+/// use hippo_rl::relabel::return_to_end;
+/// // a -1/0 reward: one step short of the goal, two steps on it, then the critic's -4
+/// assert_eq!(return_to_end(&[-1.0, 0.0, 0.0], -4.0, 0.5), -1.5);
+/// assert_eq!(return_to_end(&[], 3.0, 0.5), 3.0);
+/// ```
+pub fn return_to_end(rewards: &[f64], bootstrap: f64, gamma: f64) -> f64 {
+    rewards.iter().rev().fold(bootstrap, |later, &r| r + gamma * later)
+}
+
 /// `r'_t = reward(ag_{t+1}, g'_t)` for each step of a piece.
 pub fn relabel_rewards(
     next_achieved: &[f64],

@@ -98,6 +98,23 @@ fn errors_name_the_field() {
     assert!(c.check().is_ok());
     let read: HippoConfig = serde_json::from_str(r#"{"hindsight": {"future_return": "ToArrival"}}"#).unwrap();
     assert_eq!(read.hindsight.future_return, FutureReturn::ToArrival);
+    // the return to the end likewise, and neither with end_at_goal (which ends the way at the
+    // goal) nor with a reward form of its own
+    let mut c = HippoConfig::fetch_slide();
+    c.hindsight.future_return = FutureReturn::ToEnd;
+    assert!(c.check().is_ok());
+    let mut bad = c.clone();
+    bad.hindsight.strategy = GoalStrategy::Final;
+    assert!(bad.check().unwrap_err().message.contains("ToEnd is the return of a one-step segment"));
+    let mut bad = c.clone();
+    bad.hindsight.end_at_goal = true;
+    let e = bad.check().unwrap_err();
+    assert!(e.field == "hindsight.future_return" && e.message.contains("end_at_goal"), "{e}");
+    let mut bad = c.clone();
+    bad.hindsight.reward_form = hippo_rl::config::RewardForm::StepsLeft;
+    assert!(bad.check().unwrap_err().message.contains("StepsLeft"));
+    let read: HippoConfig = serde_json::from_str(r#"{"hindsight": {"future_return": "ToEnd"}}"#).unwrap();
+    assert_eq!(read.hindsight.future_return, FutureReturn::ToEnd);
     // the arrivals at rest qualify end_at_goal, and are a distance
     let mut c = HippoConfig::default();
     c.hindsight.end_at_rest = Some(0.002);

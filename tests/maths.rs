@@ -12,7 +12,8 @@ use hippo_rl::ppo::{
 };
 use hippo_rl::relabel::{
     SegmentEnd, at_rest, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
-    relabel_rewards, relabelled_status, return_to_arrival, segment_goals, spread_goals, steps_left_rewards,
+    relabel_rewards, relabelled_status, return_to_arrival, return_to_end, segment_goals, spread_goals,
+    steps_left_rewards,
 };
 use hippo_rl::schedule::adapt_to_kl;
 use proptest::prelude::*;
@@ -344,6 +345,34 @@ proptest! {
             steps_left_rewards(&later, &(start..start + later.len()).collect::<Vec<_>>(), horizon, &mut r2);
             prop_assert!(r2[f + 1] <= r[f]);
         }
+    }
+
+    #[test]
+    fn the_return_to_the_end_is_the_gae_return_of_the_way_bootstrapped_after_it(
+        rewards in prop::collection::vec(-2.0..1.0f64, 1..60), bootstrap in -50.0..10.0f64, gamma in 0.0..1.0f64,
+    ) {
+        let n = rewards.len();
+        let got = return_to_end(&rewards, bootstrap, gamma);
+        // the way under one goal, truncated after its last step with the critic's value there: with
+        // values 0 elsewhere and lambda 1, its GAE advantage at the first step is the return
+        let mut status = vec![Running; n];
+        status[n - 1] = Truncated;
+        let mut next_values = vec![0.0; n];
+        next_values[n - 1] = bootstrap;
+        let mut adv = vec![0.0; n];
+        gae(&rewards, &vec![0.0; n], &next_values, &status, gamma, 1.0, &mut adv);
+        prop_assert!((got - adv[0]).abs() <= 1e-9 * (1.0 + adv[0].abs()), "{} against {}", got, adv[0]);
+        // one step, then the return of the rest of the way
+        let rest = return_to_end(&rewards[1..], bootstrap, gamma);
+        prop_assert!((got - (rewards[0] + gamma * rest)).abs() <= 1e-9 * (1.0 + got.abs()));
+        // a -1/0 reward held from step a on, with a value of 0 after it (the goal kept): the steps
+        // short of it, -(1 - gamma^a) / (1 - gamma), as the return to the first arrival
+        let a = n / 2;
+        let held: Vec<f64> = (0..n).map(|i| if i < a { -1.0 } else { 0.0 }).collect();
+        let reached: Vec<bool> = (0..n).map(|i| i >= a).collect();
+        let to_end = return_to_end(&held, 0.0, gamma);
+        let to_arrival = return_to_arrival(&held, &reached, gamma).unwrap();
+        prop_assert!((to_end - to_arrival).abs() <= 1e-9 * (1.0 + to_end.abs()));
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! End-to-end facts about the trainer: batch composition, replay, reproducibility, and typed errors
 //! on a misbehaving env.
 
-use hippo_rl::config::{Algo, HippoConfig, ImportanceCorrection, Minibatch};
+use hippo_rl::config::{Algo, FutureReturn, HippoConfig, ImportanceCorrection, Minibatch};
 use hippo_rl::env::{ActionSpace, EnvSpec, EpisodeStatus, GoalEnv, GoalObs, Step};
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::error::TrainError;
@@ -496,6 +496,33 @@ fn end_at_goal_keeps_each_segment_up_to_its_first_success() {
     cfg.hindsight.strategy = GoalStrategy::Segment { horizon: 10 };
     cfg.hindsight.end_at_goal = false;
     assert!(trainer(&cfg, true).run(2, &mut ()).unwrap().iter().all(|s| s.guards.dropped_after_goal == 0));
+}
+
+#[test]
+fn the_return_to_the_end_is_the_one_step_return_without_a_discount_and_differs_with_one() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.strategy = GoalStrategy::Future { k: 2 };
+    cfg.hindsight.max_goal_log_ratio = None;
+    let stats = |cfg: &HippoConfig| {
+        let (p, v) = models(cfg.seed);
+        let env = PointReach::new(RewardType::Sparse);
+        Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap().run(2, &mut ()).unwrap()
+    };
+    let bits = |s: &[IterationStats]| -> Vec<(u64, u64, usize)> {
+        s.iter().map(|s| (s.policy_loss.to_bits(), s.value_loss.to_bits(), s.samples_relabelled)).collect()
+    };
+    // gamma 0: the way's return is its first reward, and the one-step target has no value after it
+    cfg.gamma = 0.0;
+    let one_step = stats(&cfg);
+    cfg.hindsight.future_return = FutureReturn::ToEnd;
+    assert_eq!(bits(&stats(&cfg)), bits(&one_step));
+    // with a discount the later steps of the way count, and the critic only at its end
+    cfg.gamma = 0.99;
+    let to_end = stats(&cfg);
+    cfg.hindsight.future_return = FutureReturn::OneStep;
+    let one_step = stats(&cfg);
+    assert!(to_end.iter().all(|s| s.policy_loss.is_finite() && s.value_loss.is_finite() && s.samples_relabelled > 0));
+    assert_ne!(bits(&to_end), bits(&one_step));
 }
 
 #[test]

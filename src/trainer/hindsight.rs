@@ -7,7 +7,8 @@ use crate::env::{EpisodeStatus, GoalEnv};
 use crate::importance::{Rejection, guard};
 use crate::relabel::{
     GoalStrategy, at_rest, closest_goals, constant_goals, end_at_goal, final_goals, future_goals, goal_termination,
-    relabel_rewards, relabelled_status, return_to_arrival, segment_goals, spread_goals, steps_left_rewards,
+    relabel_rewards, relabelled_status, return_to_arrival, return_to_end, segment_goals, spread_goals,
+    steps_left_rewards,
 };
 use crate::rollout::Rollout;
 use crate::stats::GuardCounts;
@@ -146,6 +147,46 @@ pub(super) fn returns_to_arrival<E: GoalEnv>(
             }
         }
     }
+}
+
+/// `hindsight.future_return: ToEnd`, the env's half: for each step `t` of `r`, the discounted
+/// return of the way its episode took from `t` to the end of its piece under the step's goal
+/// ([`return_to_end`] with the critic's value still out), and where that value comes in: the row
+/// of `r.next_obs` after the way's last step and its discount `gamma^n`. `None` where the way ends
+/// in a termination: a step after which the env would end the episode under the step's goal (the
+/// way stops there), or a piece that the env ended for a reason other than the original goal.
+pub(super) fn ways_to_end<E: GoalEnv>(
+    r: &Rollout,
+    pieces: &[Range<usize>],
+    goals: &[f64],
+    gamma: f64,
+    env: &E,
+) -> Vec<(f64, Option<(usize, f64)>)> {
+    let gd = r.goal_dim;
+    let row = |v: &[f64], j: usize| -> Vec<f64> { v[j * gd..(j + 1) * gd].to_vec() };
+    let mut out = vec![(0.0, None); r.len()];
+    let mut way = Vec::new();
+    for p in pieces {
+        let last = p.end - 1;
+        let ended_otherwise = r.status[last] == EpisodeStatus::Terminated
+            && !env.terminated(&row(&r.next_achieved, last), &row(&r.desired, last));
+        for t in p.clone() {
+            let goal = &goals[t * gd..(t + 1) * gd];
+            way.clear();
+            let mut terminal = ended_otherwise;
+            for j in t..p.end {
+                let ag = &r.next_achieved[j * gd..(j + 1) * gd];
+                way.push(env.reward(ag, goal));
+                if env.terminated(ag, goal) {
+                    terminal = true;
+                    break;
+                }
+            }
+            let bootstrap = (!terminal).then(|| (t + way.len() - 1, gamma.powi(way.len() as i32)));
+            out[t] = (return_to_end(&way, 0.0, gamma), bootstrap);
+        }
+    }
+    out
 }
 
 /// `hindsight.end_at_goal`: ends each relabelled trajectory at the first step that reaches its
@@ -295,6 +336,59 @@ mod tests {
         assert_eq!(formed_rewards(&r, &goals, RewardForm::Env, &env), None, "the env's rewards stand");
         // episode steps 8, 9, 0, 1, 2, 3: only the reached step at index 0 of its episode has a step left
         assert_eq!(formed_rewards(&r, &goals, RewardForm::StepsLeft, &env).unwrap(), [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+    }
+
+    /// A goal env of one coordinate whose goal never ends an episode (as in `Fetch*-v4`): reward 0
+    /// within 0.05 of the goal, -1 otherwise. Only its rewards are read.
+    struct Line(crate::env::EnvSpec);
+
+    impl GoalEnv for Line {
+        type Error = std::convert::Infallible;
+        fn spec(&self) -> &crate::env::EnvSpec {
+            &self.0
+        }
+        fn reset(&mut self, _: &mut dyn Rng) -> Result<crate::env::GoalObs, Self::Error> {
+            unreachable!("the stages only read rewards")
+        }
+        fn step(&mut self, _: &[f64]) -> Result<crate::env::Step, Self::Error> {
+            unreachable!("the stages only read rewards")
+        }
+        fn reward(&self, a: &[f64], d: &[f64]) -> f64 {
+            if (a[0] - d[0]).abs() <= 0.05 { 0.0 } else { -1.0 }
+        }
+        fn is_success(&self, a: &[f64], d: &[f64]) -> bool {
+            self.reward(a, d) == 0.0
+        }
+    }
+
+    #[test]
+    fn the_way_to_the_end_runs_past_the_goal_to_the_pieces_end_and_bootstraps_there() {
+        let line = Line(crate::env::EnvSpec::new(1, 1, crate::env::ActionSpace::uniform_box(1, -1.0, 1.0), 10));
+        let mut r = rollout();
+        // pieces [0, 2) (ended by the env at index 1) and [2, 6) (cut by the rollout's end)
+        r.next_achieved = vec![0.0, 1.0, 0.0, 1.0, 1.0, 0.0];
+        let goals = vec![1.0; 6];
+        let ways = ways_to_end(&r, &r.pieces(), &goals, 0.5, &line);
+        // the env ended the first piece, and not for its goal: no value after it
+        assert_eq!(ways[..2], [(-1.0, None), (0.0, None)]);
+        // the second: -1, 0, 0, -1 from index 2 (the goal held for two steps, then left), and V
+        // after index 5 at gamma^4; each later step a shorter way to the same end
+        assert_eq!(
+            ways[2..],
+            [(-1.125, Some((5, 0.0625))), (-0.25, Some((5, 0.125))), (-0.5, Some((5, 0.25))), (-1.0, Some((5, 0.5)))]
+        );
+        // where the goal ends the episode (one bit: the episode ends where the bit is the goal's),
+        // the way stops at the first arrival, with no value after it
+        let bit = crate::envs::BitFlip::new(1).unwrap();
+        let ways = ways_to_end(&r, &r.pieces(), &goals, 0.5, &bit);
+        assert_eq!(ways[2..4], [(-1.0, None), (0.0, None)]);
+        assert_eq!(ways[5], (-1.0, Some((5, 0.5))));
+        // a piece that the env ended for reaching its own goal goes on under another goal: the
+        // critic's value after it counts
+        r.desired[1] = 1.0;
+        let mut other = goals.clone();
+        other[1] = 0.0;
+        assert_eq!(ways_to_end(&r, &r.pieces(), &other, 0.5, &bit)[1], (-1.0, Some((1, 0.5))));
     }
 
     #[test]

@@ -225,6 +225,51 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         Ok(Recomputed { goals, logp, values, adv, returns })
     }
 
+    /// `hindsight.future_return: ToEnd`: each relabelled step's reward becomes the return of the
+    /// way its episode took to the end of its piece under the step's goal
+    /// ([`hindsight::ways_to_end`]), completed with the critic's `V(s, g')` after the way where it
+    /// does not end in a termination, and the step terminates.
+    #[allow(clippy::too_many_arguments)]
+    fn returns_to_end<E: GoalEnv>(
+        &mut self,
+        r: &Rollout,
+        pieces: &[std::ops::Range<usize>],
+        goals: &[f64],
+        gamma: f64,
+        env: &E,
+        iteration: usize,
+        rewards: &mut [f64],
+        status: &mut [EpisodeStatus],
+    ) -> Result<(), TrainError> {
+        let (od, gd) = (r.obs_dim, r.goal_dim);
+        let ways = hindsight::ways_to_end(r, pieces, goals, gamma, env);
+        let at: Vec<(usize, usize, f64)> =
+            ways.iter().enumerate().filter_map(|(t, w)| w.1.map(|(row, discount)| (t, row, discount))).collect();
+        let mut values = vec![0.0; at.len()];
+        if !at.is_empty() {
+            let (mut bo, mut bg) = (vec![0.0; at.len() * od], vec![0.0; at.len() * gd]);
+            for (k, &(t, j, _)) in at.iter().enumerate() {
+                self.norm.normalize_obs(&r.next_obs[j * od..(j + 1) * od], &mut bo[k * od..(k + 1) * od]);
+                let (goal, achieved) = (&goals[t * gd..(t + 1) * gd], &r.next_achieved[j * gd..(j + 1) * gd]);
+                self.norm.goal_rows(goal, achieved, &mut bg[k * gd..(k + 1) * gd]);
+            }
+            self.value
+                .value(Inputs::new(&bo, &bg, od, gd), &mut values)
+                .map_err(|e| TrainError::model(ModelRole::Critic, "value", iteration, e))?;
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(TrainError::ModelNonFinite { what: "value V(s, g)", iteration });
+            }
+        }
+        for (t, w) in ways.iter().enumerate() {
+            rewards[t] = w.0;
+            status[t] = EpisodeStatus::Terminated;
+        }
+        for (&(t, _, discount), v) in at.iter().zip(&values) {
+            rewards[t] += discount * v;
+        }
+        Ok(())
+    }
+
     fn normalized_obs(&self, r: &Rollout) -> Vec<f64> {
         let mut out = vec![0.0; r.obs.len()];
         self.norm.normalize_obs(&r.obs, &mut out);
@@ -307,6 +352,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         };
         if h.future_return == FutureReturn::ToArrival {
             hindsight::returns_to_arrival(r, &pieces, &goals, h.reward_form, cfg.gamma, env, &mut rewards, &mut status);
+        }
+        if h.future_return == FutureReturn::ToEnd {
+            self.returns_to_end(r, &pieces, &goals, cfg.gamma, env, it, &mut rewards, &mut status)?;
         }
         // ratio recomputation and GAE under g'
         let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
