@@ -91,21 +91,37 @@ pub struct Aim {
     /// The success rate of the nearest, middle and farthest third of the episodes, by the distance
     /// from the object's start to the goal (the first `n % 3` leftovers go to the nearer thirds).
     pub success_by_distance: [f64; 3],
+    /// For the same thirds, the median, first and third quartile of where the object ended along
+    /// the line from its start to the goal, relative to the goal (m; negative: short of it).
+    pub along_by_distance: [[f64; 3]; 3],
     /// The share of the episodes that reached the goal at some step (HTRPO's measure, where an
     /// episode ends at its first success); `None` unless every episode says.
     pub reached_rate: Option<f64>,
 }
 
+/// The nearest, middle and farthest third of `episodes` by their goal's distance from the
+/// object's start (the first `n % 3` leftovers go to the nearer thirds).
+fn thirds(episodes: &[Episode]) -> [Vec<&Episode>; 3] {
+    let mut by: Vec<&Episode> = episodes.iter().collect();
+    by.sort_by(|a, b| a.to_goal[0].hypot(a.to_goal[1]).total_cmp(&b.to_goal[0].hypot(b.to_goal[1])));
+    let n = by.len();
+    let bounds = [0, n.div_ceil(3), n - n / 3, n];
+    std::array::from_fn(|k| by[bounds[k]..bounds[k + 1]].to_vec())
+}
+
 /// The success rates of the nearest, middle and farthest third of `episodes` by their goal's
 /// distance (NaN for an empty third).
 fn success_by_distance(episodes: &[Episode]) -> [f64; 3] {
-    let mut by: Vec<(f64, bool)> = episodes.iter().map(|e| (e.to_goal[0].hypot(e.to_goal[1]), e.success)).collect();
-    by.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let n = by.len();
-    let bounds = [0, n.div_ceil(3), n - n / 3, n];
-    std::array::from_fn(|k| {
-        let third = &by[bounds[k]..bounds[k + 1]];
-        third.iter().filter(|e| e.1).count() as f64 / third.len() as f64
+    thirds(episodes).map(|third| third.iter().filter(|e| e.success).count() as f64 / third.len() as f64)
+}
+
+/// For each third by the goal's distance, the median and the interquartile range of where the
+/// object ended along the line from its start to the goal, relative to the goal (negative: short),
+/// over all its episodes, successes included: how exactly the range follows the goal's distance.
+fn along_by_distance(episodes: &[Episode]) -> [[f64; 3]; 3] {
+    thirds(episodes).map(|third| {
+        let along: Vec<f64> = third.iter().map(|e| miss(e).0).collect();
+        [quantile(along.clone(), 0.5), quantile(along.clone(), 0.25), quantile(along, 0.75)]
     })
 }
 
@@ -120,6 +136,17 @@ fn miss(e: &Episode) -> (f64, f64) {
     let along = e.moved[0] * u[0] + e.moved[1] * u[1] - len;
     let across = (e.moved[1] * u[0] - e.moved[0] * u[1]).abs();
     (along, across)
+}
+
+/// The `q` quantile of `v` with linear interpolation between order statistics; NaN when empty.
+fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = q * (v.len() - 1) as f64;
+    let (lo, hi) = (at.floor() as usize, at.ceil() as usize);
+    v[lo] + (v[hi] - v[lo]) * (at - lo as f64)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -168,6 +195,7 @@ pub fn summarise(episodes: &[Episode]) -> Aim {
         beyond: failures.iter().filter(|m| m.0 > MISSED_BY).count(),
         aside: failures.iter().filter(|m| m.1 > MISSED_BY).count(),
         success_by_distance: success_by_distance(episodes),
+        along_by_distance: along_by_distance(episodes),
         reached_rate: episodes
             .iter()
             .map(|e| e.reached)
@@ -182,13 +210,13 @@ pub fn table(rows: &[(String, Aim)]) -> String {
         "| run | episodes | success | object moved >= 5 cm | median angle off the goal's direction (deg) | \
          median distance moved / distance to the goal | correlation of the displacement with the goal's offset: x, y | \
          failures > 5 cm short, beyond, aside | success by the goal's distance: nearest, middle, farthest third | \
-         reached the goal at some step |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n",
+         reached the goal at some step | end along the goal's line, from the goal (cm): median [quartiles], nearest, middle, farthest third |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, a) in rows {
         let _ = writeln!(
             w,
-            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} | {} |",
+            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} | {} | {} |",
             a.episodes,
             a.success_rate,
             a.moved,
@@ -202,7 +230,12 @@ pub fn table(rows: &[(String, Aim)]) -> String {
             a.success_by_distance[0],
             a.success_by_distance[1],
             a.success_by_distance[2],
-            a.reached_rate.map_or_else(|| "-".to_string(), |r| format!("{r:.3}"))
+            a.reached_rate.map_or_else(|| "-".to_string(), |r| format!("{r:.3}")),
+            a.along_by_distance
+                .iter()
+                .map(|[m, lo, hi]| format!("{:+.1} [{:+.1}, {:+.1}]", 100.0 * m, 100.0 * lo, 100.0 * hi))
+                .collect::<Vec<_>>()
+                .join("; ")
         );
     }
     w
@@ -268,12 +301,31 @@ mod tests {
         ];
         let s = summarise(&seven).success_by_distance;
         assert_eq!(s, [2.0 / 3.0, 1.0, 0.0], "{s:?}");
-        assert!(table(&[("r".into(), summarise(&seven))]).trim_end().ends_with("| 0.67, 1.00, 0.00 | - |"));
+        assert!(table(&[("r".into(), summarise(&seven))]).contains("| 0.67, 1.00, 0.00 | - |"));
+        // where the object ends along the goal's line, by third: 2 cm short of the nearest goal,
+        // 5 cm beyond the middle one, on the farthest (and 10 cm aside: that does not count here)
+        let went = |d: f64, end: [f64; 2]| Episode { success: false, ..ep([d, 0.0], end) };
+        let along =
+            summarise(&[went(0.3, [0.3, 0.1]), went(0.1, [0.08, 0.0]), went(0.2, [0.25, 0.0])]).along_by_distance;
+        for (got, want) in along.iter().flatten().zip([-0.02, -0.02, -0.02, 0.05, 0.05, 0.05, 0.0, 0.0, 0.0]) {
+            assert!((got - want).abs() < 1e-12, "{along:?}");
+        }
+        // the median and quartiles of a third's episodes: 1, 2, 3, 4 cm short of the four nearest
+        // goals of twelve (the other eight reached exactly)
+        let mut twelve: Vec<Episode> = [0.19, 0.18, 0.17, 0.16].iter().map(|&x| went(0.2, [x, 0.0])).collect();
+        twelve.extend((0..8).map(|_| went(0.5, [0.5, 0.0])));
+        let a = summarise(&twelve).along_by_distance;
+        let [m, lo, hi] = a[0];
+        assert!((m + 0.025).abs() < 1e-12 && (lo + 0.0325).abs() < 1e-12 && (hi + 0.0175).abs() < 1e-12, "{a:?}");
+        assert_eq!(a[1..], [[0.0; 3]; 2]);
+        assert!(
+            table(&[("r".into(), summarise(&twelve))]).trim_end().ends_with("; +0.0 [+0.0, +0.0]; +0.0 [+0.0, +0.0] |")
+        );
         // reached at some step: a share only when every episode says
         let said = |reached| Episode { reached: Some(reached), ..at(0.3, false) };
         let r = summarise(&[said(true), said(false), said(false), said(true)]);
         assert_eq!(r.reached_rate, Some(0.5));
-        assert!(table(&[("r".into(), r)]).trim_end().ends_with("| 0.500 |"));
+        assert!(table(&[("r".into(), r)]).contains("| 0.500 |"));
         assert_eq!(summarise(&[said(true), at(0.3, false)]).reached_rate, None);
     }
 
