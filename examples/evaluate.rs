@@ -105,8 +105,28 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
             eprintln!("{}: trained with grasped starts; evaluating on FetchPickAndPlace's own starts", path.display());
             report(args, &ck, &path, hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?)
         }
+        // trained on episodes cut at their first success (HTRPO's), measured on whole episodes: the
+        // share that reached the goal at some step (`first_success`) is the cut episodes' success
+        #[cfg(feature = "mujoco")]
+        name @ ("FetchReachEndAtSuccess"
+        | "FetchPushEndAtSuccess"
+        | "FetchSlideEndAtSuccess"
+        | "FetchPickAndPlaceEndAtSuccess") => {
+            let task = name.trim_end_matches("EndAtSuccess");
+            eprintln!(
+                "{}: trained on episodes cut at their first success; evaluating on {task}'s whole episodes (the \
+                 --episodes-csv column first_success gives the cut episodes' success)",
+                path.display()
+            );
+            match task {
+                "FetchReach" => report(args, &ck, &path, hippo_rl::envs::FetchReach::with_default_model(reward)?),
+                "FetchPush" => report(args, &ck, &path, hippo_rl::envs::FetchPush::with_default_model(reward)?),
+                "FetchSlide" => report(args, &ck, &path, hippo_rl::envs::FetchSlide::with_default_model(reward)?),
+                _ => report(args, &ck, &path, hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?),
+            }
+        }
         #[cfg(not(feature = "mujoco"))]
-        name @ ("FetchReach" | "FetchPush" | "FetchSlide" | "FetchPickAndPlace" | "FetchPickAndPlaceGraspedStarts") => {
+        name if name.starts_with("Fetch") => {
             Err(format!("this checkpoint is of {name}: rebuild with `--features mujoco`").into())
         }
         other => Err(format!("{}: unknown env `{other}` in its `user.env` metadata", path.display()).into()),
