@@ -197,23 +197,11 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let logp = logp.map_err(|e| TrainError::model(ModelRole::Policy, "log_prob", iteration, e))?;
         let values = values.map_err(|e| TrainError::model(ModelRole::Critic, "value", iteration, e))?;
         // V(s_{t+1}, g'_t) only where GAE reads it
-        let points = bootstrap_points(status);
+        let points: Vec<(usize, usize)> = bootstrap_points(status).into_iter().map(|t| (t, t)).collect();
+        let bv = self.values_after(r, goals_raw, &points, iteration)?;
         let mut next_values = vec![0.0; n];
-        if !points.is_empty() {
-            let mut bo = vec![0.0; points.len() * od];
-            let mut bg = vec![0.0; points.len() * gd];
-            for (j, &t) in points.iter().enumerate() {
-                self.norm.normalize_obs(&r.next_obs[t * od..(t + 1) * od], &mut bo[j * od..(j + 1) * od]);
-                let row = t * gd..(t + 1) * gd;
-                self.norm.goal_rows(&goals_raw[row.clone()], &r.next_achieved[row], &mut bg[j * gd..(j + 1) * gd]);
-            }
-            let mut bv = vec![0.0; points.len()];
-            self.value
-                .value(Inputs::new(&bo, &bg, od, gd), &mut bv)
-                .map_err(|e| TrainError::model(ModelRole::Critic, "value", iteration, e))?;
-            for (j, &t) in points.iter().enumerate() {
-                next_values[t] = bv[j];
-            }
+        for (&(t, _), v) in points.iter().zip(bv) {
+            next_values[t] = v;
         }
         if values.iter().chain(&next_values).any(|v| !v.is_finite()) {
             return Err(TrainError::ModelNonFinite { what: "value V(s, g)", iteration });
@@ -241,33 +229,48 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         rewards: &mut [f64],
         status: &mut [EpisodeStatus],
     ) -> Result<(), TrainError> {
-        let (od, gd) = (r.obs_dim, r.goal_dim);
         let ways = hindsight::ways_to_end(r, pieces, goals, gamma, env);
-        let at: Vec<(usize, usize, f64)> =
-            ways.iter().enumerate().filter_map(|(t, w)| w.1.map(|(row, discount)| (t, row, discount))).collect();
-        let mut values = vec![0.0; at.len()];
-        if !at.is_empty() {
-            let (mut bo, mut bg) = (vec![0.0; at.len() * od], vec![0.0; at.len() * gd]);
-            for (k, &(t, j, _)) in at.iter().enumerate() {
-                self.norm.normalize_obs(&r.next_obs[j * od..(j + 1) * od], &mut bo[k * od..(k + 1) * od]);
-                let (goal, achieved) = (&goals[t * gd..(t + 1) * gd], &r.next_achieved[j * gd..(j + 1) * gd]);
-                self.norm.goal_rows(goal, achieved, &mut bg[k * gd..(k + 1) * gd]);
-            }
-            self.value
-                .value(Inputs::new(&bo, &bg, od, gd), &mut values)
-                .map_err(|e| TrainError::model(ModelRole::Critic, "value", iteration, e))?;
-            if values.iter().any(|v| !v.is_finite()) {
-                return Err(TrainError::ModelNonFinite { what: "value V(s, g)", iteration });
-            }
+        let (at, discounts): (Vec<(usize, usize)>, Vec<f64>) =
+            ways.iter().enumerate().filter_map(|(t, w)| w.1.map(|(row, discount)| ((row, t), discount))).unzip();
+        let values = self.values_after(r, goals, &at, iteration)?;
+        if values.iter().any(|v| !v.is_finite()) {
+            return Err(TrainError::ModelNonFinite { what: "value V(s, g)", iteration });
         }
         for (t, w) in ways.iter().enumerate() {
             rewards[t] = w.0;
             status[t] = EpisodeStatus::Terminated;
         }
-        for (&(t, _, discount), v) in at.iter().zip(&values) {
+        for ((&(_, t), discount), v) in at.iter().zip(discounts).zip(values) {
             rewards[t] += discount * v;
         }
         Ok(())
+    }
+
+    /// The critic's `V(s_{j+1}, g'_t)` for each `(j, t)` of `at`: the observation after step `j`
+    /// (its achieved goal for a relative goal input) with the goal of step `t` (rows of
+    /// `goals_raw`). One call of the critic; empty for an empty `at`.
+    fn values_after(
+        &mut self,
+        r: &Rollout,
+        goals_raw: &[f64],
+        at: &[(usize, usize)],
+        iteration: usize,
+    ) -> Result<Vec<f64>, TrainError> {
+        let (od, gd) = (r.obs_dim, r.goal_dim);
+        let mut values = vec![0.0; at.len()];
+        if at.is_empty() {
+            return Ok(values);
+        }
+        let (mut bo, mut bg) = (vec![0.0; at.len() * od], vec![0.0; at.len() * gd]);
+        for (k, &(j, t)) in at.iter().enumerate() {
+            self.norm.normalize_obs(&r.next_obs[j * od..(j + 1) * od], &mut bo[k * od..(k + 1) * od]);
+            let (goal, achieved) = (&goals_raw[t * gd..(t + 1) * gd], &r.next_achieved[j * gd..(j + 1) * gd]);
+            self.norm.goal_rows(goal, achieved, &mut bg[k * gd..(k + 1) * gd]);
+        }
+        self.value
+            .value(Inputs::new(&bo, &bg, od, gd), &mut values)
+            .map_err(|e| TrainError::model(ModelRole::Critic, "value", iteration, e))?;
+        Ok(values)
     }
 
     fn normalized_obs(&self, r: &Rollout) -> Vec<f64> {
