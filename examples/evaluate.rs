@@ -89,6 +89,19 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
             _ => Err(format!("--grasped-starts is for FetchPickAndPlace, not `{env_name}`").into()),
         };
     }
+    // trained on episodes cut at their first success (HTRPO's), measured on the plain task's whole
+    // episodes: the share that reached the goal at some step (`first_success`) is the cut episodes'
+    let env_name = match env_name.strip_suffix("EndAtSuccess") {
+        Some(task) if task.starts_with("Fetch") => {
+            eprintln!(
+                "{}: trained on episodes cut at their first success; evaluating on {task}'s whole episodes (the \
+                 --episodes-csv column first_success gives the cut episodes' success)",
+                path.display()
+            );
+            task.to_string()
+        }
+        _ => env_name,
+    };
     match env_name.as_str() {
         "PointReach" => report(args, &ck, &path, PointReach::new(reward)),
         #[cfg(feature = "mujoco")]
@@ -104,26 +117,6 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
         "FetchPickAndPlaceGraspedStarts" => {
             eprintln!("{}: trained with grasped starts; evaluating on FetchPickAndPlace's own starts", path.display());
             report(args, &ck, &path, hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?)
-        }
-        // trained on episodes cut at their first success (HTRPO's), measured on whole episodes: the
-        // share that reached the goal at some step (`first_success`) is the cut episodes' success
-        #[cfg(feature = "mujoco")]
-        name @ ("FetchReachEndAtSuccess"
-        | "FetchPushEndAtSuccess"
-        | "FetchSlideEndAtSuccess"
-        | "FetchPickAndPlaceEndAtSuccess") => {
-            let task = name.trim_end_matches("EndAtSuccess");
-            eprintln!(
-                "{}: trained on episodes cut at their first success; evaluating on {task}'s whole episodes (the \
-                 --episodes-csv column first_success gives the cut episodes' success)",
-                path.display()
-            );
-            match task {
-                "FetchReach" => report(args, &ck, &path, hippo_rl::envs::FetchReach::with_default_model(reward)?),
-                "FetchPush" => report(args, &ck, &path, hippo_rl::envs::FetchPush::with_default_model(reward)?),
-                "FetchSlide" => report(args, &ck, &path, hippo_rl::envs::FetchSlide::with_default_model(reward)?),
-                _ => report(args, &ck, &path, hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?),
-            }
         }
         #[cfg(not(feature = "mujoco"))]
         name if name.starts_with("Fetch") => {

@@ -149,13 +149,8 @@ fn quantile(mut v: Vec<f64>, q: f64) -> f64 {
     v[lo] + (v[hi] - v[lo]) * (at - lo as f64)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+fn median(v: Vec<f64>) -> f64 {
+    quantile(v, 0.5)
 }
 
 /// Pearson's correlation; NaN when either side does not vary.
