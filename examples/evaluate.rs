@@ -157,8 +157,8 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
         println!("episodes: {}", file.display());
     }
     println!(
-        "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {:.3} over {episodes} episodes, mean return {:.2}, \
-         final distance to the goal {:.3}, achieved goal moved {:.3} ({:.1} s)",
+        "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {:.3} over {episodes} episodes (goal reached at some step: {:.3}), mean \
+         return {:.2}, final distance to the goal {:.3}, achieved goal moved {:.3} ({:.1} s)",
         path.display(),
         user.get("algo").map_or("?", String::as_str),
         user.get("reward").map_or("?", String::as_str),
@@ -166,6 +166,7 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
         user.get("seed").map_or("?", String::as_str),
         user.get("timesteps").map_or("?", String::as_str),
         e.success_rate,
+        e.reached_rate,
         e.mean_return,
         e.final_distance,
         e.goal_travel,

@@ -210,6 +210,7 @@ columns! {
     "goal_travel" => goal_travel as Plain,
     "eval_final_distance" => eval_final_distance as Optional,
     "eval_goal_travel" => eval_goal_travel as Optional,
+    "eval_reached_rate" => eval_reached_rate as Optional,
 }
 
 /// Columns renamed since an earlier version, `(old, new)`: a header with the old name reads as

@@ -100,6 +100,12 @@ pub struct IterationStats {
     /// [`IterationStats::goal_travel`] of the deterministic evaluation's episodes.
     #[serde(default)]
     pub eval_goal_travel: Option<f64>,
+    /// Share of the deterministic evaluation's episodes that reached their goal at some step, held
+    /// at the end or not ([`crate::trainer::Evaluation::reached_rate`]): `eval_success_rate` on
+    /// episodes cut at their first success (HTRPO's measure). `None` in stats recorded before it
+    /// was kept.
+    #[serde(default)]
+    pub eval_reached_rate: Option<f64>,
     /// Mean policy (clipped surrogate) loss (`train/policy_gradient_loss`).
     pub policy_loss: f64,
     /// Mean value loss (`train/value_loss`).

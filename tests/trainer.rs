@@ -683,6 +683,8 @@ fn the_distance_columns_measure_the_episodes_ends() {
     }
     for s in &stats {
         assert_eq!((s.eval_final_distance, s.eval_goal_travel), (Some(7.0), Some(2.0)));
+        // the object passes 10.0's neighbourhood at no step
+        assert_eq!(s.eval_reached_rate, Some(0.0));
     }
 }
 
@@ -706,15 +708,20 @@ fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
         );
     }
     assert_eq!((e.success_rate, e.mean_return, e.final_distance, e.goal_travel), (0.0, -4.0, 7.0, 2.0));
+    assert_eq!(e.reached_rate, 0.0);
     // a goal the object passes through at its second step (1.0, then 1.5, 2.0, 2.5, 3.0): reached
     // at step 1, not held at the end
     env.goal = 2.0;
-    let (_, each) = evaluate_each(&mut env, &mut p, &norm, 2, &mut seeded(), 0).unwrap();
+    let (e, each) = evaluate_each(&mut env, &mut p, &norm, 2, &mut seeded(), 0).unwrap();
     for ep in &each {
         assert_eq!((ep.success, ep.first_success), (false, Some(1)));
     }
+    assert_eq!((e.success_rate, e.reached_rate), (0.0, 1.0));
+    // `evaluate` counts it too, without the episodes
+    assert_eq!(evaluate(&mut env, &mut p, &norm, 2, &mut seeded(), 0).unwrap().reached_rate, 1.0);
     // one reached at the last step is held at the end
     env.goal = 3.0;
-    let (_, each) = evaluate_each(&mut env, &mut p, &norm, 1, &mut seeded(), 0).unwrap();
+    let (e, each) = evaluate_each(&mut env, &mut p, &norm, 1, &mut seeded(), 0).unwrap();
     assert_eq!((each[0].success, each[0].first_success), (true, Some(3)));
+    assert_eq!((e.success_rate, e.reached_rate), (1.0, 1.0));
 }

@@ -607,6 +607,10 @@ pub struct Evaluation {
     pub final_distance: f64,
     /// Mean distance between the achieved goal at the reset and at the end.
     pub goal_travel: f64,
+    /// Share of the episodes whose achieved goal was within the env's threshold of the desired goal
+    /// after some step ([`EvalEpisode::first_success`]), held at the end or not: the success of
+    /// episodes cut at their first success (HTRPO's measure). At least `success_rate`.
+    pub reached_rate: f64,
 }
 
 /// One episode of a deterministic evaluation ([`evaluate_each`]).
@@ -669,7 +673,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
     let spec = env.spec().clone();
     let (od, gd, ad) = (spec.obs_dim, spec.goal_dim, spec.action_dim());
     let (mut nobs, mut ngoal, mut act, mut clipped) = (vec![0.0; od], vec![0.0; gd], vec![0.0; ad], vec![0.0; ad]);
-    let (mut successes, mut total, mut distance, mut travel) = (0usize, 0.0, 0.0, 0.0);
+    let (mut successes, mut reached, mut total, mut distance, mut travel) = (0usize, 0usize, 0.0, 0.0, 0.0);
     for ep in 0..episodes {
         let at = Location { iteration, env_index: Location::EVAL_ENV, step: 0 };
         let mut obs = reset_actor(env, rng, at)?;
@@ -688,13 +692,14 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
             crate::rollout::check_obs(&s.obs, &spec, at)?;
             total += s.reward;
             ret += s.reward;
-            if each.is_some() && first_success.is_none() && env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) {
+            if first_success.is_none() && env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) {
                 first_success = Some(step);
             }
             let done = s.status.is_done() || step + 1 == spec.max_episode_steps;
             if done {
                 let success = env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal);
                 successes += success as usize;
+                reached += first_success.is_some() as usize;
                 distance += goal_distance(&s.obs.achieved_goal, &s.obs.desired_goal);
                 travel += goal_distance(&start, &s.obs.achieved_goal);
                 if let Some(each) = each.as_deref_mut() {
@@ -718,6 +723,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
         mean_return: total / n,
         final_distance: distance / n,
         goal_travel: travel / n,
+        reached_rate: reached as f64 / n,
     })
 }
 
@@ -1049,6 +1055,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             st.eval_mean_return = Some(e.mean_return);
             st.eval_final_distance = Some(e.final_distance);
             st.eval_goal_travel = Some(e.goal_travel);
+            st.eval_reached_rate = Some(e.reached_rate);
             st.eval_s = t_eval.elapsed().as_secs_f64();
         }
         let now = Instant::now();

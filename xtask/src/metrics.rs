@@ -20,6 +20,9 @@ pub struct Run {
     /// Evaluations: the mean distance from the goal at the episodes' ends, and how far the achieved
     /// goal moved (`eval_final_distance`, `eval_goal_travel`; empty for runs made before them).
     pub eval_distance: Vec<(f64, f64)>,
+    /// Evaluations: (timesteps, share of the episodes that reached the goal at some step), HTRPO's
+    /// measure (`eval_reached_rate`; empty for runs made before it).
+    pub eval_reached: Vec<(f64, f64)>,
     /// Policy entropy per iteration.
     pub entropy: Vec<f64>,
     pub non_finite: bool,
@@ -70,6 +73,7 @@ impl Run {
             .iter()
             .position(|&c| c == "eval_final_distance")
             .zip(header.iter().position(|&c| c == "eval_goal_travel"));
+        let reached_col = header.iter().position(|&c| c == "eval_reached_rate");
         let mut r = Run { max_kl: 0.0, max_clip_fraction: 0.0, ..Default::default() };
         for line in lines {
             let cells: Vec<&str> = line.split(',').collect();
@@ -89,6 +93,9 @@ impl Run {
             let cell = |k: usize| cells.get(k).and_then(|v| v.parse::<f64>().ok());
             if let Some((d, g)) = distance_cols.and_then(|(d, g)| cell(d).zip(cell(g))) {
                 r.eval_distance.push((d, g));
+            }
+            if let Some(e) = reached_col.and_then(cell) {
+                r.eval_reached.push((t, e));
             }
             let (pl, vl, kl, ent) = (f(4), f(5), f(6), f(13));
             r.entropy.push(ent);
@@ -404,11 +411,13 @@ mod tests {
         assert_eq!((r.skipped_updates, r.dropped_log_ratio, r.dual_clipped), (2, 7, 1));
         assert_eq!((r.max_kl, r.max_clip_fraction, r.wall_s), (0.02, 0.3, 3.0));
         assert!(r.eval_distance.is_empty() && r.final_eval_distance().0.is_nan(), "no distance columns");
-        // the distance columns, where a run has them, in any order
-        let with = format!("{header},eval_goal_travel,eval_final_distance");
-        std::fs::write(&p, format!("{with}\n{},0.6,0.25\n{},,\n", rows[0], rows[1])).unwrap();
+        assert!(r.eval_reached.is_empty(), "no reached column");
+        // the distance and reached columns, where a run has them, in any order
+        let with = format!("{header},eval_goal_travel,eval_reached_rate,eval_final_distance");
+        std::fs::write(&p, format!("{with}\n{},0.6,0.75,0.25\n{},,,\n", rows[0], rows[1])).unwrap();
         let r = Run::read(&p).unwrap();
         assert_eq!((r.eval_distance.clone(), r.final_eval_distance()), (vec![(0.25, 0.6)], (0.25, 0.6)));
+        assert_eq!(r.eval_reached, vec![(2048.0, 0.75)]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

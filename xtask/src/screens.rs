@@ -60,9 +60,9 @@ fn table(screens: &[Screen]) -> String {
     let mut w = String::new();
     let _ = writeln!(
         w,
-        "| run | env steps | best eval | first eval >= 0.9 | final eval (last 5) | final training success (last 5) | final eval return (last 5) | final training reward (last 5) | entropy: start, end | median KL of an update | final eval distance to the goal, goal travel (last 5) | `--config` |"
+        "| run | env steps | best eval | first eval >= 0.9 | final eval (last 5) | goal reached at some step, best and last 5 (HTRPO's measure) | final training success (last 5) | final eval return (last 5) | final training reward (last 5) | entropy: start, end | median KL of an update | final eval distance to the goal, goal travel (last 5) | `--config` |"
     );
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for s in screens {
         let r = &s.run;
         let steps = r.timesteps.last().copied().unwrap_or(0.0);
@@ -70,13 +70,17 @@ fn table(screens: &[Screen]) -> String {
         let ent = |x: Option<&f64>| x.copied().map_or("-".to_string(), f2);
         let _ = writeln!(
             w,
-            "| {}{} | {:.0} | {} | {} | {} | {} | {} | {} | {}, {} | {} | {} | `{}` |",
+            "| {}{} | {:.0} | {} | {} | {} | {} | {} | {} | {} | {}, {} | {} | {} | `{}` |",
             s.name,
             if s.finished { "" } else { " (stopped)" },
             steps,
             f2(best),
             r.first_eval_0_9().map_or_else(|| "not reached".to_string(), |x| format!("{x:.0}")),
             f2(r.final_eval()),
+            match r.eval_reached.iter().map(|e| e.1).collect::<Vec<_>>() {
+                v if v.is_empty() => "-".to_string(),
+                v => format!("{}, {}", f2(v.iter().copied().fold(f64::NAN, f64::max)), f2(tail_mean(&v))),
+            },
             f2(tail_mean(&r.success)),
             fig(r.final_eval_return(), 3),
             fig(r.final_return(), 3),
@@ -258,6 +262,7 @@ mod tests {
             mean_return: vec![-2.0, -1.0],
             kl: vec![0.01, 0.5, f64::NAN, 0.02],
             eval_distance: vec![(0.4, 0.1), (0.2, 0.3)],
+            eval_reached: vec![(2048.0, 0.6), (4096.0, 0.2)],
             ..Default::default()
         };
         let screens = vec![
@@ -267,11 +272,11 @@ mod tests {
         let t = table(&screens);
         assert!(
             t.contains(
-                "| a | 4096 | 0.20 | not reached | 0.15 | 0.25 | -0.400 | -1.500 | 3.00, 2.50 | 0.020 | 0.300, 0.200 | `{}` |"
+                "| a | 4096 | 0.20 | not reached | 0.15 | 0.60, 0.40 | 0.25 | -0.400 | -1.500 | 3.00, 2.50 | 0.020 | 0.300, 0.200 | `{}` |"
             ),
             "{t}"
         );
-        assert!(t.contains("| b (stopped) | 0 | - | not reached | - | - | - | - | -, - | - | - | `-` |"), "{t}");
+        assert!(t.contains("| b (stopped) | 0 | - | not reached | - | - | - | - | - | -, - | - | - | `-` |"), "{t}");
         let solved =
             Run { timesteps: vec![2048.0, 4096.0], eval: vec![(2048.0, 0.5), (4096.0, 0.9)], ..Default::default() };
         let t = table(&[Screen { name: "c".into(), config: "-".into(), finished: true, run: solved }]);
