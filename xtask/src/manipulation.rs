@@ -219,7 +219,8 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let _ = writeln!(w, "## Summary per task\n");
     let _ = writeln!(
         w,
-        "\"final\" is the mean of the last 5 evaluations (\"-\": no evaluations). The share of starts already solved is counted over \
+        "\"final\" is the mean of the last 5 evaluations (\"-\": no evaluations, or, for reaching the goal at \
+         some step, runs made before it was recorded). The share of starts already solved is counted over \
          fresh resets drawn by the env (object within 5 cm of the goal before any step): a policy that never \
          touches the object succeeds about that often. The wall time beside a first 0.9 is the run's own clock \
          at that evaluation (evaluations included), with the grid's other runs sharing the machine.\n"
@@ -266,23 +267,24 @@ pub fn write(out: &Path, plan: &[RunSpec], command: &str, commit: &str, rewritte
     let _ = writeln!(w, "\n## Every run\n");
     let _ = writeln!(
         w,
-        "| run | env steps | final eval success | best eval | first eval >= 0.9 at, steps (wall s) | lowest eval after (single / 5-mean) | final training success | final entropy | relabelled steps dropped (goal already achieved) | collapsed | non-finite | wall s |"
+        "| run | env steps | final eval success | best eval | first eval >= 0.9 at, steps (wall s) | lowest eval after (single / 5-mean) | final eval reaching the goal at some step (HTRPO's measure) | final training success | final entropy | relabelled steps dropped (goal already achieved) | collapsed | non-finite | wall s |"
     );
-    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in plan {
         let Some(d) = data.get(&r.name) else {
-            let _ = writeln!(w, "| {} | not run | | | | | | | | | | |", r.name);
+            let _ = writeln!(w, "| {} | not run | | | | | | | | | | | |", r.name);
             continue;
         };
         let best = fig(d.best_eval(), 2);
         let lows = d.lows_after_0_9().map_or("-".into(), |(a, b)| format!("{a:.2} / {b:.2}"));
         let _ = writeln!(
             w,
-            "| {} | {} | {} | {best} | {} | {lows} | {} | {} | {} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {best} | {} | {lows} | {} | {} | {} | {} | {} | {} | {:.0} |",
             r.name,
             d.timesteps.last().map_or(0, |&t| t as u64),
             fig(d.final_eval(), 2),
             first_with_wall(d),
+            fig(d.final_eval_reached(), 2),
             fig(tail_mean(&d.success), 2),
             fig(tail_mean(&d.entropy), 2),
             d.dropped_achieved,

@@ -188,6 +188,12 @@ impl Run {
 
     /// The evaluations' distance from the goal and the achieved goal's travel, each the mean of
     /// the last `WINDOW` (NaN for a run without them).
+    /// Mean of the last `WINDOW` evaluations' share of episodes that reached the goal at some step
+    /// (NaN for runs made before it was recorded).
+    pub fn final_eval_reached(&self) -> f64 {
+        tail_mean(&self.eval_reached.iter().map(|e| e.1).collect::<Vec<_>>())
+    }
+
     pub fn final_eval_distance(&self) -> (f64, f64) {
         let (d, g): (Vec<f64>, Vec<f64>) = self.eval_distance.iter().copied().unzip();
         (tail_mean(&d), tail_mean(&g))
@@ -417,7 +423,7 @@ mod tests {
         std::fs::write(&p, format!("{with}\n{},0.6,0.75,0.25\n{},,,\n", rows[0], rows[1])).unwrap();
         let r = Run::read(&p).unwrap();
         assert_eq!((r.eval_distance.clone(), r.final_eval_distance()), (vec![(0.25, 0.6)], (0.25, 0.6)));
-        assert_eq!(r.eval_reached, vec![(2048.0, 0.75)]);
+        assert_eq!((r.eval_reached.clone(), r.final_eval_reached()), (vec![(2048.0, 0.75)], 0.75));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

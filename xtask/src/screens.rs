@@ -79,7 +79,7 @@ fn table(screens: &[Screen]) -> String {
             f2(r.final_eval()),
             match r.eval_reached.iter().map(|e| e.1).collect::<Vec<_>>() {
                 v if v.is_empty() => "-".to_string(),
-                v => format!("{}, {}", f2(v.iter().copied().fold(f64::NAN, f64::max)), f2(tail_mean(&v))),
+                v => format!("{}, {}", f2(v.iter().copied().fold(f64::NAN, f64::max)), f2(r.final_eval_reached())),
             },
             f2(tail_mean(&r.success)),
             fig(r.final_eval_return(), 3),
