@@ -18,6 +18,7 @@
 use clap::Parser;
 use hippo_rl::env::{GoalEnv, GoalObs};
 use hippo_rl::envs::{FetchSlide, RewardType};
+use hippo_rl::stats::goal_distance;
 use rand::SeedableRng;
 use std::error::Error;
 use std::fmt::Write as _;
@@ -60,10 +61,6 @@ struct Outcome {
     struck: bool,
 }
 
-fn toward(from: &[f64], to: &[f64]) -> f64 {
-    from.iter().zip(to).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt()
-}
-
 /// A unit step of the action towards `target`, clipped to the action's box.
 fn step_to(grip: &[f64], target: [f64; 3]) -> [f64; 4] {
     let a = |i: usize| ((target[i] - grip[i]) / 0.05).clamp(-1.0, 1.0);
@@ -79,7 +76,7 @@ fn strike(
 ) -> Result<Outcome, Box<dyn Error>> {
     let mut o = env.reset_with_object(&start.achieved_goal[..2], &start.desired_goal)?;
     let (p0, g) = (o.achieved_goal.clone(), o.desired_goal.clone());
-    let distance = toward(&p0[..2], &g[..2]);
+    let distance = goal_distance(&p0[..2], &g[..2]);
     let (ux, uy) = ((g[0] - p0[0]) / distance, (g[1] - p0[1]) / distance);
     let (mut phase, mut struck_for, mut reached) = (0, 0, false);
     for _ in 0..env.spec().max_episode_steps {
@@ -89,14 +86,14 @@ fn strike(
             // above the point behind the puck, clear of it
             0 => {
                 let above = [behind[0], behind[1], obj[2] + 0.06];
-                if toward(&grip[..2], &above[..2]) < PLACED && (grip[2] - above[2]).abs() < 0.01 {
+                if goal_distance(&grip[..2], &above[..2]) < PLACED && (grip[2] - above[2]).abs() < 0.01 {
                     phase = 1;
                 }
                 step_to(grip, above)
             }
             // down to the puck's height
             1 => {
-                if toward(grip, &behind) < PLACED {
+                if goal_distance(grip, &behind) < PLACED {
                     phase = 2;
                 }
                 step_to(grip, behind)
@@ -191,7 +188,7 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
         );
     }
     let distances: Vec<String> =
-        starts.iter().map(|s| format!("{:.3}", toward(&s.achieved_goal[..2], &s.desired_goal[..2]))).collect();
+        starts.iter().map(|s| format!("{:.3}", goal_distance(&s.achieved_goal[..2], &s.desired_goal[..2]))).collect();
     println!(
         "\nstarts: {} (seed {}), the goal's distance from the puck (m): {}",
         args.starts,

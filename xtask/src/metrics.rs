@@ -186,14 +186,14 @@ impl Run {
         tail_mean(&self.eval_return.iter().map(|e| e.1).collect::<Vec<_>>())
     }
 
-    /// The evaluations' distance from the goal and the achieved goal's travel, each the mean of
-    /// the last `WINDOW` (NaN for a run without them).
     /// Mean of the last `WINDOW` evaluations' share of episodes that reached the goal at some step
     /// (NaN for runs made before it was recorded).
     pub fn final_eval_reached(&self) -> f64 {
         tail_mean(&self.eval_reached.iter().map(|e| e.1).collect::<Vec<_>>())
     }
 
+    /// The evaluations' distance from the goal and the achieved goal's travel, each the mean of
+    /// the last `WINDOW` (NaN for a run without them).
     pub fn final_eval_distance(&self) -> (f64, f64) {
         let (d, g): (Vec<f64>, Vec<f64>) = self.eval_distance.iter().copied().unzip();
         (tail_mean(&d), tail_mean(&g))

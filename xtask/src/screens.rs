@@ -77,9 +77,11 @@ fn table(screens: &[Screen]) -> String {
             f2(best),
             r.first_eval_0_9().map_or_else(|| "not reached".to_string(), |x| format!("{x:.0}")),
             f2(r.final_eval()),
-            match r.eval_reached.iter().map(|e| e.1).collect::<Vec<_>>() {
-                v if v.is_empty() => "-".to_string(),
-                v => format!("{}, {}", f2(v.iter().copied().fold(f64::NAN, f64::max)), f2(r.final_eval_reached())),
+            if r.eval_reached.is_empty() {
+                "-".to_string()
+            } else {
+                let best = r.eval_reached.iter().map(|e| e.1).fold(f64::NAN, f64::max);
+                format!("{}, {}", f2(best), f2(r.final_eval_reached()))
             },
             f2(tail_mean(&r.success)),
             fig(r.final_eval_return(), 3),
