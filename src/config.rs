@@ -271,6 +271,30 @@ impl Default for AdaptiveLr {
     }
 }
 
+/// A reward for moving the achieved goal ([`crate::bonus::travel_bonus`]): every step the trainer
+/// learns from (original and relabelled, PPO's and HIPPO's) gets `scale * |ag_{t+1} - ag_t|` added
+/// to its reward, for tasks whose object rarely moves under exploration (FetchPickAndPlace, where
+/// the gripper starts 20 cm above the block). It changes what is optimal, so it is meant to be
+/// annealed: with `anneal_from` it holds for that fraction of the run and then falls linearly to 0
+/// at the end, and the policy ends on the task's own reward. What a run reports (training success
+/// and return, evaluations) is the env's reward, without it. As JSON: `{"scale": 10.0,
+/// "anneal_from": 0.5}` (`anneal_from` may be `null`: a constant bonus).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TravelBonus {
+    /// The bonus per unit of distance the achieved goal moves in one step (positive).
+    pub scale: f64,
+    /// The fraction of the run (of its planned iterations) with the full bonus before it anneals
+    /// linearly to 0 at the end; in `[0, 1)`. `None` keeps it constant.
+    pub anneal_from: Option<f64>,
+}
+
+impl Default for TravelBonus {
+    fn default() -> Self {
+        TravelBonus { scale: 10.0, anneal_from: Some(0.5) }
+    }
+}
+
 /// How the policy steps on each iteration's batch.
 ///
 /// As JSON: `"Clipped"` (the default), or `{"NaturalGradient": {"max_kl": 2e-5}}` with any of
@@ -451,6 +475,9 @@ pub struct HippoConfig {
     pub guards: GuardConfig,
     /// What to do when an env step fails or gives a non-finite value.
     pub env_faults: EnvFaults,
+    /// A reward for moving the achieved goal, added to what the trainer learns from
+    /// ([`TravelBonus`]); `None` (the default) learns from the env's rewards alone.
+    pub travel_bonus: Option<TravelBonus>,
 }
 
 impl Default for HippoConfig {
@@ -484,6 +511,7 @@ impl Default for HippoConfig {
             hindsight: HindsightConfig::default(),
             guards: GuardConfig::default(),
             env_faults: EnvFaults::Stop,
+            travel_bonus: None,
         }
     }
 }
@@ -705,6 +733,14 @@ impl HippoConfig {
                         self.learning_rate, a.min_lr
                     ),
                 ));
+            }
+        }
+        if let Some(b) = &self.travel_bonus {
+            positive("travel_bonus.scale", b.scale)?;
+            if let Some(f) = b.anneal_from {
+                if !(f.is_finite() && (0.0..1.0).contains(&f)) {
+                    return Err(err("travel_bonus.anneal_from", format!("{f} must be in [0, 1)")));
+                }
             }
         }
         if let PolicyStep::NaturalGradient(ng) = &self.policy_step {

@@ -725,3 +725,36 @@ fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
     assert_eq!((each[0].success, each[0].first_success), (true, Some(3)));
     assert_eq!((e.success_rate, e.reached_rate), (1.0, 1.0));
 }
+
+#[test]
+fn the_travel_bonus_changes_what_is_learned_not_what_is_reported() {
+    use hippo_rl::config::TravelBonus;
+    // PointReach's achieved goal is the point itself, so it moves on every step
+    for algo in [Algo::Ppo, Algo::Hippo] {
+        let cfg = small(algo);
+        let base = run(cfg.clone(), 1, 2);
+        let mut with = cfg.clone();
+        with.travel_bonus = Some(TravelBonus { scale: 5.0, anneal_from: None });
+        let bonus = run(with, 1, 2);
+        // the first rollout is the same policy's: the same episodes, returns and successes
+        assert_eq!(base[0].mean_return, bonus[0].mean_return, "{algo:?}");
+        assert_eq!(base[0].success_rate, bonus[0].success_rate, "{algo:?}");
+        assert_eq!(base[0].samples_relabelled, bonus[0].samples_relabelled, "{algo:?}");
+        // the critic's targets carry the bonus
+        assert_ne!(base[0].value_loss, bonus[0].value_loss, "{algo:?}");
+        assert!(bonus.iter().all(|s| s.policy_loss.is_finite() && s.value_loss.is_finite()));
+    }
+    // annealed from the start, the bonus is the full scale on iteration 1 and 0 after the run's
+    // last planned one
+    let mut cfg = small(Algo::Hippo);
+    cfg.travel_bonus = Some(TravelBonus { scale: 5.0, anneal_from: Some(0.0) });
+    let (p, v) = models(cfg.seed);
+    let env = PointReach::new(RewardType::Sparse);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+    let mut scales = Vec::new();
+    for _ in 0..5 {
+        t.train_iteration().unwrap();
+        scales.push(t.travel_scale());
+    }
+    assert_eq!(scales, vec![5.0, 3.75, 2.5, 1.25, 0.0]);
+}

@@ -296,13 +296,16 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 
     /// Original samples: the rollout under its own goals, into the batch unless HIPPO's
-    /// `hindsight.keep_original` is off. Returns `log pi_old(a|s,g)`.
+    /// `hindsight.keep_original` is off. `travel` is this iteration's travel-bonus scale (0 for
+    /// none). Returns `log pi_old(a|s,g)`.
+    #[allow(clippy::too_many_arguments)]
     fn add_original<E: GoalEnv>(
         &mut self,
         r: &Rollout,
         env: &E,
         cfg: &CheckedConfig,
         it: usize,
+        travel: f64,
         counts: &mut GuardCounts,
     ) -> Result<Vec<f64>, TrainError> {
         let norm_obs = self.normalized_obs(r);
@@ -310,8 +313,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             Algo::Hippo => hindsight::formed_rewards(r, &r.desired, cfg.hindsight.reward_form, env),
             _ => None,
         };
-        let rewards = formed.as_deref().unwrap_or(&r.rewards);
-        let e = self.recompute(r, &norm_obs, &r.desired, rewards, &r.status, cfg, it)?;
+        let mut rewards = formed.unwrap_or_else(|| r.rewards.clone());
+        crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, r.goal_dim, travel, &mut rewards);
+        let e = self.recompute(r, &norm_obs, &r.desired, &rewards, &r.status, cfg, it)?;
         let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
         for t in 0..r.len() {
             if !keep {
@@ -327,7 +331,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 
     /// Relabelled samples: `r` with hindsight goals (one copy per call; `shared` is the copy's goal
-    /// for `GoalStrategy::Shared`).
+    /// for `GoalStrategy::Shared`; `travel` the travel-bonus scale, as for the original samples).
     #[allow(clippy::too_many_arguments)]
     fn add_relabelled<E: GoalEnv>(
         &mut self,
@@ -337,6 +341,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         env: &E,
         cfg: &CheckedConfig,
         it: usize,
+        travel: f64,
         rng: &mut dyn Rng,
         counts: &mut GuardCounts,
     ) -> Result<(usize, f64, f64), TrainError> {
@@ -359,6 +364,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         if h.future_return == FutureReturn::ToEnd {
             self.returns_to_end(r, &pieces, &goals, cfg.gamma, env, it, &mut rewards, &mut status)?;
         }
+        crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, gd, travel, &mut rewards);
         // ratio recomputation and GAE under g'
         let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
@@ -961,6 +967,14 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         crate::schedule::delayed_anneal(v, self.iteration, planned, self.cfg.anneal_ent_from)
     }
 
+    /// The travel bonus's scale this iteration ([`crate::bonus::travel_scale`]); 0 without one.
+    pub fn travel_scale(&self) -> f64 {
+        self.cfg
+            .travel_bonus
+            .as_ref()
+            .map_or(0.0, |b| crate::bonus::travel_scale(b, self.iteration, self.planned_iterations()))
+    }
+
     /// The base learning rate before the anneal: the config's `learning_rate` unless
     /// [`crate::config::AdaptiveLr`] has moved it.
     pub fn base_learning_rate(&self) -> f64 {
@@ -1072,8 +1086,9 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         self.learner.batch.clear();
         self.learner.sections.clear();
         let mut logp_orig = Vec::with_capacity(self.rollouts.len());
+        let travel = self.travel_scale();
         for r in &self.rollouts {
-            logp_orig.push(self.learner.add_original(r, &self.envs[0], cfg, it, &mut st.guards)?);
+            logp_orig.push(self.learner.add_original(r, &self.envs[0], cfg, it, travel, &mut st.guards)?);
         }
         st.samples_original = self.learner.batch.len();
         self.learner.sections.push(st.samples_original);
@@ -1098,7 +1113,8 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
                         _ => vec![None; strategy.copies()],
                     };
                     for goal in copies {
-                        let (k, w, w2) = self.learner.add_relabelled(r, goal, lo, env, cfg, it, rng, &mut st.guards)?;
+                        let (k, w, w2) =
+                            self.learner.add_relabelled(r, goal, lo, env, cfg, it, travel, rng, &mut st.guards)?;
                         kept += k;
                         wsum += w;
                         w2sum += w2;
