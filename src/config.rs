@@ -272,18 +272,22 @@ impl Default for AdaptiveLr {
 }
 
 /// A reward for moving the achieved goal ([`crate::bonus::travel_bonus`]): every step the trainer
-/// learns from (original and relabelled, PPO's and HIPPO's) gets `scale * |ag_{t+1} - ag_t|` added
-/// to its reward, for tasks whose object rarely moves under exploration (FetchPickAndPlace, where
-/// the gripper starts 20 cm above the block). It changes what is optimal, so it is meant to be
-/// annealed: with `anneal_from` it holds for that fraction of the run and then falls linearly to 0
-/// at the end, and the policy ends on the task's own reward. What a run reports (training success
-/// and return, evaluations) is the env's reward, without it. As JSON: `{"scale": 10.0,
-/// "anneal_from": 0.5}` (`anneal_from` may be `null`: a constant bonus).
+/// learns from (original and relabelled, PPO's and HIPPO's) gets `scale * min(|ag_{t+1} - ag_t|,
+/// max_step)` added to its reward, for tasks whose object rarely moves under exploration
+/// (FetchPickAndPlace, where the gripper starts 20 cm above the block). The cap keeps a fall (an
+/// object knocked off the table) from earning more than moving it does. It changes what is
+/// optimal, so it is meant to be annealed: with `anneal_from` it holds for that fraction of the run
+/// and then falls linearly to 0 at the end, and the policy ends on the task's own reward. What a
+/// run reports (training success and return, evaluations) is the env's reward, without it. As
+/// JSON, with its defaults: `{"scale": 20.0, "max_step": 0.01, "anneal_from": 0.5}` (`anneal_from`
+/// may be `null`: a constant bonus).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TravelBonus {
     /// The bonus per unit of distance the achieved goal moves in one step (positive).
     pub scale: f64,
+    /// The most distance one step's bonus counts (positive; the goal's units, m on Fetch).
+    pub max_step: f64,
     /// The fraction of the run (of its planned iterations) with the full bonus before it anneals
     /// linearly to 0 at the end; in `[0, 1)`. `None` keeps it constant.
     pub anneal_from: Option<f64>,
@@ -291,7 +295,7 @@ pub struct TravelBonus {
 
 impl Default for TravelBonus {
     fn default() -> Self {
-        TravelBonus { scale: 10.0, anneal_from: Some(0.5) }
+        TravelBonus { scale: 20.0, max_step: 0.01, anneal_from: Some(0.5) }
     }
 }
 
@@ -737,10 +741,11 @@ impl HippoConfig {
         }
         if let Some(b) = &self.travel_bonus {
             positive("travel_bonus.scale", b.scale)?;
-            if let Some(f) = b.anneal_from {
-                if !(f.is_finite() && (0.0..1.0).contains(&f)) {
-                    return Err(err("travel_bonus.anneal_from", format!("{f} must be in [0, 1)")));
-                }
+            positive("travel_bonus.max_step", b.max_step)?;
+            if let Some(f) = b.anneal_from
+                && !(f.is_finite() && (0.0..1.0).contains(&f))
+            {
+                return Err(err("travel_bonus.anneal_from", format!("{f} must be in [0, 1)")));
             }
         }
         if let PolicyStep::NaturalGradient(ng) = &self.policy_step {

@@ -16,7 +16,7 @@ fn serde_round_trip_keeps_every_field() {
     cfg.hindsight.end_at_goal = true;
     cfg.hindsight.end_at_rest = Some(0.002);
     cfg.guards.target_kl = Some(0.05);
-    cfg.travel_bonus = Some(TravelBonus { scale: 20.0, anneal_from: Some(0.25) });
+    cfg.travel_bonus = Some(TravelBonus { scale: 20.0, max_step: 0.02, anneal_from: Some(0.25) });
     let json = serde_json::to_string_pretty(&cfg).unwrap();
     let back: HippoConfig = serde_json::from_str(&json).unwrap();
     assert_eq!(back, cfg);
@@ -38,8 +38,8 @@ fn partial_json_fills_defaults_and_unknown_fields_are_errors() {
     let c = HippoConfig::from_json(r#"{"algo": "hippo", "hindsight": {"replay_iterations": 2}}"#).unwrap();
     assert_eq!(c.hindsight.replay_iterations, 2);
     assert_eq!(c.n_steps, 2048);
-    let c = HippoConfig::from_json(r#"{"travel_bonus": {"scale": 20.0}}"#).unwrap();
-    assert_eq!(c.travel_bonus, Some(TravelBonus { scale: 20.0, anneal_from: Some(0.5) }));
+    let c = HippoConfig::from_json(r#"{"travel_bonus": {"scale": 5.0}}"#).unwrap();
+    assert_eq!(c.travel_bonus, Some(TravelBonus { scale: 5.0, max_step: 0.01, anneal_from: Some(0.5) }));
     let e = HippoConfig::from_json(r#"{"n_step": 10}"#).unwrap_err();
     assert!(e.to_string().contains("unknown field `n_step`"), "{e}");
     let e = HippoConfig::from_json(r#"{"guards": {"dual": 3.0}}"#).unwrap_err();
@@ -89,15 +89,25 @@ fn errors_name_the_field() {
             "invalid config `anneal_ent_from`: -0.1 must be in [0, 1)",
         ),
         (
-            HippoConfig { travel_bonus: Some(TravelBonus { scale: -1.0, anneal_from: None }), ..Default::default() },
+            HippoConfig {
+                travel_bonus: Some(TravelBonus { scale: -1.0, max_step: 0.01, anneal_from: None }),
+                ..Default::default()
+            },
             "invalid config `travel_bonus.scale`: -1 must be a positive finite number",
         ),
         (
             HippoConfig {
-                travel_bonus: Some(TravelBonus { scale: 1.0, anneal_from: Some(1.0) }),
+                travel_bonus: Some(TravelBonus { scale: 1.0, max_step: 0.01, anneal_from: Some(1.0) }),
                 ..Default::default()
             },
             "invalid config `travel_bonus.anneal_from`: 1 must be in [0, 1)",
+        ),
+        (
+            HippoConfig {
+                travel_bonus: Some(TravelBonus { scale: 1.0, max_step: 0.0, anneal_from: None }),
+                ..Default::default()
+            },
+            "invalid config `travel_bonus.max_step`: 0 must be a positive finite number",
         ),
     ];
     for (cfg, msg) in cases {

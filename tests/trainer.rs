@@ -734,7 +734,7 @@ fn the_travel_bonus_changes_what_is_learned_not_what_is_reported() {
         let cfg = small(algo);
         let base = run(cfg.clone(), 1, 2);
         let mut with = cfg.clone();
-        with.travel_bonus = Some(TravelBonus { scale: 5.0, anneal_from: None });
+        with.travel_bonus = Some(TravelBonus { scale: 5.0, max_step: 0.01, anneal_from: None });
         let bonus = run(with, 1, 2);
         // the first rollout is the same policy's: the same episodes, returns and successes
         assert_eq!(base[0].mean_return, bonus[0].mean_return, "{algo:?}");
@@ -747,7 +747,7 @@ fn the_travel_bonus_changes_what_is_learned_not_what_is_reported() {
     // annealed from the start, the bonus is the full scale on iteration 1 and 0 after the run's
     // last planned one
     let mut cfg = small(Algo::Hippo);
-    cfg.travel_bonus = Some(TravelBonus { scale: 5.0, anneal_from: Some(0.0) });
+    cfg.travel_bonus = Some(TravelBonus { scale: 5.0, max_step: 0.01, anneal_from: Some(0.0) });
     let (p, v) = models(cfg.seed);
     let env = PointReach::new(RewardType::Sparse);
     let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();

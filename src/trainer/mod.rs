@@ -297,7 +297,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
 
     /// Original samples: the rollout under its own goals, into the batch unless HIPPO's
     /// `hindsight.keep_original` is off. `travel` is this iteration's travel-bonus scale (0 for
-    /// none). Returns `log pi_old(a|s,g)`.
+    /// none) and cap. Returns `log pi_old(a|s,g)`.
     #[allow(clippy::too_many_arguments)]
     fn add_original<E: GoalEnv>(
         &mut self,
@@ -305,7 +305,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         env: &E,
         cfg: &CheckedConfig,
         it: usize,
-        travel: f64,
+        travel: (f64, f64),
         counts: &mut GuardCounts,
     ) -> Result<Vec<f64>, TrainError> {
         let norm_obs = self.normalized_obs(r);
@@ -314,7 +314,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             _ => None,
         };
         let mut rewards = formed.unwrap_or_else(|| r.rewards.clone());
-        crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, r.goal_dim, travel, &mut rewards);
+        crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, r.goal_dim, travel.0, travel.1, &mut rewards);
         let e = self.recompute(r, &norm_obs, &r.desired, &rewards, &r.status, cfg, it)?;
         let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
         for t in 0..r.len() {
@@ -341,7 +341,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         env: &E,
         cfg: &CheckedConfig,
         it: usize,
-        travel: f64,
+        travel: (f64, f64),
         rng: &mut dyn Rng,
         counts: &mut GuardCounts,
     ) -> Result<(usize, f64, f64), TrainError> {
@@ -364,7 +364,7 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         if h.future_return == FutureReturn::ToEnd {
             self.returns_to_end(r, &pieces, &goals, cfg.gamma, env, it, &mut rewards, &mut status)?;
         }
-        crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, gd, travel, &mut rewards);
+        crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, gd, travel.0, travel.1, &mut rewards);
         // ratio recomputation and GAE under g'
         let e = self.recompute(r, &norm_obs, &goals, &rewards, &status, cfg, it)?;
         let logp_orig = match logp_orig {
@@ -1086,7 +1086,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         self.learner.batch.clear();
         self.learner.sections.clear();
         let mut logp_orig = Vec::with_capacity(self.rollouts.len());
-        let travel = self.travel_scale();
+        let travel = (self.travel_scale(), cfg.travel_bonus.map_or(0.0, |b| b.max_step));
         for r in &self.rollouts {
             logp_orig.push(self.learner.add_original(r, &self.envs[0], cfg, it, travel, &mut st.guards)?);
         }
