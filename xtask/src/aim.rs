@@ -20,7 +20,13 @@ pub struct Episode {
     /// Whether the goal was reached at some step (the `first_success` column is not empty);
     /// `None` for a file without that column (written before `evaluate` had it).
     pub reached: Option<bool>,
+    /// Whether the goal is more than [`IN_THE_AIR`] above the object's start (FetchPickAndPlace
+    /// lifts half of its goals); `None` for goals of two coordinates.
+    pub in_the_air: Option<bool>,
 }
+
+/// A goal this much (m) or more above the object's start is in the air.
+pub const IN_THE_AIR: f64 = 0.01;
 
 /// An object that moved less than this (m) has no direction to speak of.
 pub const MOVED_AT_LEAST: f64 = 0.05;
@@ -41,6 +47,7 @@ pub fn read(path: &Path) -> Result<Vec<Episode>> {
     };
     let success = col("success")?;
     let first_success = col("first_success").ok();
+    let heights = col("desired_2").ok().zip(col("start_achieved_2").ok());
     let mut at = Vec::new();
     for what in ["desired", "start_achieved", "final_achieved"] {
         at.push([col(&format!("{what}_0"))?, col(&format!("{what}_1"))?]);
@@ -62,6 +69,10 @@ pub fn read(path: &Path) -> Result<Vec<Episode>> {
                 to_goal: [goal[0] - start[0], goal[1] - start[1]],
                 moved: [end[0] - start[0], end[1] - start[1]],
                 reached: first_success.map(|k| cells.get(k).is_some_and(|c| !c.trim().is_empty())),
+                in_the_air: match heights {
+                    Some((g, a)) => Some(f(g)? - f(a)? >= IN_THE_AIR),
+                    None => None,
+                },
             })
         })
         .collect()
@@ -97,6 +108,9 @@ pub struct Aim {
     /// The share of the episodes that reached the goal at some step (HTRPO's measure, where an
     /// episode ends at its first success); `None` unless every episode says.
     pub reached_rate: Option<f64>,
+    /// Successes and episodes among the goals on the table, then among those in the air
+    /// ([`Episode::in_the_air`]); `None` unless every episode says and some goal is in the air.
+    pub on_table_in_air: Option<[(usize, usize); 2]>,
 }
 
 /// The nearest, middle and farthest third of `episodes` by their goal's distance from the
@@ -196,7 +210,21 @@ pub fn summarise(episodes: &[Episode]) -> Aim {
             .map(|e| e.reached)
             .collect::<Option<Vec<bool>>>()
             .map(|r| r.iter().filter(|&&x| x).count() as f64 / r.len() as f64),
+        on_table_in_air: on_table_in_air(episodes),
     }
+}
+
+/// [`Aim::on_table_in_air`].
+fn on_table_in_air(episodes: &[Episode]) -> Option<[(usize, usize); 2]> {
+    let air: Vec<bool> = episodes.iter().map(|e| e.in_the_air).collect::<Option<_>>()?;
+    if !air.contains(&true) {
+        return None;
+    }
+    let count = |up: bool| {
+        let of: Vec<&Episode> = episodes.iter().zip(&air).filter(|&(_, &a)| a == up).map(|(e, _)| e).collect();
+        (of.iter().filter(|e| e.success).count(), of.len())
+    };
+    Some([count(false), count(true)])
 }
 
 /// The markdown table of the files' [`Aim`]s, one row each, named by the file's folder.
@@ -205,13 +233,14 @@ pub fn table(rows: &[(String, Aim)]) -> String {
         "| run | episodes | success | object moved >= 5 cm | median angle off the goal's direction (deg) | \
          median distance moved / distance to the goal | correlation of the displacement with the goal's offset: x, y | \
          failures > 5 cm short, beyond, aside | success by the goal's distance: nearest, middle, farthest third | \
-         reached the goal at some step | end along the goal's line, from the goal (cm): median [quartiles], nearest, middle, farthest third |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+         reached the goal at some step | end along the goal's line, from the goal (cm): median [quartiles], nearest, middle, farthest third | \
+         successes: goals on the table, in the air |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, a) in rows {
         let _ = writeln!(
             w,
-            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} | {} | {} |",
+            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} | {} | {} | {} |",
             a.episodes,
             a.success_rate,
             a.moved,
@@ -230,7 +259,9 @@ pub fn table(rows: &[(String, Aim)]) -> String {
                 .iter()
                 .map(|[m, lo, hi]| format!("{:+.1} [{:+.1}, {:+.1}]", 100.0 * m, 100.0 * lo, 100.0 * hi))
                 .collect::<Vec<_>>()
-                .join("; ")
+                .join("; "),
+            a.on_table_in_air
+                .map_or_else(|| "-".to_string(), |[(ts, tn), (as_, an)]| format!("{ts} of {tn}, {as_} of {an}"))
         );
     }
     w
@@ -260,7 +291,13 @@ mod tests {
 
     #[test]
     fn the_aim_of_episodes_is_their_angle_range_and_correlation() {
-        let ep = |to_goal: [f64; 2], moved: [f64; 2]| Episode { success: false, to_goal, moved, reached: None };
+        let ep = |to_goal: [f64; 2], moved: [f64; 2]| Episode {
+            success: false,
+            to_goal,
+            moved,
+            reached: None,
+            in_the_air: None,
+        };
         // on target and twice as far; 90 degrees off and half as far; one that did not move
         let eps = [ep([0.4, 0.0], [0.8, 0.0]), ep([0.0, 0.4], [-0.2, 0.0]), ep([0.2, 0.2], [0.01, 0.0])];
         let a = summarise(&eps);
@@ -314,7 +351,9 @@ mod tests {
         assert!((m + 0.025).abs() < 1e-12 && (lo + 0.0325).abs() < 1e-12 && (hi + 0.0175).abs() < 1e-12, "{a:?}");
         assert_eq!(a[1..], [[0.0; 3]; 2]);
         assert!(
-            table(&[("r".into(), summarise(&twelve))]).trim_end().ends_with("; +0.0 [+0.0, +0.0]; +0.0 [+0.0, +0.0] |")
+            table(&[("r".into(), summarise(&twelve))])
+                .trim_end()
+                .ends_with("; +0.0 [+0.0, +0.0]; +0.0 [+0.0, +0.0] | - |")
         );
         // reached at some step: a share only when every episode says
         let said = |reached| Episode { reached: Some(reached), ..at(0.3, false) };
@@ -322,6 +361,13 @@ mod tests {
         assert_eq!(r.reached_rate, Some(0.5));
         assert!(table(&[("r".into(), r)]).contains("| 0.500 |"));
         assert_eq!(summarise(&[said(true), at(0.3, false)]).reached_rate, None);
+        // goals on the table and in the air: counted apart only where some goal is in the air
+        let up = |air, success| Episode { in_the_air: Some(air), ..at(0.3, success) };
+        let split = summarise(&[up(false, true), up(false, false), up(true, false), up(false, true), up(true, true)]);
+        assert_eq!(split.on_table_in_air, Some([(2, 3), (1, 2)]));
+        assert!(table(&[("r".into(), split)]).trim_end().ends_with("| 2 of 3, 1 of 2 |"));
+        assert_eq!(summarise(&[up(false, true), up(false, false)]).on_table_in_air, None);
+        assert_eq!(summarise(&[up(true, true), at(0.3, false)]).on_table_in_air, None);
     }
 
     #[test]
@@ -336,6 +382,8 @@ mod tests {
         assert_eq!(e.len(), 1);
         assert!(e[0].success);
         assert_eq!(e[0].reached, None);
+        // goal and start both at 0.4 high: on the table
+        assert_eq!(e[0].in_the_air, Some(false));
         assert!((e[0].to_goal[0] - 0.5).abs() < 1e-12 && e[0].to_goal[1].abs() < 1e-12);
         assert!((e[0].moved[0] - 0.45).abs() < 1e-12 && (e[0].moved[1] - 0.02).abs() < 1e-12);
         // the first success's step, empty for an episode that never reached its goal
