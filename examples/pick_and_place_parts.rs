@@ -11,11 +11,13 @@
 //!   the table and drives its fingers.
 //! - `--closed-fingers`: the fourth action component is replaced by -1 (fingers closed), so the
 //!   gripper pushes as FetchPush's blocked gripper does; the goals are the task's own.
+//! - both: FetchPush's goals and closed fingers, with FetchPickAndPlace's start 20 cm higher.
 //!
 //! Training and the periodic evaluations both run on the variant. The settings are the `fetch`
 //! preset's (`HippoConfig::fetch()`, 64 x 64 networks, initial log-std -0.5), as `--task
 //! pick-and-place` trains; `--config` and the other options of the `fetch` example apply. Runs are
-//! recorded as `FetchPickAndPlaceTableGoals` or `FetchPickAndPlaceClosedFingers`.
+//! recorded as `FetchPickAndPlaceTableGoals`, `FetchPickAndPlaceClosedFingers` or
+//! `FetchPickAndPlaceTableGoalsClosedFingers`.
 
 mod common;
 
@@ -30,29 +32,40 @@ use std::process::ExitCode;
 #[derive(Parser)]
 struct PartsArgs {
     /// Every goal on the table.
-    #[arg(long, required_unless_present_any = ["closed_fingers", "resume"], conflicts_with = "closed_fingers")]
+    #[arg(long, required_unless_present_any = ["closed_fingers", "resume"], conflicts_with = "resume")]
     table_goals: bool,
     /// The fingers held closed.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "resume")]
     closed_fingers: bool,
     #[command(flatten)]
     common: common::Args,
 }
 
-/// Which difficulty is taken away.
+/// Which difficulties are taken away.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Part {
-    TableGoals,
-    ClosedFingers,
+struct Part {
+    table_goals: bool,
+    closed_fingers: bool,
 }
 
 impl Part {
+    /// Every variant the example trains.
+    const ALL: [Part; 3] = [
+        Part { table_goals: true, closed_fingers: false },
+        Part { table_goals: false, closed_fingers: true },
+        Part { table_goals: true, closed_fingers: true },
+    ];
+
     /// What the run's env name appends to `FetchPickAndPlace`.
-    fn suffix(self) -> &'static str {
-        match self {
-            Part::TableGoals => "TableGoals",
-            Part::ClosedFingers => "ClosedFingers",
+    fn suffix(self) -> String {
+        let mut s = String::new();
+        if self.table_goals {
+            s.push_str("TableGoals");
         }
+        if self.closed_fingers {
+            s.push_str("ClosedFingers");
+        }
+        s
     }
 }
 
@@ -71,13 +84,13 @@ impl GoalEnv for Parts {
         self.inner.spec()
     }
 
-    /// The task's own reset; with `TableGoals`, a goal drawn in the air is lowered to the
+    /// The task's own reset; with `table_goals`, a goal drawn in the air is lowered to the
     /// table's (`height_offset`, where gymnasium puts a goal on the table), the object staying where
     /// the reset put it.
     fn reset(&mut self, rng: &mut dyn Rng) -> Result<GoalObs, FetchError> {
         let obs = self.inner.reset(rng)?;
         let table = self.inner.height_offset().unwrap_or(obs.achieved_goal[2]);
-        if self.part == Part::TableGoals && obs.desired_goal[2] > table {
+        if self.part.table_goals && obs.desired_goal[2] > table {
             let goal = [obs.desired_goal[0], obs.desired_goal[1], table];
             return self.inner.reset_with_object(&obs.achieved_goal[..2], &goal);
         }
@@ -85,7 +98,7 @@ impl GoalEnv for Parts {
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, FetchError> {
-        if self.part != Part::ClosedFingers {
+        if !self.part.closed_fingers {
             return self.inner.step(action);
         }
         self.action.clear();
@@ -117,15 +130,14 @@ fn main() -> ExitCode {
                 let path = common::checkpoint_path(dir);
                 let ck = hippo_rl::checkpoint::Checkpoint::read(&path)?;
                 let env = ck.user_metadata().get("env").cloned().unwrap_or_default();
-                [Part::TableGoals, Part::ClosedFingers]
+                Part::ALL
                     .into_iter()
                     .find(|p| env == format!("{}{}", PickAndPlace::PARAMS.name, p.suffix()))
                     .ok_or_else(|| {
                         format!("{} was saved by a run on `{env}`, not a variant of this example", path.display())
                     })?
             }
-            None if args.table_goals => Part::TableGoals,
-            None => Part::ClosedFingers,
+            None => Part { table_goals: args.table_goals, closed_fingers: args.closed_fingers },
         };
         let model = Fetch::<PickAndPlace>::load_default_model()?;
         let name = format!("{}{}", PickAndPlace::PARAMS.name, part.suffix());
