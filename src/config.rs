@@ -193,6 +193,13 @@ pub struct HindsightConfig {
     /// in its configs); the original samples still give the behaviour's log-probabilities, and
     /// PPO, which has no relabelled samples, ignores the setting. `true` (the paper).
     pub keep_original: bool,
+    /// Leave out the original samples whose goal no step of their rollout achieved (by the env's
+    /// `is_success` against every `ag_{t+1}` of the rollout): goals out of what the policy reaches
+    /// yet, such as FetchPickAndPlace's goals in the air before any block is lifted, whose
+    /// samples only ever fail. The relabelled samples are untouched, and the original ones still
+    /// give the behaviour's log-probabilities. PPO ignores it. `false` (the default, the paper).
+    #[serde(default)]
+    pub drop_unseen_goals: bool,
     /// The reward of the samples HIPPO trains on, original and relabelled: the env's own (`Env`,
     /// the paper) or HTRPO's `StepsLeft`. PPO always has the env's.
     pub reward_form: RewardForm,
@@ -232,6 +239,7 @@ impl Default for HindsightConfig {
             end_at_goal: false,
             end_at_rest: None,
             keep_original: true,
+            drop_unseen_goals: false,
             reward_form: RewardForm::Env,
             future_return: FutureReturn::OneStep,
         }

@@ -442,6 +442,30 @@ impl GoalEnv for Judged {
 }
 
 #[test]
+fn drop_unseen_goals_leaves_out_the_original_samples_of_goals_the_rollout_never_achieved() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.drop_unseen_goals = true;
+    let with = |solved: bool, cfg: &HippoConfig| {
+        let (p, v) = models(cfg.seed);
+        let env = Judged(PointReach::new(RewardType::Sparse), solved);
+        let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+        t.run(2, &mut ()).unwrap()
+    };
+    // no goal is ever achieved: no original sample is trained on, the relabelled ones are
+    for s in with(false, &cfg) {
+        assert_eq!(s.samples_original, 0);
+        assert!(s.samples_relabelled > 0 && s.policy_loss.is_finite() && s.value_loss.is_finite());
+    }
+    // every goal is: all of them are
+    assert!(with(true, &cfg).iter().all(|s| s.samples_original == 256));
+    // off (the default), and for PPO: all of them
+    let ppo = HippoConfig { algo: Algo::Ppo, ..cfg.clone() };
+    assert!(with(false, &ppo).iter().all(|s| s.samples_original == 256));
+    cfg.hindsight.drop_unseen_goals = false;
+    assert!(with(false, &cfg).iter().all(|s| s.samples_original == 256));
+}
+
+#[test]
 fn relabel_failed_only_relabels_exactly_the_pieces_that_missed_their_goal() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.max_goal_log_ratio = None;

@@ -231,6 +231,23 @@ pub(super) fn of_succeeded_pieces<E: GoalEnv>(r: &Rollout, pieces: &[Range<usize
     out
 }
 
+/// `hindsight.drop_unseen_goals`: whether each step's own goal `g_t` was achieved by some step of
+/// the rollout (`is_success(ag_{u+1}, g_t)` for some `u`). Steps that share the previous step's
+/// goal share its verdict.
+pub(super) fn seen_goals<E: GoalEnv>(r: &Rollout, env: &E) -> Vec<bool> {
+    let gd = r.goal_dim;
+    let mut out = vec![false; r.len()];
+    for t in 0..r.len() {
+        let g = &r.desired[t * gd..(t + 1) * gd];
+        out[t] = if t > 0 && g == &r.desired[(t - 1) * gd..t * gd] {
+            out[t - 1]
+        } else {
+            r.next_achieved.chunks_exact(gd).any(|a| env.is_success(a, g))
+        };
+    }
+    out
+}
+
 /// `hindsight.drop_achieved_goals`: the steps whose hindsight goal was already achieved when the
 /// step began.
 pub(super) fn achieved_at_start<E: GoalEnv>(r: &Rollout, goals: &[f64], env: &E) -> Vec<bool> {

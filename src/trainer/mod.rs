@@ -296,7 +296,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 
     /// Original samples: the rollout under its own goals, into the batch unless HIPPO's
-    /// `hindsight.keep_original` is off. `travel` is this iteration's travel-bonus scale (0 for
+    /// `hindsight.keep_original` is off (and, with `hindsight.drop_unseen_goals`, but those whose
+    /// goal no step of the rollout achieved). `travel` is this iteration's travel-bonus scale (0 for
     /// none) and cap. Returns `log pi_old(a|s,g)`.
     #[allow(clippy::too_many_arguments)]
     fn add_original<E: GoalEnv>(
@@ -317,8 +318,12 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, r.goal_dim, travel.0, travel.1, &mut rewards);
         let e = self.recompute(r, &norm_obs, &r.desired, &rewards, &r.status, cfg, it)?;
         let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
+        let seen = match cfg.algo == Algo::Hippo && cfg.hindsight.drop_unseen_goals {
+            true => hindsight::seen_goals(r, env),
+            false => vec![true; r.len()],
+        };
         for t in 0..r.len() {
-            if !keep {
+            if !keep || !seen[t] {
                 continue;
             }
             if e.logp[t].is_finite() {
