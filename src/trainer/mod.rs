@@ -322,8 +322,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             true => hindsight::seen_goals(r, env),
             false => vec![true; r.len()],
         };
-        for t in 0..r.len() {
-            if !keep || !seen[t] {
+        for (t, &seen) in seen.iter().enumerate() {
+            if !keep || !seen {
                 continue;
             }
             if e.logp[t].is_finite() {
