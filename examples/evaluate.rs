@@ -118,6 +118,23 @@ fn run(args: &Args) -> Result<(), Box<dyn Error>> {
             eprintln!("{}: trained with grasped starts; evaluating on FetchPickAndPlace's own starts", path.display());
             report(args, &ck, &path, hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?)
         }
+        // trained with every goal on the table (the pick_and_place_parts example), measured on the
+        // plain task: `cargo xtask aim` splits its successes by goals on the table and in the air
+        #[cfg(feature = "mujoco")]
+        "FetchPickAndPlaceTableGoals" => {
+            eprintln!(
+                "{}: trained with every goal on the table; evaluating on FetchPickAndPlace's own goals",
+                path.display()
+            );
+            report(args, &ck, &path, hippo_rl::envs::FetchPickAndPlace::with_default_model(reward)?)
+        }
+        #[cfg(feature = "mujoco")]
+        name @ ("FetchPickAndPlaceClosedFingers" | "FetchPickAndPlaceTableGoalsClosedFingers") => Err(format!(
+            "{}: `{name}` was trained with its fingers held closed, so its fourth action means nothing on \
+             FetchPickAndPlace; the periodic evaluations in its metrics.csv (on the variant) are its measure",
+            path.display()
+        )
+        .into()),
         #[cfg(not(feature = "mujoco"))]
         name if name.starts_with("Fetch") => {
             Err(format!("this checkpoint is of {name}: rebuild with `--features mujoco`").into())
