@@ -336,7 +336,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
     }
 
     /// Relabelled samples: `r` with hindsight goals (one copy per call; `shared` is the copy's goal
-    /// for `GoalStrategy::Shared`; `travel` the travel-bonus scale, as for the original samples).
+    /// for `GoalStrategy::Shared`; `travel` the travel bonus's scale and cap, as for the original
+    /// samples).
     #[allow(clippy::too_many_arguments)]
     fn add_relabelled<E: GoalEnv>(
         &mut self,
