@@ -314,8 +314,11 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
             Algo::Hippo => hindsight::formed_rewards(r, &r.desired, cfg.hindsight.reward_form, env),
             _ => None,
         };
-        let mut rewards = formed.unwrap_or_else(|| r.rewards.clone());
-        crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, r.goal_dim, travel.0, travel.1, &mut rewards);
+        // the env's rewards are copied only where a bonus changes them
+        let mut rewards = formed.map_or(std::borrow::Cow::Borrowed(&r.rewards[..]), std::borrow::Cow::Owned);
+        if travel.0 != 0.0 {
+            crate::bonus::travel_bonus(&r.achieved, &r.next_achieved, r.goal_dim, travel.0, travel.1, rewards.to_mut());
+        }
         let e = self.recompute(r, &norm_obs, &r.desired, &rewards, &r.status, cfg, it)?;
         let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
         let seen = match cfg.algo == Algo::Hippo && cfg.hindsight.drop_unseen_goals {
