@@ -49,9 +49,10 @@ fn run(dir: &Path, preset: &Preset, extra: &[&str]) -> (RunSummary, f64) {
     (summary, row[col].parse().unwrap())
 }
 
-#[test]
-fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
-    let dir = std::env::temp_dir().join(format!("hippo-rl-presets-{}", std::process::id()));
+/// A fresh temporary folder named for `what`, and a small preset of short PointReach runs
+/// (8-unit networks in `precision`, initial log-std -1).
+fn small_preset(what: &str, precision: Precision) -> (std::path::PathBuf, Preset) {
+    let dir = std::env::temp_dir().join(format!("hippo-rl-{what}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let preset = Preset {
@@ -59,9 +60,15 @@ fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
         source: "a test",
         config: HippoConfig { n_steps: 128, n_epochs: 2, eval_episodes: 1, eval_every: 3, ..HippoConfig::default() },
         hidden: vec![8],
-        precision: Precision::F32,
+        precision,
         log_std_init: Some(-1.0),
     };
+    (dir, preset)
+}
+
+#[test]
+fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
+    let (dir, preset) = small_preset("presets", Precision::F32);
     let (s, entropy) = run(&dir.join("preset"), &preset, &[]);
     assert_eq!(s.metadata.get("preset").map(String::as_str), Some("test-preset"));
     assert_eq!(s.metadata.get("hidden").map(String::as_str), Some("8"));
@@ -86,6 +93,44 @@ fn a_run_trains_with_its_preset_unless_the_command_line_says_otherwise() {
     // and one iteration of 1-2 small epochs moves the log-std by far less than 0.5
     let gap = entropy_std1 - entropy;
     assert!((gap - 3.0).abs() < 0.5, "entropy {entropy} with log-std -1, {entropy_std1} with 0");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn the_initial_log_std_may_differ_per_action_dimension() {
+    let (dir, preset) = small_preset("log-stds", Precision::F64);
+    let (_, uniform) = run(&dir.join("uniform"), &preset, &[]);
+    // PointReach has 3 action dimensions: raising one of them by 1 raises the entropy by 1
+    let (s, mixed) = run(&dir.join("mixed"), &preset, &["--log-std-init", "-1,-1,0"]);
+    assert_eq!(s.metadata.get("log_std_init").map(String::as_str), Some("-1,-1,0"));
+    assert!((mixed - uniform - 1.0).abs() < 0.2, "entropy {uniform} with -1 throughout, {mixed} with -1,-1,0");
+    let line =
+        preset.describe(&common::Args::parse_from(["x", "--out", "o", "--log-std-init=-1,-1,0"]), &preset.config);
+    assert!(line.contains("initial log-std -1,-1,0 (--log-std-init)"), "{line}");
+    // an initial mean (its maths: the policy's unit test) is kept in the metadata and named at the start
+    let (m, _) = run(&dir.join("mean"), &preset, &["--mean-init", "0,0,-0.5"]);
+    assert_eq!(m.metadata.get("mean_init").map(String::as_str), Some("0,0,-0.5"));
+    let line = preset.describe(&common::Args::parse_from(["x", "--out", "o", "--mean-init", "0.2"]), &preset.config);
+    assert!(line.ends_with("initial mean 0.2 (--mean-init)"), "{line}");
+    // a count that fits neither one value nor one per dimension is refused, and so is a non-number
+    let out = dir.join("wrong");
+    let args =
+        common::Args::parse_from(["x", "--steps", "256", "--out", out.to_str().unwrap(), "--log-std-init", "0,0"]);
+    let err =
+        common::train_from::<_, hippo_rl::nn::GaussianPolicy>(&args, "PointReach", &preset, |r| Ok(PointReach::new(r)))
+            .unwrap_err();
+    assert!(
+        err.to_string().contains("--log-std-init has 2 values; give one, or one per action dimension (3)"),
+        "{err}"
+    );
+    let args = common::Args::parse_from(["x", "--steps", "256", "--out", out.to_str().unwrap(), "--mean-init", "0,0"]);
+    let err =
+        common::train_from::<_, hippo_rl::nn::GaussianPolicy>(&args, "PointReach", &preset, |r| Ok(PointReach::new(r)))
+            .unwrap_err();
+    assert!(err.to_string().contains("--mean-init has 2 values"), "{err}");
+    for bad in ["-1,x", "inf", "-1,,0"] {
+        assert!(common::Args::try_parse_from(["x", "--out", "o", "--log-std-init", bad]).is_err(), "{bad}");
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

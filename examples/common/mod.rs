@@ -152,10 +152,17 @@ pub struct Args {
     /// preset's: f64, but f32 for FetchSlide's].
     #[arg(long, value_enum, conflicts_with = "resume")]
     pub precision: Option<PrecisionArg>,
-    /// Initial log standard deviation of the Gaussian policy (0: std 1) [default: the preset's,
-    /// 0 but for the Fetch manipulation tasks' -0.5].
-    #[arg(long, allow_negative_numbers = true, conflicts_with = "resume")]
-    pub log_std_init: Option<f64>,
+    /// Initial log standard deviation of the Gaussian policy (0: std 1): one value for every
+    /// action dimension, or one per dimension, e.g. `-0.5,-0.5,-0.5,-3` for a gripper command
+    /// that starts with less noise than the arm [default: the preset's, 0 but for the Fetch
+    /// manipulation tasks' -0.5].
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_per_dimension_arg, conflicts_with = "resume")]
+    pub log_std_init: Option<PerDimension>,
+    /// Initial mean of the Gaussian policy, one value for every action dimension or one per
+    /// dimension, e.g. `0,0,0,-0.05` for a gripper command that starts closing [default: 0, the
+    /// output layer's small start].
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_per_dimension_arg, conflicts_with = "resume")]
+    pub mean_init: Option<PerDimension>,
     /// Make the Gaussian policy's log-std a function of the state and goal (extra network outputs,
     /// starting at `--log-std-init`) instead of one parameter per action dimension.
     #[arg(long, conflicts_with = "resume")]
@@ -271,9 +278,12 @@ impl Preset {
         parts.push(format!("networks {widths}{}", if args.hidden.is_some() { " (--hidden)" } else { "" }));
         let precision = args.precision.map_or(self.precision, PrecisionArg::precision);
         parts.push(format!("precision {precision}{}", if args.precision.is_some() { " (--precision)" } else { "" }));
-        if let Some(log_std) = args.log_std_init.or(self.log_std_init) {
+        if let Some(log_std) = args.log_std_init.clone().or(self.log_std_init.map(PerDimension::uniform)) {
             let given = if args.log_std_init.is_some() { " (--log-std-init)" } else { "" };
             parts.push(format!("initial log-std {log_std}{given}"));
+        }
+        if let Some(mean) = &args.mean_init {
+            parts.push(format!("initial mean {mean} (--mean-init)"));
         }
         parts.join(", ")
     }
@@ -282,6 +292,56 @@ impl Preset {
 /// Hidden layer widths (`--hidden 64,64`).
 #[derive(Clone, Debug)]
 pub struct Hidden(pub Vec<usize>);
+
+/// One finite value for every action dimension, or one per dimension, as `--log-std-init` and
+/// `--mean-init` take them. Written as the command line takes it, e.g. `-0.5` or `-0.5,-0.5,-0.5,-3`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PerDimension(pub Vec<f64>);
+
+impl PerDimension {
+    /// The same value for every dimension.
+    pub fn uniform(value: f64) -> PerDimension {
+        PerDimension(vec![value])
+    }
+
+    /// The values for a policy of `action_dim` dimensions, or why they do not fit it (`flag`
+    /// names the option in the message).
+    pub fn for_dims(&self, action_dim: usize, flag: &str) -> Result<Vec<f64>, String> {
+        match self.0.as_slice() {
+            [one] => Ok(vec![*one; action_dim]),
+            many if many.len() == action_dim => Ok(many.to_vec()),
+            many => {
+                Err(format!("{flag} has {} values; give one, or one per action dimension ({action_dim})", many.len()))
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for PerDimension {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let parts = self.0.iter().map(f64::to_string).collect::<Vec<_>>();
+        f.write_str(&parts.join(","))
+    }
+}
+
+impl std::str::FromStr for PerDimension {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<PerDimension, String> {
+        let values = text
+            .split(',')
+            .map(|part| match part.trim().parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ => Err(format!("{part:?} is not a finite number")),
+            })
+            .collect::<Result<Vec<f64>, String>>()?;
+        Ok(PerDimension(values))
+    }
+}
+
+fn parse_per_dimension_arg(text: &str) -> Result<PerDimension, String> {
+    text.parse()
+}
 
 /// The checkpoint metadata value of `std` for a policy with a state-dependent log-std.
 pub const STATE_DEPENDENT_STD: &str = "state-dependent";
@@ -441,7 +501,7 @@ pub trait ExamplePolicy: Policy + Persist + Send + Sized {
         spec: &EnvSpec,
         hidden: &[usize],
         args: &Args,
-        log_std_init: f64,
+        log_std_init: &PerDimension,
         rng: &mut dyn rand::Rng,
     ) -> Result<Self, Box<dyn Error>>;
     /// An untrained policy of the shape that a checkpoint's metadata describes (its weights are
@@ -464,17 +524,22 @@ impl<T: Real> ExamplePolicy for GaussianPolicy<T> {
         spec: &EnvSpec,
         hidden: &[usize],
         args: &Args,
-        log_std_init: f64,
+        log_std_init: &PerDimension,
         rng: &mut dyn rand::Rng,
     ) -> Result<Self, Box<dyn Error>> {
-        if !log_std_init.is_finite() {
-            return Err("--log-std-init must be a finite number".into());
+        let log_std = log_std_init.for_dims(spec.action_dim(), "--log-std-init")?;
+        if log_std.iter().any(|v| !v.is_finite()) {
+            return Err("--log-std-init must be finite numbers".into());
         }
         let mut policy = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), hidden, rng);
         if args.state_dependent_std {
             policy = policy.with_state_dependent_std();
         }
-        Ok(policy.with_log_std_init(log_std_init).cast::<T>())
+        policy = policy.with_log_std_inits(&log_std);
+        if let Some(mean) = &args.mean_init {
+            policy = policy.with_mean_init(&mean.for_dims(spec.action_dim(), "--mean-init")?);
+        }
+        Ok(policy.cast::<T>())
     }
 
     fn for_checkpoint(
@@ -505,14 +570,13 @@ impl<T: Real> ExamplePolicy for CategoricalPolicy<T> {
         spec: &EnvSpec,
         hidden: &[usize],
         args: &Args,
-        _: f64,
+        _: &PerDimension,
         rng: &mut dyn rand::Rng,
     ) -> Result<Self, Box<dyn Error>> {
-        if args.log_std_init.is_some() || args.state_dependent_std {
-            return Err(
-                "--log-std-init and --state-dependent-std are for a Gaussian policy; this env's actions are discrete"
-                    .into(),
-            );
+        if args.log_std_init.is_some() || args.mean_init.is_some() || args.state_dependent_std {
+            return Err("--log-std-init, --mean-init and --state-dependent-std are for a Gaussian policy; this env's \
+                        actions are discrete"
+                .into());
         }
         Ok(Self::for_checkpoint(spec, hidden, &BTreeMap::new(), rng))
     }
@@ -611,7 +675,10 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     let mut preset_name = preset.name.to_string();
     // the Gaussian policy's initial log-std, kept in the metadata so that a run's directory says
     // how to start it again (the checkpoint's weights carry the std it has now, not where it began)
-    let mut initial_log_std = preset.log_std_init.map(|preset_value| args.log_std_init.unwrap_or(preset_value));
+    let mut initial_log_std = preset
+        .log_std_init
+        .map(|preset_value| args.log_std_init.clone().unwrap_or(PerDimension::uniform(preset_value)));
+    let mut initial_mean = args.mean_init.clone();
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
             let path = match &group {
@@ -643,6 +710,7 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             // a checkpoint written before presets were named ran with the example's defaults
             preset_name = user.get("preset").cloned().unwrap_or_else(|| "unrecorded".to_string());
             initial_log_std = user.get("log_std_init").and_then(|v| v.parse().ok());
+            initial_mean = user.get("mean_init").and_then(|v| v.parse().ok());
             let n_envs: usize = user.get("n_envs").map_or(Ok(0), |n| n.parse())?;
             let envs = (0..n_envs).map(|_| make_env(reward)).collect::<Result<Vec<E>, _>>()?;
             let eval_env = make_eval_env(reward)?;
@@ -688,8 +756,9 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             let spec = eval_env.spec().clone();
             // every rank builds the same initial weights from the same seed
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-            let log_std_init = args.log_std_init.or(preset.log_std_init).unwrap_or(0.0);
-            let policy = P::build(&spec, &hidden, args, log_std_init, &mut init_rng)?;
+            let log_std_init =
+                args.log_std_init.clone().unwrap_or_else(|| PerDimension::uniform(preset.log_std_init.unwrap_or(0.0)));
+            let policy = P::build(&spec, &hidden, args, &log_std_init, &mut init_rng)?;
             if writes {
                 let job = if ranks > 1 {
                     let actors =
@@ -727,6 +796,9 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     }
     if let Some(log_std) = initial_log_std {
         user.insert("log_std_init".to_string(), log_std.to_string());
+    }
+    if let Some(mean) = initial_mean {
+        user.insert("mean_init".to_string(), mean.to_string());
     }
     trainer.policy().describe(&mut user);
     if ranks > 1 {

@@ -45,7 +45,7 @@ use std::f64::consts::PI;
 /// let (mut a, mut logp) = ([0.0; 6], [0.0; 2]);
 /// pi.sample(inputs, &mut rng, &mut a, &mut logp);
 /// let (mut lp, mut h) = ([0.0; 2], [0.0; 2]);
-/// pi.log_prob(inputs, &a, &mut lp, &mut h);
+/// pi.log_prob(inputs, &a, &mut lp, &mut h).unwrap();
 /// assert!((lp[0] - logp[0]).abs() < 1e-12);
 /// ```
 #[derive(Debug, Clone)]
@@ -135,13 +135,43 @@ impl<T: Real> GaussianPolicy<T> {
 
     /// Sets every log-std to `log_std` (builder style; the default is 0). With a state-dependent
     /// log-std this sets the bias of the log-std outputs, so that every state starts there.
-    pub fn with_log_std_init(mut self, log_std: f64) -> Self {
+    pub fn with_log_std_init(self, log_std: f64) -> Self {
+        let every = vec![log_std; self.action_dim];
+        self.with_log_std_inits(&every)
+    }
+
+    /// Sets each action dimension's log-std apart (builder style): `log_std[i]` for dimension `i`,
+    /// e.g. a smaller start for a gripper command than for the arm's motion. With a
+    /// state-dependent log-std this sets the biases of the log-std outputs.
+    ///
+    /// # Panics
+    /// If `log_std` does not hold `action_dim` values.
+    #[track_caller]
+    pub fn with_log_std_inits(mut self, log_std: &[f64]) -> Self {
+        assert_eq!(log_std.len(), self.action_dim, "one initial log-std per action dimension");
+        let values = log_std.iter().map(|&v| T::from_f64(v));
         if self.state_std {
             let n = self.mean.num_params();
-            self.mean.params_mut()[n - self.action_dim..].fill(T::from_f64(log_std));
+            self.mean.params_mut()[n - self.action_dim..].iter_mut().zip(values).for_each(|(p, v)| *p = v);
         } else {
-            self.log_std.fill(T::from_f64(log_std));
+            self.log_std.iter_mut().zip(values).for_each(|(p, v)| *p = v);
         }
+        self
+    }
+
+    /// Sets the bias of each mean output (builder style): the initial mean of dimension `i` is
+    /// `mean[i]` plus the output layer's small start (gain 0.01), e.g. a gripper command that
+    /// starts closing. The log-std is unchanged.
+    ///
+    /// # Panics
+    /// If `mean` does not hold `action_dim` values.
+    #[track_caller]
+    pub fn with_mean_init(mut self, mean: &[f64]) -> Self {
+        assert_eq!(mean.len(), self.action_dim, "one initial mean per action dimension");
+        let outputs = if self.state_std { 2 * self.action_dim } else { self.action_dim };
+        let n = self.mean.num_params();
+        let biases = &mut self.mean.params_mut()[n - outputs..n - outputs + self.action_dim];
+        biases.iter_mut().zip(mean).for_each(|(b, &m)| *b = T::from_f64(m));
         self
     }
 
@@ -557,6 +587,7 @@ impl<T: Real> Persist for GaussianPolicy<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use approx::assert_relative_eq;
     use rand::SeedableRng;
     use rand::rngs::ChaCha8Rng;
 
@@ -579,7 +610,7 @@ mod tests {
         let expect =
             -0.5 * (((a[0] - mu[0]) / s0).powi(2) + ((a[1] - mu[1]) / s1).powi(2)) - (-0.3 + 0.4) - (2.0 * PI).ln();
         let (mut lp, mut h) = ([0.0], [0.0]);
-        pi.log_prob(inputs, &a, &mut lp, &mut h);
+        pi.log_prob(inputs, &a, &mut lp, &mut h).unwrap();
         assert!((lp[0] - expect).abs() < 1e-12, "{} vs {expect}", lp[0]);
         // Entropy of N(mu, s^2) per dimension: 0.5 * ln(2 pi e s^2).
         let h_expect = 0.5 * (2.0 * PI * std::f64::consts::E * s0 * s0).ln()
@@ -641,6 +672,71 @@ mod tests {
     }
 
     #[test]
+    fn each_dimension_starts_at_its_own_log_std() {
+        let values = [-0.5, 0.3, -3.0];
+        let d = values.len();
+        for state_dependent in [false, true] {
+            let mut rng = ChaCha8Rng::seed_from_u64(15);
+            let mut pi = GaussianPolicy::new(2, 1, d, &[4], &mut rng);
+            if state_dependent {
+                pi = pi.with_state_dependent_std();
+            }
+            let mut pi = pi.with_log_std_inits(&values);
+            let inputs = Inputs::new(&[0.4, -1.2], &[0.7], 2, 1);
+            let mut mode = vec![0.0; d];
+            pi.mode(inputs, &mut mode).unwrap();
+            let (mut lp0, mut h) = ([0.0], [0.0]);
+            pi.log_prob(inputs, &mode, &mut lp0, &mut h).unwrap();
+            let h_expected = values.iter().sum::<f64>() + 0.5 * d as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln());
+            assert_relative_eq!(h[0], h_expected, epsilon = 1e-12);
+            // one unit off the mean along dimension i costs 0.5 / sigma_i^2 of log-probability
+            for (i, v) in values.iter().enumerate() {
+                let mut a = mode.clone();
+                a[i] += 1.0;
+                let mut lp = [0.0];
+                pi.log_prob(inputs, &a, &mut lp, &mut h).unwrap();
+                assert_relative_eq!(lp0[0] - lp[0], 0.5 * (-2.0 * v).exp(), max_relative = 1e-10);
+            }
+        }
+    }
+
+    #[test]
+    fn the_initial_mean_starts_at_its_bias() {
+        let mean = [0.0, -0.3, 0.8];
+        for state_dependent in [false, true] {
+            let mut rng = ChaCha8Rng::seed_from_u64(17);
+            let mut pi = GaussianPolicy::new(2, 1, 3, &[4], &mut rng);
+            if state_dependent {
+                pi = pi.with_state_dependent_std();
+            }
+            let mut plain = pi.clone().with_log_std_inits(&[-1.0, 0.0, 0.5]);
+            let mut shifted = pi.with_mean_init(&mean).with_log_std_inits(&[-1.0, 0.0, 0.5]);
+            let inputs = Inputs::new(&[0.4, -1.2, 2.0, 0.1], &[0.7, -0.2], 2, 1);
+            let (mut a, mut b) = ([0.0; 6], [0.0; 6]);
+            plain.mode(inputs, &mut a).unwrap();
+            shifted.mode(inputs, &mut b).unwrap();
+            for (row, (x, y)) in a.chunks(3).zip(b.chunks(3)).enumerate() {
+                for i in 0..3 {
+                    assert_relative_eq!(y[i] - x[i], mean[i], epsilon = 1e-12);
+                }
+                assert!(x.iter().all(|m| m.abs() < 0.05), "row {row}: {x:?}");
+            }
+            // the spread is the log-std's alone
+            let (mut h1, mut h2, mut lp) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+            plain.log_prob(inputs, &a, &mut lp, &mut h1).unwrap();
+            shifted.log_prob(inputs, &b, &mut lp, &mut h2).unwrap();
+            assert_relative_eq!(h1[0], h2[0], epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "one initial log-std per action dimension")]
+    fn per_dimension_log_stds_must_match_the_action() {
+        let mut rng = ChaCha8Rng::seed_from_u64(16);
+        let _ = GaussianPolicy::new(2, 1, 3, &[4], &mut rng).with_log_std_inits(&[0.0, 1.0]);
+    }
+
+    #[test]
     fn builders_set_log_std_and_eps() {
         let mut rng = ChaCha8Rng::seed_from_u64(14);
         let pi = GaussianPolicy::new(2, 1, 3, &[4], &mut rng).with_log_std_init(-0.5).with_adam_eps(1e-8);
@@ -662,7 +758,7 @@ mod tests {
         // Loss = -mean(logp).
         pi.backward(&[-0.5, -0.5], &[0.0, 0.0]).unwrap();
         pi.apply_gradients(1.0, 1e-2);
-        pi.log_prob(inputs, &a, &mut lp, &mut h);
+        pi.log_prob(inputs, &a, &mut lp, &mut h).unwrap();
         assert!(lp.iter().sum::<f64>() > before);
     }
 
