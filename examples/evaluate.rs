@@ -17,9 +17,11 @@ use clap::Parser;
 use hippo_rl::checkpoint::{Checkpoint, Persist};
 use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::PointReach;
+use hippo_rl::error::TrainError;
 use hippo_rl::nn::{GaussianPolicy, Precision};
 use hippo_rl::normalize::InputNorm;
-use hippo_rl::trainer::{EvalEpisode, evaluate_each};
+use hippo_rl::policy::Policy;
+use hippo_rl::trainer::{EvalEpisode, Evaluation, evaluate_each, evaluate_each_sampled};
 use rand::SeedableRng;
 use std::error::Error;
 use std::path::PathBuf;
@@ -38,8 +40,9 @@ struct Args {
     #[arg(long, default_value_t = 12345)]
     seed: u64,
     /// Also write one row per episode to this CSV file: success, return, and the desired goal,
-    /// the achieved goal at the reset and at the end, one column per coordinate, and
-    /// `first_success`, the first step that reached the goal (empty if none did).
+    /// the achieved goal at the reset and at the end, one column per coordinate,
+    /// `first_success`, the first step that reached the goal (empty if none did), and
+    /// `highest_achieved_*`, each coordinate's highest value at any step.
     #[arg(long)]
     episodes_csv: Option<PathBuf>,
     /// FetchPickAndPlace only: start every episode with the block grasped (`GraspedStarts` with
@@ -47,6 +50,11 @@ struct Args {
     /// the task's own measure.
     #[arg(long)]
     grasped_starts: bool,
+    /// Act with the policy's sampled actions, as the training rollouts do, instead of its mean:
+    /// what exploration reaches (e.g. how often a block is lifted), not the policy's success. The
+    /// goals are those of the deterministic run with the same `--seed`.
+    #[arg(long)]
+    sampled: bool,
 }
 
 /// The `--episodes-csv` table: a header and one row per episode.
@@ -57,6 +65,7 @@ fn episodes_csv(each: &[EvalEpisode]) -> String {
         header.extend((0..dim).map(|i| format!("{what}_{i}")));
     }
     header.push("first_success".into());
+    header.extend((0..dim).map(|i| format!("highest_achieved_{i}")));
     let mut out = header.join(",") + "\n";
     for (i, e) in each.iter().enumerate() {
         let mut row = vec![i.to_string(), (e.success as u8).to_string(), e.ret.to_string()];
@@ -64,6 +73,7 @@ fn episodes_csv(each: &[EvalEpisode]) -> String {
             row.extend(goal.iter().map(|x| x.to_string()));
         }
         row.push(e.first_success.map_or(String::new(), |t| t.to_string()));
+        row.extend(e.highest_achieved.iter().map(|x| x.to_string()));
         out += &(row.join(",") + "\n");
     }
     out
@@ -160,12 +170,12 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
     let (e, each) = match common::checkpoint_precision(ck)? {
         Precision::F64 => {
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            evaluate_each(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
+            episodes_of(args.sampled, &mut env, &mut policy, &norm, *episodes, &mut goals)?
         }
         Precision::F32 => {
             let mut policy = policy.cast::<f32>();
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            evaluate_each(&mut env, &mut policy, &norm, *episodes, &mut goals, 0)?
+            episodes_of(args.sampled, &mut env, &mut policy, &norm, *episodes, &mut goals)?
         }
         other => return Err(format!("{}: the examples do not build {other} networks", path.display()).into()),
     };
@@ -174,7 +184,7 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
         println!("episodes: {}", file.display());
     }
     println!(
-        "{} ({} on {} {}, seed {}, trained {} env steps): deterministic success {:.3} over {episodes} episodes (goal reached at some step: {:.3}), mean \
+        "{} ({} on {} {}, seed {}, trained {} env steps): {} success {:.3} over {episodes} episodes (goal reached at some step: {:.3}), mean \
          return {:.2}, final distance to the goal {:.3}, achieved goal moved {:.3} ({:.1} s)",
         path.display(),
         user.get("algo").map_or("?", String::as_str),
@@ -182,6 +192,7 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
         user.get("env").map_or("?", String::as_str),
         user.get("seed").map_or("?", String::as_str),
         user.get("timesteps").map_or("?", String::as_str),
+        if args.sampled { "sampled-action" } else { "deterministic" },
         e.success_rate,
         e.reached_rate,
         e.mean_return,
@@ -190,6 +201,22 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
         t0.elapsed().as_secs_f64()
     );
     Ok(())
+}
+
+/// The episodes of a deterministic evaluation, or of one with sampled actions.
+fn episodes_of<E: GoalEnv, P: Policy>(
+    sampled: bool,
+    env: &mut E,
+    policy: &mut P,
+    norm: &InputNorm,
+    episodes: usize,
+    goals: &mut rand_chacha::ChaCha8Rng,
+) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
+    if sampled {
+        evaluate_each_sampled(env, policy, norm, episodes, goals, 0)
+    } else {
+        evaluate_each(env, policy, norm, episodes, goals, 0)
+    }
 }
 
 fn main() -> ExitCode {

@@ -733,6 +733,7 @@ fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
     }
     assert_eq!((e.success_rate, e.mean_return, e.final_distance, e.goal_travel), (0.0, -4.0, 7.0, 2.0));
     assert_eq!(e.reached_rate, 0.0);
+    assert!(each.iter().all(|ep| ep.highest_achieved == [3.0]));
     // a goal the object passes through at its second step (1.0, then 1.5, 2.0, 2.5, 3.0): reached
     // at step 1, not held at the end
     env.goal = 2.0;
@@ -748,6 +749,40 @@ fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
     let (e, each) = evaluate_each(&mut env, &mut p, &norm, 1, &mut seeded(), 0).unwrap();
     assert_eq!((each[0].success, each[0].first_success), (true, Some(3)));
     assert_eq!((e.success_rate, e.reached_rate), (1.0, 1.0));
+}
+
+#[test]
+fn a_sampled_evaluation_acts_with_the_noise_on_the_same_goals() {
+    use hippo_rl::normalize::InputNorm;
+    use hippo_rl::trainer::{evaluate_each, evaluate_each_sampled};
+    let mut env = PointReach::new(RewardType::Sparse);
+    let spec = env.spec().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    // std 1 on every dimension and a mean near 0: the mean hardly moves the point, samples do
+    let mut p = GaussianPolicy::new(spec.obs_dim, spec.goal_dim, spec.action_dim(), &[8], &mut rng);
+    let norm = InputNorm::new(spec.obs_dim, spec.goal_dim, 10.0, true);
+    let seeded = || rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let (mean, calm) = evaluate_each(&mut env, &mut p, &norm, 20, &mut seeded(), 0).unwrap();
+    let (noisy, sampled) = evaluate_each_sampled(&mut env, &mut p, &norm, 20, &mut seeded(), 0).unwrap();
+    assert_eq!(sampled.len(), 20);
+    for (a, b) in calm.iter().zip(&sampled) {
+        assert_eq!((&a.desired_goal, &a.start_achieved), (&b.desired_goal, &b.start_achieved));
+        for ep in [a, b] {
+            for i in 0..ep.highest_achieved.len() {
+                let top = ep.highest_achieved[i];
+                assert!(top >= ep.start_achieved[i] && top >= ep.final_achieved[i], "{ep:?}");
+            }
+        }
+    }
+    assert!(
+        noisy.goal_travel > 3.0 * mean.goal_travel,
+        "sampled {} against mean {}",
+        noisy.goal_travel,
+        mean.goal_travel
+    );
+    // the same seed gives the same sampled episodes
+    let (_, again) = evaluate_each_sampled(&mut env, &mut p, &norm, 20, &mut seeded(), 0).unwrap();
+    assert_eq!(again, sampled);
 }
 
 #[test]

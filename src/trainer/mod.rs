@@ -628,7 +628,7 @@ pub struct Evaluation {
     pub reached_rate: f64,
 }
 
-/// One episode of a deterministic evaluation ([`evaluate_each`]).
+/// One episode of an evaluation ([`evaluate_each`], or [`evaluate_each_sampled`] with sampled actions).
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
 pub struct EvalEpisode {
@@ -647,6 +647,26 @@ pub struct EvalEpisode {
     /// as an episode cut at its first success counts it (HTRPO's measure), whether or not the goal
     /// was still held at the end.
     pub first_success: Option<usize>,
+    /// Each coordinate's highest value over the achieved goals of the reset and every step, e.g.
+    /// how high an object was lifted at any time.
+    pub highest_achieved: Vec<f64>,
+}
+
+/// What an evaluation runs: how many episodes, for which iteration (in errors), acting how.
+#[derive(Clone, Copy)]
+struct EvalPlan {
+    episodes: usize,
+    iteration: usize,
+    acting: Acting,
+}
+
+/// How an evaluation's policy acts.
+#[derive(Clone, Copy)]
+enum Acting {
+    /// The mean action ([`Policy::mode`]).
+    Mode,
+    /// A sampled action ([`Policy::sample`]), as the rollouts act.
+    Sample,
 }
 
 /// Runs deterministic (mean-action) episodes on `env` and averages what they did; every figure is
@@ -659,7 +679,7 @@ pub fn evaluate<E: GoalEnv, P: Policy + ?Sized>(
     rng: &mut ChaCha8Rng,
     iteration: usize,
 ) -> Result<Evaluation, TrainError> {
-    evaluation(env, policy, norm, episodes, rng, iteration, None)
+    evaluation(env, policy, norm, rng, EvalPlan { episodes, iteration, acting: Acting::Mode }, None)
 }
 
 /// [`evaluate`], and each episode's goals and outcome, in the order they ran.
@@ -672,7 +692,26 @@ pub fn evaluate_each<E: GoalEnv, P: Policy + ?Sized>(
     iteration: usize,
 ) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
     let mut each = Vec::with_capacity(episodes);
-    let e = evaluation(env, policy, norm, episodes, rng, iteration, Some(&mut each))?;
+    let e =
+        evaluation(env, policy, norm, rng, EvalPlan { episodes, iteration, acting: Acting::Mode }, Some(&mut each))?;
+    Ok((e, each))
+}
+
+/// [`evaluate_each`] with the policy's sampled actions instead of its mean, as the training
+/// rollouts act: what exploration reaches (how often an object is lifted at all, say) rather than
+/// what the policy does. The episodes' goals are those of [`evaluate_each`] with the same `rng`;
+/// the actions' noise comes from a stream of their own.
+pub fn evaluate_each_sampled<E: GoalEnv, P: Policy + ?Sized>(
+    env: &mut E,
+    policy: &mut P,
+    norm: &InputNorm,
+    episodes: usize,
+    rng: &mut ChaCha8Rng,
+    iteration: usize,
+) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
+    let mut each = Vec::with_capacity(episodes);
+    let plan = EvalPlan { episodes, iteration, acting: Acting::Sample };
+    let e = evaluation(env, policy, norm, rng, plan, Some(&mut each))?;
     Ok((e, each))
 }
 
@@ -680,33 +719,42 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
     env: &mut E,
     policy: &mut P,
     norm: &InputNorm,
-    episodes: usize,
     rng: &mut ChaCha8Rng,
-    iteration: usize,
+    plan: EvalPlan,
     mut each: Option<&mut Vec<EvalEpisode>>,
 ) -> Result<Evaluation, TrainError> {
+    let EvalPlan { episodes, iteration, acting } = plan;
     let spec = env.spec().clone();
     let (od, gd, ad) = (spec.obs_dim, spec.goal_dim, spec.action_dim());
     let (mut nobs, mut ngoal, mut act, mut clipped) = (vec![0.0; od], vec![0.0; gd], vec![0.0; ad], vec![0.0; ad]);
+    // the actions' noise on a stream of its own, so that the goals are those of a deterministic run
+    let mut noise = rng.clone();
+    noise.set_stream(1);
+    let mut logp = [0.0];
     let (mut successes, mut reached, mut total, mut distance, mut travel) = (0usize, 0usize, 0.0, 0.0, 0.0);
     for ep in 0..episodes {
         let at = Location { iteration, env_index: Location::EVAL_ENV, step: 0 };
         let mut obs = reset_actor(env, rng, at)?;
         let start = obs.achieved_goal.clone();
+        let mut highest = start.clone();
         let mut ret = 0.0;
         let mut first_success = None;
         for step in 0..spec.max_episode_steps {
             norm.normalize_obs(&obs.observation, &mut nobs);
             norm.goal_rows(&obs.desired_goal, &obs.achieved_goal, &mut ngoal);
-            policy
-                .mode(Inputs::new(&nobs, &ngoal, od, gd), &mut act)
-                .map_err(|e| TrainError::model(ModelRole::Policy, "mode", iteration, e))?;
+            let inputs = Inputs::new(&nobs, &ngoal, od, gd);
+            let (acted, call) = match acting {
+                Acting::Mode => (policy.mode(inputs, &mut act), "mode"),
+                Acting::Sample => (policy.sample(inputs, &mut noise, &mut act, &mut logp), "sample"),
+            };
+            acted.map_err(|e| TrainError::model(ModelRole::Policy, call, iteration, e))?;
             spec.action_space.clip_into(&act, &mut clipped);
             let at = Location { iteration, env_index: Location::EVAL_ENV, step: ep * spec.max_episode_steps + step };
             let s = env.step(&clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
             crate::rollout::check_obs(&s.obs, &spec, at)?;
             total += s.reward;
             ret += s.reward;
+            highest.iter_mut().zip(&s.obs.achieved_goal).for_each(|(h, &a)| *h = h.max(a));
             if first_success.is_none() && env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) {
                 first_success = Some(step);
             }
@@ -725,6 +773,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
                         start_achieved: start,
                         final_achieved: s.obs.achieved_goal.clone(),
                         first_success,
+                        highest_achieved: std::mem::take(&mut highest),
                     });
                 }
                 break;

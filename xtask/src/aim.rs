@@ -23,7 +23,17 @@ pub struct Episode {
     /// Whether the goal is more than [`IN_THE_AIR`] above the object's start (FetchPickAndPlace
     /// lifts half of its goals); `None` for goals of two coordinates.
     pub in_the_air: Option<bool>,
+    /// How far the object rose above its start at its highest (the `highest_achieved_2` column
+    /// less `start_achieved_2`); `None` for a file without it.
+    pub lifted: Option<f64>,
 }
+
+/// An object risen this much (m) above its start was lifted: beyond what tipping the block can do
+/// (its half-size is 2.5 cm).
+pub const LIFTED: f64 = 0.05;
+
+/// An object risen this much (m) moved up at all (tipped, pinched or lifted).
+pub const RAISED: f64 = 0.01;
 
 /// A goal this much (m) or more above the object's start is in the air.
 pub const IN_THE_AIR: f64 = 0.01;
@@ -48,6 +58,7 @@ pub fn read(path: &Path) -> Result<Vec<Episode>> {
     let success = col("success")?;
     let first_success = col("first_success").ok();
     let heights = col("desired_2").ok().zip(col("start_achieved_2").ok());
+    let highest = col("highest_achieved_2").ok().zip(col("start_achieved_2").ok());
     let mut at = Vec::new();
     for what in ["desired", "start_achieved", "final_achieved"] {
         at.push([col(&format!("{what}_0"))?, col(&format!("{what}_1"))?]);
@@ -71,6 +82,10 @@ pub fn read(path: &Path) -> Result<Vec<Episode>> {
                 reached: first_success.map(|k| cells.get(k).is_some_and(|c| !c.trim().is_empty())),
                 in_the_air: match heights {
                     Some((g, a)) => Some(f(g)? - f(a)? >= IN_THE_AIR),
+                    None => None,
+                },
+                lifted: match highest {
+                    Some((h, a)) => Some(f(h)? - f(a)?),
                     None => None,
                 },
             })
@@ -111,6 +126,9 @@ pub struct Aim {
     /// Successes and episodes among the goals on the table, then among those in the air
     /// ([`Episode::in_the_air`]); `None` unless every episode says and some goal is in the air.
     pub on_table_in_air: Option<[(usize, usize); 2]>,
+    /// Episodes whose object rose at least [`RAISED`], then at least [`LIFTED`], above its start at
+    /// some step; `None` unless every episode says.
+    pub raised_lifted: Option<[usize; 2]>,
 }
 
 /// The nearest, middle and farthest third of `episodes` by their goal's distance from the
@@ -211,6 +229,11 @@ pub fn summarise(episodes: &[Episode]) -> Aim {
             .collect::<Option<Vec<bool>>>()
             .map(|r| r.iter().filter(|&&x| x).count() as f64 / r.len() as f64),
         on_table_in_air: on_table_in_air(episodes),
+        raised_lifted: episodes
+            .iter()
+            .map(|e| e.lifted)
+            .collect::<Option<Vec<f64>>>()
+            .map(|up| [RAISED, LIFTED].map(|by| up.iter().filter(|&&h| h >= by).count())),
     }
 }
 
@@ -234,13 +257,13 @@ pub fn table(rows: &[(String, Aim)]) -> String {
          median distance moved / distance to the goal | correlation of the displacement with the goal's offset: x, y | \
          failures > 5 cm short, beyond, aside | success by the goal's distance: nearest, middle, farthest third | \
          reached the goal at some step | end along the goal's line, from the goal (cm): median [quartiles], nearest, middle, farthest third | \
-         successes: goals on the table, in the air |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
+         successes: goals on the table, in the air | object risen >= 1 cm, >= 5 cm at some step |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (name, a) in rows {
         let _ = writeln!(
             w,
-            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} | {} | {} | {} |",
+            "| {name} | {} | {:.3} | {} | {:.0} | {:.2} | {:.2}, {:.2} | {}, {}, {} | {:.2}, {:.2}, {:.2} | {} | {} | {} | {} |",
             a.episodes,
             a.success_rate,
             a.moved,
@@ -261,7 +284,8 @@ pub fn table(rows: &[(String, Aim)]) -> String {
                 .collect::<Vec<_>>()
                 .join("; "),
             a.on_table_in_air
-                .map_or_else(|| "-".to_string(), |[(ts, tn), (as_, an)]| format!("{ts} of {tn}, {as_} of {an}"))
+                .map_or_else(|| "-".to_string(), |[(ts, tn), (as_, an)]| format!("{ts} of {tn}, {as_} of {an}")),
+            a.raised_lifted.map_or_else(|| "-".to_string(), |[r, l]| format!("{r}, {l}"))
         );
     }
     w
@@ -297,6 +321,7 @@ mod tests {
             moved,
             reached: None,
             in_the_air: None,
+            lifted: None,
         };
         // on target and twice as far; 90 degrees off and half as far; one that did not move
         let eps = [ep([0.4, 0.0], [0.8, 0.0]), ep([0.0, 0.4], [-0.2, 0.0]), ep([0.2, 0.2], [0.01, 0.0])];
@@ -353,7 +378,7 @@ mod tests {
         assert!(
             table(&[("r".into(), summarise(&twelve))])
                 .trim_end()
-                .ends_with("; +0.0 [+0.0, +0.0]; +0.0 [+0.0, +0.0] | - |")
+                .ends_with("; +0.0 [+0.0, +0.0]; +0.0 [+0.0, +0.0] | - | - |")
         );
         // reached at some step: a share only when every episode says
         let said = |reached| Episode { reached: Some(reached), ..at(0.3, false) };
@@ -365,7 +390,13 @@ mod tests {
         let up = |air, success| Episode { in_the_air: Some(air), ..at(0.3, success) };
         let split = summarise(&[up(false, true), up(false, false), up(true, false), up(false, true), up(true, true)]);
         assert_eq!(split.on_table_in_air, Some([(2, 3), (1, 2)]));
-        assert!(table(&[("r".into(), split)]).trim_end().ends_with("| 2 of 3, 1 of 2 |"));
+        assert!(table(&[("r".into(), split)]).trim_end().ends_with("| 2 of 3, 1 of 2 | - |"));
+        // how high the object rose: 0.5 cm (neither), 2 cm (risen), 5 cm and 20 cm (lifted)
+        let rose = |h| Episode { lifted: Some(h), ..at(0.3, false) };
+        let lift = summarise(&[rose(0.005), rose(0.02), rose(0.05), rose(0.2)]);
+        assert_eq!(lift.raised_lifted, Some([3, 2]));
+        assert!(table(&[("r".into(), lift)]).trim_end().ends_with("| - | 3, 2 |"));
+        assert_eq!(summarise(&[rose(0.2), at(0.3, false)]).raised_lifted, None);
         assert_eq!(summarise(&[up(false, true), up(false, false)]).on_table_in_air, None);
         assert_eq!(summarise(&[up(true, true), at(0.3, false)]).on_table_in_air, None);
     }
@@ -391,6 +422,12 @@ mod tests {
         std::fs::write(&p, format!("{header},first_success\n0,1,-3,{row},7\n1,0,-50,{row},\n")).unwrap();
         let e = read(&p).unwrap();
         assert_eq!((e[0].reached, e[1].reached), (Some(true), Some(false)));
+        assert_eq!(e[0].lifted, None);
+        // the highest point of each coordinate, where the file has it: z 0.43 against 0.4 at the start
+        let high = "highest_achieved_0,highest_achieved_1,highest_achieved_2";
+        std::fs::write(&p, format!("{header},first_success,{high}\n0,1,-3,{row},7,1.5,0.6,0.43\n")).unwrap();
+        let lifted = read(&p).unwrap()[0].lifted.unwrap();
+        assert!((lifted - 0.03).abs() < 1e-12, "{lifted}");
         std::fs::write(&p, "episode,success\n0,1\n").unwrap();
         assert!(read(&p).unwrap_err().contains("no column desired_0"));
         std::fs::remove_dir_all(&dir).unwrap();
