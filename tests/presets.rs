@@ -163,5 +163,10 @@ fn the_start_line_says_whether_a_config_file_holds_the_preset() {
     let flags = common::Args::parse_from(["x", "--out", "o", "--hidden", "64,64", "--precision", "f64"]);
     let line = slide.describe(&flags, &slide.config);
     assert!(line.contains("networks 64x64 (--hidden), precision f64 (--precision)"), "{line}");
+    // the goal input the command line sets is named, as it changes the preset's settings
+    assert!(!line.contains("goal input"), "{line}");
+    let flags = common::Args::parse_from(["x", "--out", "o", "--goal-input", "relative"]);
+    let line = preset.describe(&flags, &flags.config(&preset.config).unwrap());
+    assert!(line.ends_with("goal input the goal's offset (--goal-input)"), "{line}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

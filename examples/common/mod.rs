@@ -285,6 +285,13 @@ impl Preset {
         if let Some(mean) = &args.mean_init {
             parts.push(format!("initial mean {mean} (--mean-init)"));
         }
+        if let Some(input) = args.goal_input {
+            let what = match input {
+                GoalInputArg::Desired => "the goal",
+                GoalInputArg::Relative => "the goal's offset",
+            };
+            parts.push(format!("goal input {what} (--goal-input)"));
+        }
         parts.join(", ")
     }
 }
