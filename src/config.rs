@@ -200,6 +200,15 @@ pub struct HindsightConfig {
     /// give the behaviour's log-probabilities. PPO ignores it. `false` (the default, the paper).
     #[serde(default)]
     pub drop_unseen_goals: bool,
+    /// Leave out the original samples of the episodes whose goal was already achieved when they
+    /// began (`env.is_success(ag_0, g)`, ag_0 taken at the piece's first step, where an episode
+    /// began in the rollout before): starts the task counts as solved by doing nothing, such as
+    /// FetchPickAndPlace's goals within 5 cm of the block. Their samples teach one thing, to leave
+    /// the object where it is, and while the object is rarely moved on purpose that lesson can
+    /// outweigh the relabelled samples that reward moving it. The relabelled samples are untouched.
+    /// `samples_original` counts the ones kept; PPO ignores it. `false` (the default, the paper).
+    #[serde(default)]
+    pub drop_solved_starts: bool,
     /// The reward of the samples HIPPO trains on, original and relabelled: the env's own (`Env`,
     /// the paper) or HTRPO's `StepsLeft`. PPO always has the env's.
     pub reward_form: RewardForm,
@@ -240,6 +249,7 @@ impl Default for HindsightConfig {
             end_at_rest: None,
             keep_original: true,
             drop_unseen_goals: false,
+            drop_solved_starts: false,
             reward_form: RewardForm::Env,
             future_return: FutureReturn::OneStep,
         }

@@ -466,6 +466,35 @@ fn drop_unseen_goals_leaves_out_the_original_samples_of_goals_the_rollout_never_
 }
 
 #[test]
+fn drop_solved_starts_leaves_out_the_original_samples_of_episodes_begun_at_their_goal() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.drop_solved_starts = true;
+    let with = |solved: bool, cfg: &HippoConfig| {
+        let (p, v) = models(cfg.seed);
+        let env = Judged(PointReach::new(RewardType::Sparse), solved);
+        let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+        t.run(2, &mut ()).unwrap()
+    };
+    // every start is solved: no original sample is trained on, the relabelled ones are
+    for s in with(true, &cfg) {
+        assert_eq!(s.samples_original, 0);
+        assert!(s.samples_relabelled > 0 && s.policy_loss.is_finite() && s.value_loss.is_finite());
+    }
+    // none is: all of them are
+    assert!(with(false, &cfg).iter().all(|s| s.samples_original == 256));
+    // for PPO, and off (the default): all of them
+    let ppo = HippoConfig { algo: Algo::Ppo, ..cfg.clone() };
+    assert!(with(true, &ppo).iter().all(|s| s.samples_original == 256));
+    cfg.hindsight.drop_solved_starts = false;
+    assert!(with(true, &cfg).iter().all(|s| s.samples_original == 256));
+    // on PointReach, whose starts are rarely at their goal, the option keeps nearly all of them
+    let mut on = small(Algo::Hippo);
+    on.hindsight.drop_solved_starts = true;
+    let kept: usize = run(on, 1, 3).iter().map(|s| s.samples_original).sum();
+    assert!(kept > 3 * 256 * 9 / 10, "{kept} of {}", 3 * 256);
+}
+
+#[test]
 fn relabel_failed_only_relabels_exactly_the_pieces_that_missed_their_goal() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.max_goal_log_ratio = None;

@@ -248,6 +248,24 @@ pub(super) fn seen_goals<E: GoalEnv>(r: &Rollout, env: &E) -> Vec<bool> {
     out
 }
 
+/// `hindsight.drop_solved_starts`: whether each step's episode began with its goal already
+/// achieved (`is_success(ag, g_t)` at the first step of the step's piece: the episode's first step,
+/// or the rollout's first for an episode that began in the rollout before). A piece is judged
+/// again where its goal changes.
+pub(super) fn solved_starts<E: GoalEnv>(r: &Rollout, env: &E) -> Vec<bool> {
+    let gd = r.goal_dim;
+    let mut out = vec![false; r.len()];
+    for t in 0..r.len() {
+        let g = &r.desired[t * gd..(t + 1) * gd];
+        let continues = t > 0
+            && r.episode_step[t] != 0
+            && r.status[t - 1] == EpisodeStatus::Running
+            && g == &r.desired[(t - 1) * gd..t * gd];
+        out[t] = if continues { out[t - 1] } else { env.is_success(&r.achieved[t * gd..(t + 1) * gd], g) };
+    }
+    out
+}
+
 /// `hindsight.drop_achieved_goals`: the steps whose hindsight goal was already achieved when the
 /// step began.
 pub(super) fn achieved_at_start<E: GoalEnv>(r: &Rollout, goals: &[f64], env: &E) -> Vec<bool> {
@@ -376,6 +394,30 @@ mod tests {
         fn is_success(&self, a: &[f64], d: &[f64]) -> bool {
             self.reward(a, d) == 0.0
         }
+    }
+
+    #[test]
+    fn a_solved_start_marks_every_step_of_its_piece_and_no_other() {
+        let line = Line(crate::env::EnvSpec::new(1, 1, crate::env::ActionSpace::uniform_box(1, -1.0, 1.0), 10));
+        // pieces [0, 2) (an episode begun before the rollout, ended at index 1) and [2, 6); ag_t
+        // is 0.1 t, the goal 0.5: neither piece starts within 0.05 of it
+        let mut r = rollout();
+        assert_eq!(solved_starts(&r, &line), [false; 6]);
+        // the second piece starts at its goal: all its steps, whatever the object does after
+        r.desired[2..].fill(0.2);
+        assert_eq!(solved_starts(&r, &line), [false, false, true, true, true, true]);
+        // the first piece's first step stands in for its episode's start
+        r.desired[..2].fill(0.0);
+        assert_eq!(solved_starts(&r, &line), [true; 6]);
+        // a new episode at index 4 without a terminal step before it (an actor's reset) is judged
+        // afresh, and so is a goal changed within an episode
+        r.episode_step[4] = 0;
+        assert_eq!(solved_starts(&r, &line)[4..], [false, false]);
+        r.episode_step[4] = 2;
+        r.desired[3..].fill(0.5);
+        // the new goal is not achieved where it is set (ag 0.3); that index 5 reaches it later does
+        // not make a solved start
+        assert_eq!(solved_starts(&r, &line), [true, true, true, false, false, false]);
     }
 
     #[test]

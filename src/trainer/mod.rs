@@ -297,7 +297,8 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
 
     /// Original samples: the rollout under its own goals, into the batch unless HIPPO's
     /// `hindsight.keep_original` is off (and, with `hindsight.drop_unseen_goals`, but those whose
-    /// goal no step of the rollout achieved). `travel` is this iteration's travel-bonus scale (0 for
+    /// goal no step of the rollout achieved; with `hindsight.drop_solved_starts`, but those of
+    /// episodes that began at their goal). `travel` is this iteration's travel-bonus scale (0 for
     /// none) and cap. Returns `log pi_old(a|s,g)`.
     #[allow(clippy::too_many_arguments)]
     fn add_original<E: GoalEnv>(
@@ -321,12 +322,17 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         }
         let e = self.recompute(r, &norm_obs, &r.desired, &rewards, &r.status, cfg, it)?;
         let keep = cfg.algo != Algo::Hippo || cfg.hindsight.keep_original;
-        let seen = match cfg.algo == Algo::Hippo && cfg.hindsight.drop_unseen_goals {
+        let hippo = cfg.algo == Algo::Hippo;
+        let seen = match hippo && cfg.hindsight.drop_unseen_goals {
             true => hindsight::seen_goals(r, env),
             false => vec![true; r.len()],
         };
-        for (t, &seen) in seen.iter().enumerate() {
-            if !keep || !seen {
+        let solved = match hippo && cfg.hindsight.drop_solved_starts {
+            true => hindsight::solved_starts(r, env),
+            false => vec![false; r.len()],
+        };
+        for (t, (&seen, &solved)) in seen.iter().zip(&solved).enumerate() {
+            if !keep || !seen || solved {
                 continue;
             }
             if e.logp[t].is_finite() {
