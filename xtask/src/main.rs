@@ -69,7 +69,8 @@ Tasks:
                              Under mpirun: the MPI test (tests/mpi.rs), the fetch example, its
                              speed-up over one process, or a job that loses a rank and resumes
                              (`cargo xtask mpi -np 2 -- help` for each).
-  api [--bless]              The public API of hippo-rl (rustdoc JSON) against the committed
+  api [--bless]              The public API of hippo-rl (rustdoc JSON, every feature: MPI is
+                             installed first where missing, as for `test`) against the committed
                              docs/api/hippo-rl.txt; a difference fails. `--bless` rewrites it.
   package-check              Package the crate, build a crate outside the repository against the
                              unpacked package (feature mujoco) and train one FetchReach iteration
@@ -143,8 +144,9 @@ fn main() -> ExitCode {
         Some("test") => test(&root, strip_dashdash(rest)),
         Some("package-check") => package_check::run(&root).map(|()| ExitCode::SUCCESS),
         Some("api") => match rest.iter().map(|a| a.to_str()).collect::<Vec<_>>().as_slice() {
-            [] => api::run(&root, false).map(|()| ExitCode::SUCCESS),
-            [Some("--bless")] => api::run(&root, true).map(|()| ExitCode::SUCCESS),
+            // the listing builds every feature, mpi's too: on a bare machine it needs MPI first
+            [] => mpi::ensure().and_then(|()| api::run(&root, false)).map(|()| ExitCode::SUCCESS),
+            [Some("--bless")] => mpi::ensure().and_then(|()| api::run(&root, true)).map(|()| ExitCode::SUCCESS),
             _ => return usage_error("`api` takes no arguments but --bless"),
         },
         Some("fetch-reach") => fetch_reach(&root, strip_dashdash(rest)),
