@@ -441,52 +441,48 @@ impl GoalEnv for Judged {
     }
 }
 
+/// Two iterations of `cfg` on PointReach judged `solved` throughout (see [`Judged`]).
+fn judged_run(cfg: &HippoConfig, solved: bool) -> Vec<IterationStats> {
+    let (p, v) = models(cfg.seed);
+    let env = Judged(PointReach::new(RewardType::Sparse), solved);
+    let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
+    t.run(2, &mut ()).unwrap()
+}
+
 #[test]
 fn drop_unseen_goals_leaves_out_the_original_samples_of_goals_the_rollout_never_achieved() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.drop_unseen_goals = true;
-    let with = |solved: bool, cfg: &HippoConfig| {
-        let (p, v) = models(cfg.seed);
-        let env = Judged(PointReach::new(RewardType::Sparse), solved);
-        let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
-        t.run(2, &mut ()).unwrap()
-    };
     // no goal is ever achieved: no original sample is trained on, the relabelled ones are
-    for s in with(false, &cfg) {
+    for s in judged_run(&cfg, false) {
         assert_eq!(s.samples_original, 0);
         assert!(s.samples_relabelled > 0 && s.policy_loss.is_finite() && s.value_loss.is_finite());
     }
     // every goal is: all of them are
-    assert!(with(true, &cfg).iter().all(|s| s.samples_original == 256));
+    assert!(judged_run(&cfg, true).iter().all(|s| s.samples_original == 256));
     // off (the default), and for PPO: all of them
     let ppo = HippoConfig { algo: Algo::Ppo, ..cfg.clone() };
-    assert!(with(false, &ppo).iter().all(|s| s.samples_original == 256));
+    assert!(judged_run(&ppo, false).iter().all(|s| s.samples_original == 256));
     cfg.hindsight.drop_unseen_goals = false;
-    assert!(with(false, &cfg).iter().all(|s| s.samples_original == 256));
+    assert!(judged_run(&cfg, false).iter().all(|s| s.samples_original == 256));
 }
 
 #[test]
 fn drop_solved_starts_leaves_out_the_original_samples_of_episodes_begun_at_their_goal() {
     let mut cfg = small(Algo::Hippo);
     cfg.hindsight.drop_solved_starts = true;
-    let with = |solved: bool, cfg: &HippoConfig| {
-        let (p, v) = models(cfg.seed);
-        let env = Judged(PointReach::new(RewardType::Sparse), solved);
-        let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
-        t.run(2, &mut ()).unwrap()
-    };
     // every start is solved: no original sample is trained on, the relabelled ones are
-    for s in with(true, &cfg) {
+    for s in judged_run(&cfg, true) {
         assert_eq!(s.samples_original, 0);
         assert!(s.samples_relabelled > 0 && s.policy_loss.is_finite() && s.value_loss.is_finite());
     }
     // none is: all of them are
-    assert!(with(false, &cfg).iter().all(|s| s.samples_original == 256));
+    assert!(judged_run(&cfg, false).iter().all(|s| s.samples_original == 256));
     // for PPO, and off (the default): all of them
     let ppo = HippoConfig { algo: Algo::Ppo, ..cfg.clone() };
-    assert!(with(true, &ppo).iter().all(|s| s.samples_original == 256));
+    assert!(judged_run(&ppo, true).iter().all(|s| s.samples_original == 256));
     cfg.hindsight.drop_solved_starts = false;
-    assert!(with(true, &cfg).iter().all(|s| s.samples_original == 256));
+    assert!(judged_run(&cfg, true).iter().all(|s| s.samples_original == 256));
     // on PointReach, whose starts are rarely at their goal, the option keeps nearly all of them
     let mut on = small(Algo::Hippo);
     on.hindsight.drop_solved_starts = true;
@@ -500,10 +496,7 @@ fn relabel_failed_only_relabels_exactly_the_pieces_that_missed_their_goal() {
     cfg.hindsight.max_goal_log_ratio = None;
     cfg.hindsight.relabel_failed_only = true;
     for (solved, skipped) in [(true, 256), (false, 0)] {
-        let (p, v) = models(cfg.seed);
-        let env = Judged(PointReach::new(RewardType::Sparse), solved);
-        let mut t = Trainer::new(cfg.clone().check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
-        for s in t.run(2, &mut ()).unwrap() {
+        for s in judged_run(&cfg, solved) {
             assert_eq!(s.guards.skipped_succeeded, skipped, "solved = {solved}");
             assert_eq!(s.samples_relabelled + s.guards.dropped_non_finite, 256 - skipped);
             assert!(s.policy_loss.is_finite());
@@ -515,10 +508,7 @@ fn relabel_failed_only_relabels_exactly_the_pieces_that_missed_their_goal() {
     }
     // off (the default): nothing is skipped for it
     cfg.hindsight.relabel_failed_only = false;
-    let (p, v) = models(cfg.seed);
-    let env = Judged(PointReach::new(RewardType::Sparse), true);
-    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), p, v).unwrap();
-    assert!(t.run(2, &mut ()).unwrap().iter().all(|s| s.guards.skipped_succeeded == 0 && s.samples_relabelled > 0));
+    assert!(judged_run(&cfg, true).iter().all(|s| s.guards.skipped_succeeded == 0 && s.samples_relabelled > 0));
 }
 
 #[test]
