@@ -15,7 +15,7 @@ mod common;
 
 use clap::Parser;
 use hippo_rl::checkpoint::{Checkpoint, Persist};
-use hippo_rl::env::GoalEnv;
+use hippo_rl::env::{ActionSpace, GoalEnv};
 use hippo_rl::envs::PointReach;
 use hippo_rl::error::TrainError;
 use hippo_rl::nn::{GaussianPolicy, Precision};
@@ -42,7 +42,13 @@ struct Args {
     /// Also write one row per episode to this CSV file: success, return, and the desired goal,
     /// the achieved goal at the reset and at the end, one column per coordinate,
     /// `first_success`, the first step that reached the goal (empty if none did), and
-    /// `highest_achieved_*`, each coordinate's highest value at any step.
+    /// `highest_achieved_*`, each coordinate's highest value at any step. For FetchPush,
+    /// FetchSlide and FetchPickAndPlace also where the gripper went: `gripper_closest`, its
+    /// closest distance to the object at any step, `gripper_first_near`, the first step that ended
+    /// with it within 5 cm of the object (empty if none did), `gripper_final_*`, its place at the
+    /// end, and `gripper_final_to_object`, its distance from the object there. Last, for every
+    /// env, `actions_out_of_bounds`, the share of the policy's action components beyond the
+    /// action space's bounds (which the env clips), and `action_mean_0..`, each component's mean.
     #[arg(long)]
     episodes_csv: Option<PathBuf>,
     /// FetchPickAndPlace only: start every episode with the block grasped (`GraspedStarts` with
@@ -57,8 +63,44 @@ struct Args {
     sampled: bool,
 }
 
-/// The `--episodes-csv` table: a header and one row per episode.
-fn episodes_csv(each: &[EvalEpisode]) -> String {
+/// A gripper this near the object (m) is at it: the block's half-size is 2.5 cm.
+const NEAR_THE_OBJECT: f64 = 0.05;
+
+/// Where the gripper went in an episode of a Fetch task with an object, from its observations
+/// (the gripper's place first, the object's place relative to the gripper at 6..9): its closest
+/// distance to the object, the first step ending within [`NEAR_THE_OBJECT`] of it, its last place
+/// and its last distance to the object.
+fn gripper_cells(observations: &[Vec<f64>]) -> Vec<String> {
+    let apart = |o: &Vec<f64>| o[6..9].iter().map(|x| x * x).sum::<f64>().sqrt();
+    let closest = observations.iter().map(apart).fold(f64::INFINITY, f64::min);
+    // observation 0 is the reset's: step t ends with observation t + 1
+    let first_near = observations.iter().skip(1).position(|o| apart(o) < NEAR_THE_OBJECT);
+    let last = observations.last().expect("an episode has its reset's observation");
+    let mut cells = vec![closest.to_string(), first_near.map_or(String::new(), |t| t.to_string())];
+    cells.extend(last[0..3].iter().map(|x| x.to_string()));
+    cells.push(apart(last).to_string());
+    cells
+}
+
+/// The share of an episode's action components beyond `bounds`, and each component's mean.
+fn action_cells(actions: &[Vec<f64>], bounds: &ActionSpace, dim: usize) -> Vec<String> {
+    let n = actions.len().max(1) as f64;
+    let mut clipped = vec![0.0; dim];
+    let out: usize = actions
+        .iter()
+        .map(|a| {
+            bounds.clip_into(a, &mut clipped);
+            a.iter().zip(&clipped).filter(|(x, c)| x != c).count()
+        })
+        .sum();
+    let mut cells = vec![(out as f64 / (n * dim.max(1) as f64)).to_string()];
+    cells.extend((0..dim).map(|i| (actions.iter().map(|a| a[i]).sum::<f64>() / n).to_string()));
+    cells
+}
+
+/// The `--episodes-csv` table: a header and one row per episode; with the gripper's columns
+/// ([`gripper_cells`]) where `with_gripper`.
+fn episodes_csv(each: &[EvalEpisode], with_gripper: bool, bounds: &ActionSpace) -> String {
     let dim = each.first().map_or(0, |e| e.desired_goal.len());
     let mut header = vec!["episode".to_string(), "success".into(), "return".into()];
     for what in ["desired", "start_achieved", "final_achieved"] {
@@ -66,6 +108,16 @@ fn episodes_csv(each: &[EvalEpisode]) -> String {
     }
     header.push("first_success".into());
     header.extend((0..dim).map(|i| format!("highest_achieved_{i}")));
+    if with_gripper {
+        header.extend(
+            ["gripper_closest", "gripper_first_near", "gripper_final_0", "gripper_final_1", "gripper_final_2"]
+                .map(String::from),
+        );
+        header.push("gripper_final_to_object".into());
+    }
+    let adim = each.first().and_then(|e| e.actions.first()).map_or(0, Vec::len);
+    header.push("actions_out_of_bounds".into());
+    header.extend((0..adim).map(|i| format!("action_mean_{i}")));
     let mut out = header.join(",") + "\n";
     for (i, e) in each.iter().enumerate() {
         let mut row = vec![i.to_string(), (e.success as u8).to_string(), e.ret.to_string()];
@@ -74,6 +126,10 @@ fn episodes_csv(each: &[EvalEpisode]) -> String {
         }
         row.push(e.first_success.map_or(String::new(), |t| t.to_string()));
         row.extend(e.highest_achieved.iter().map(|x| x.to_string()));
+        if with_gripper {
+            row.extend(gripper_cells(&e.observations));
+        }
+        row.extend(action_cells(&e.actions, bounds, adim));
         out += &(row.join(",") + "\n");
     }
     out
@@ -180,7 +236,14 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
         other => return Err(format!("{}: the examples do not build {other} networks", path.display()).into()),
     };
     if let Some(file) = &args.episodes_csv {
-        std::fs::write(file, episodes_csv(&each)).map_err(|e| format!("cannot write {}: {e}", file.display()))?;
+        // the Fetch tasks with an object: the gripper's place, then the object's, then the object's
+        // place relative to the gripper
+        let with_gripper = user
+            .get("env")
+            .is_some_and(|e| ["FetchPush", "FetchSlide", "FetchPickAndPlace"].iter().any(|t| e.starts_with(t)))
+            && spec.obs_dim == 25;
+        std::fs::write(file, episodes_csv(&each, with_gripper, &spec.action_space))
+            .map_err(|e| format!("cannot write {}: {e}", file.display()))?;
         println!("episodes: {}", file.display());
     }
     println!(

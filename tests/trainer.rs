@@ -753,6 +753,18 @@ fn evaluate_each_gives_every_episode_and_the_same_means_as_evaluate() {
     assert_eq!((e.success_rate, e.mean_return, e.final_distance, e.goal_travel), (0.0, -4.0, 7.0, 2.0));
     assert_eq!(e.reached_rate, 0.0);
     assert!(each.iter().all(|ep| ep.highest_achieved == [3.0]));
+    // the observation of the reset and after each of the 4 steps, and the policy's own action at
+    // each step (its mean, as `mode` gives it, before the env's clip)
+    let (mut nobs, mut ngoal, mut mode) = ([0.0], [0.0], [0.0]);
+    norm.normalize_obs(&[1.0], &mut nobs);
+    norm.goal_rows(&[10.0], &[1.0], &mut ngoal);
+    hippo_rl::Policy::mode(&mut p, hippo_rl::policy::Inputs::new(&nobs, &ngoal, 1, 1), &mut mode).unwrap();
+    for ep in &each {
+        assert_eq!(ep.observations, [[1.0], [1.5], [2.0], [2.5], [3.0]]);
+        assert_eq!(ep.actions.len(), 4);
+    }
+    // the first action is the mean at the reset's inputs
+    assert_eq!(each[0].actions[0], mode);
     // a goal the object passes through at its second step (1.0, then 1.5, 2.0, 2.5, 3.0): reached
     // at step 1, not held at the end
     env.goal = 2.0;

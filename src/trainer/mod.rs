@@ -656,6 +656,12 @@ pub struct EvalEpisode {
     /// Each coordinate's highest value over the achieved goals of the reset and every step, e.g.
     /// how high an object was lifted at any time.
     pub highest_achieved: Vec<f64>,
+    /// The observation of the reset and after every step (one more than the steps taken): where,
+    /// say, a gripper went, which the goals alone do not say.
+    pub observations: Vec<Vec<f64>>,
+    /// The policy's action at every step, before the env's bounds clip it: how often a policy's
+    /// mean has run past the bounds, where its noise no longer changes what the env does.
+    pub actions: Vec<Vec<f64>>,
 }
 
 /// What an evaluation runs: how many episodes, for which iteration (in errors), acting how.
@@ -743,6 +749,8 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
         let mut obs = reset_actor(env, rng, at)?;
         let start = obs.achieved_goal.clone();
         let mut highest = start.clone();
+        let mut seen = each.is_some().then(|| vec![obs.observation.clone()]);
+        let mut taken = each.is_some().then(Vec::new);
         let mut ret = 0.0;
         let mut first_success = None;
         for step in 0..spec.max_episode_steps {
@@ -755,12 +763,18 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
             };
             acted.map_err(|e| TrainError::model(ModelRole::Policy, call, iteration, e))?;
             spec.action_space.clip_into(&act, &mut clipped);
+            if let Some(taken) = taken.as_mut() {
+                taken.push(act.clone());
+            }
             let at = Location { iteration, env_index: Location::EVAL_ENV, step: ep * spec.max_episode_steps + step };
             let s = env.step(&clipped).map_err(|e| TrainError::Env { at, source: Box::new(e) })?;
             crate::rollout::check_obs(&s.obs, &spec, at)?;
             total += s.reward;
             ret += s.reward;
             highest.iter_mut().zip(&s.obs.achieved_goal).for_each(|(h, &a)| *h = h.max(a));
+            if let Some(seen) = seen.as_mut() {
+                seen.push(s.obs.observation.clone());
+            }
             if first_success.is_none() && env.is_success(&s.obs.achieved_goal, &s.obs.desired_goal) {
                 first_success = Some(step);
             }
@@ -780,6 +794,8 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
                         final_achieved: s.obs.achieved_goal.clone(),
                         first_success,
                         highest_achieved: std::mem::take(&mut highest),
+                        observations: seen.take().unwrap_or_default(),
+                        actions: taken.take().unwrap_or_default(),
                     });
                 }
                 break;

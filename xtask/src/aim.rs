@@ -2,7 +2,8 @@
 //! file, how far off the goal's direction the object went (in the table's plane, the first two
 //! goal coordinates), how far it went against how far the goal was, and how much the object's
 //! displacement follows the goal's, coordinate by coordinate, and how the failures miss: short of
-//! the goal or beyond it along the goal's line, or to its side. A leaf: it imports no other module.
+//! the goal or beyond it along the goal's line, or to its side; then, for files with the gripper's
+//! columns, where the gripper went ([`crate::gripper`]).
 
 use std::fmt::Write;
 use std::path::Path;
@@ -295,7 +296,7 @@ pub fn run(args: &[String]) -> Result<()> {
     if args.is_empty() {
         return Err("usage: cargo xtask aim FILE... (the evaluate example's --episodes-csv files)".into());
     }
-    let mut rows = Vec::new();
+    let (mut rows, mut grippers) = (Vec::new(), Vec::new());
     for a in args {
         let path = Path::new(a);
         let episodes = read(path)?;
@@ -303,9 +304,18 @@ pub fn run(args: &[String]) -> Result<()> {
             return Err(format!("{}: no episodes", path.display()));
         }
         let name = path.parent().and_then(|p| p.file_name()).map_or_else(|| a.clone(), |n| n.to_string_lossy().into());
+        if let Some(g) = crate::gripper::read(path)? {
+            grippers.push((name.clone(), crate::gripper::summarise(&g)));
+        }
         rows.push((name, summarise(&episodes)));
     }
     print!("{}", table(&rows));
+    if !grippers.is_empty() {
+        print!(
+            "\nWhere the gripper went (the files with the gripper's columns):\n\n{}",
+            crate::gripper::table(&grippers)
+        );
+    }
     Ok(())
 }
 

@@ -113,6 +113,7 @@ mod aim;
 mod api;
 mod bit_flip;
 mod grid;
+mod gripper;
 mod manipulation;
 mod metrics;
 mod mpi;
