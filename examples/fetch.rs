@@ -9,8 +9,10 @@
 //! Without `--preset`, each task trains with the preset that did best on it here: `defaults` for
 //! reach (`HippoConfig::default()`, 64 x 64 networks, std 1), `fetch-slide` for slide
 //! (`HippoConfig::fetch_slide()`, 3 x 256 networks in f32, initial log-std -0.5; it learns slide,
-//! not yet to the target) and `fetch` for push and pick-and-place (`HippoConfig::fetch()`, 64 x 64
-//! networks, initial log-std -0.5; it solves push, not yet pick-and-place).
+//! not yet to the target), `fetch` for push (`HippoConfig::fetch()`, 64 x 64 networks, initial
+//! log-std -0.5; it solves push) and `fetch-pick-and-place` for pick-and-place
+//! (`HippoConfig::fetch_pick_and_place()`, 64 x 64 networks, initial log-std `-0.5,-0.5,-0.5,-3`
+//! and mean `0,0,0,-0.05`; it learns the goals on the table, not yet those in the air).
 //! The run says at its start which one it uses; `--config`, `--hidden`, `--precision` and
 //! `--log-std-init` replace parts of it. With `--resume DIR` the task comes from the checkpoint (a `--task` that disagrees
 //! is an error).
@@ -45,8 +47,8 @@ enum Task {
 /// The `--preset` values.
 #[derive(Clone, Copy, PartialEq, Eq, Debug, ValueEnum)]
 enum PresetArg {
-    /// The preset the grids ran for the task: `defaults` for reach, `fetch-slide` for slide,
-    /// `fetch` for push and pick-and-place.
+    /// The preset the grids ran for the task: `defaults` for reach, `fetch` for push,
+    /// `fetch-slide` for slide, `fetch-pick-and-place` for pick-and-place.
     Task,
     /// `HippoConfig::default()`, 64 x 64 networks, std 1.
     Defaults,
@@ -58,6 +60,9 @@ enum PresetArg {
     Fetch,
     /// `HippoConfig::fetch_slide()`, 3 x 256 networks in f32, initial log-std -0.5.
     FetchSlide,
+    /// `HippoConfig::fetch_pick_and_place()`, 64 x 64 networks, initial log-std
+    /// `-0.5,-0.5,-0.5,-3` and mean `0,0,0,-0.05` (a policy of four action dimensions).
+    FetchPickAndPlace,
 }
 
 impl Task {
@@ -236,6 +241,7 @@ fn main() -> ExitCode {
             PresetArg::FetchManipulation => common::Preset::fetch_manipulation(),
             PresetArg::Fetch => common::Preset::fetch(),
             PresetArg::FetchSlide => common::Preset::fetch_slide(),
+            PresetArg::FetchPickAndPlace => common::Preset::fetch_pick_and_place(),
         };
         match task {
             Task::PickAndPlace if variant == Variant::GraspedStarts => run_grasped(&args.common, &preset),

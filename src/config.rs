@@ -622,7 +622,8 @@ impl HippoConfig {
         }
     }
 
-    /// The preset of the Fetch manipulation tasks (FetchPush, FetchSlide, FetchPickAndPlace):
+    /// The preset of FetchPush, and the base of FetchSlide's and FetchPickAndPlace's
+    /// ([`HippoConfig::fetch_slide`], [`HippoConfig::fetch_pick_and_place`]):
     /// [`HippoConfig::fetch_manipulation`] with `Bootstrap` segment ends and
     /// [`HindsightConfig::end_at_goal`]. A relabelled step that does not reach its goal `g'`
     /// bootstraps from the critic, `r + gamma V(s', g')`, and one that reaches it ends there, so the
@@ -661,6 +662,27 @@ impl HippoConfig {
         c.hindsight.end_at_goal = false;
         c.adaptive_lr = Some(AdaptiveLr { target_kl: 0.03, ..AdaptiveLr::default() });
         c.n_steps = 4096;
+        c
+    }
+
+    /// The preset of FetchPickAndPlace: [`HippoConfig::fetch`] with 4,096 env steps per update and
+    /// the goal's offset as the networks' goal input ([`GoalInput::Relative`]: `g - ag`, the
+    /// block's way to its goal). With 2,048 steps per update two seeds of seven stop touching the
+    /// block in their first 0.5M steps, their gripper leaving it for the edge of the workspace, and
+    /// learn nothing; with 4,096 (32 minibatches, so each update averages twice the samples) those
+    /// seeds keep the contact and learn the goals on the table, but seed 2, which learned them at
+    /// 2,048, knocks the block away instead (docs/experiments.md, "Manipulation (issue 33),
+    /// twenty-second"). The goals in the air are not learned yet; it is the best setting found for
+    /// the task, not a solution. Meant for 64 x 64 networks and a policy that starts with a log-std of -0.5
+    /// on the arm's commands and -3 on the gripper's, its mean closing the fingers
+    /// (`--log-std-init -0.5,-0.5,-0.5,-3 --mean-init 0,0,0,-0.05`, what `--task pick-and-place`
+    /// brings). As JSON: `{"n_steps": 4096, "eval_episodes": 50, "eval_every": 8, "goal_input":
+    /// "Relative", "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Bootstrap",
+    /// "importance": "None", "drop_achieved_goals": true, "end_at_goal": true}}`.
+    pub fn fetch_pick_and_place() -> Self {
+        let mut c = HippoConfig::fetch();
+        c.n_steps = 4096;
+        c.goal_input = GoalInput::Relative;
         c
     }
 

@@ -215,6 +215,11 @@ fn the_named_presets_are_what_their_docs_say() {
     let kept = r#"{"eval_episodes":50,"eval_every":8,"hindsight":{"drop_achieved_goals":true,"end_at_goal":false,"importance":"None","strategy":{"Future":{"k":4}}},"adaptive_lr":{"target_kl":0.03},"n_steps":4096}"#;
     assert_eq!(HippoConfig::fetch_slide(), serde_json::from_str::<HippoConfig>(kept).unwrap());
     assert!(!HippoConfig::default().hindsight.drop_achieved_goals);
+    // the FetchPickAndPlace preset is the Fetch preset with twice the batch and the goal's offset
+    let json = r#"{"n_steps": 4096, "eval_episodes": 50, "eval_every": 8, "goal_input": "Relative", "hindsight": {"strategy": {"Future": {"k": 4}}, "segment_end": "Bootstrap", "importance": "None", "drop_achieved_goals": true, "end_at_goal": true}}"#;
+    let from_json: HippoConfig = serde_json::from_str(json).unwrap();
+    assert_eq!(HippoConfig::fetch_pick_and_place(), from_json);
+    assert!(HippoConfig::fetch_pick_and_place().check().is_ok());
     // the bit-flip preset is the JSON that `cargo xtask reproduce --grid bit-flip` runs
     let json = r#"{"n_steps": 512, "learning_rate": 0.001, "gamma": 0.98, "adaptive_lr": {"target_kl": 0.02}, "normalize_inputs": false, "eval_episodes": 50, "eval_every": 4, "hindsight": {"strategy": {"Future": {"k": 4}}, "importance": "None"}, "ent_coef": 0.05, "goal_input": "Relative"}"#;
     let from_json: HippoConfig = serde_json::from_str(json).unwrap();

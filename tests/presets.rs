@@ -7,7 +7,7 @@
 mod common;
 
 use clap::Parser;
-use common::Preset;
+use common::{PerDimension, Preset};
 use hippo_rl::config::HippoConfig;
 use hippo_rl::envs::PointReach;
 use hippo_rl::nn::Precision;
@@ -17,17 +17,28 @@ use std::path::Path;
 
 #[test]
 fn each_fetch_task_gets_the_preset_that_solved_it() {
+    let uniform = |v| Some(PerDimension::uniform(v));
     let reach = Preset::for_fetch_task("FetchReach").unwrap();
-    assert_eq!((reach.name, reach.config, reach.log_std_init), ("defaults", HippoConfig::default(), Some(0.0)));
-    assert_eq!((reach.hidden.as_slice(), reach.precision), (&[64, 64][..], Precision::F64));
-    let fetch = ("fetch", HippoConfig::fetch(), vec![64, 64], Precision::F64);
-    let slide = ("fetch-slide", HippoConfig::fetch_slide(), vec![256, 256, 256], Precision::F32);
-    let expected = [("FetchPush", fetch.clone()), ("FetchSlide", slide), ("FetchPickAndPlace", fetch)];
-    for (task, (name, config, hidden, precision)) in expected {
+    assert_eq!((reach.name, reach.config, reach.log_std_init), ("defaults", HippoConfig::default(), uniform(0.0)));
+    assert_eq!((reach.hidden.as_slice(), reach.precision, reach.mean_init), (&[64, 64][..], Precision::F64, None));
+    let fetch = ("fetch", HippoConfig::fetch(), vec![64, 64], Precision::F64, uniform(-0.5), None);
+    let slide = ("fetch-slide", HippoConfig::fetch_slide(), vec![256, 256, 256], Precision::F32, uniform(-0.5), None);
+    // FetchPickAndPlace's: the arm's noise as the others', the gripper's far less, closing
+    let pick = (
+        "fetch-pick-and-place",
+        HippoConfig::fetch_pick_and_place(),
+        vec![64, 64],
+        Precision::F64,
+        Some(PerDimension(vec![-0.5, -0.5, -0.5, -3.0])),
+        Some(PerDimension(vec![0.0, 0.0, 0.0, -0.05])),
+    );
+    let expected = [("FetchPush", fetch), ("FetchSlide", slide), ("FetchPickAndPlace", pick)];
+    for (task, (name, config, hidden, precision, log_std, mean)) in expected {
         let p = Preset::for_fetch_task(task).unwrap();
         assert_eq!((p.name, &p.config), (name, &config), "{task}");
         assert_eq!(p.config.hindsight.strategy, GoalStrategy::Future { k: 4 });
-        assert_eq!((&p.hidden, p.precision, p.log_std_init), (&hidden, precision, Some(-0.5)), "{task}");
+        assert_eq!((&p.hidden, p.precision), (&hidden, precision), "{task}");
+        assert_eq!((p.log_std_init, p.mean_init), (log_std, mean), "{task}");
     }
     assert!(Preset::for_fetch_task("FetchReach-v4").is_none());
 }
@@ -49,6 +60,14 @@ fn run(dir: &Path, preset: &Preset, extra: &[&str]) -> (RunSummary, f64) {
     (summary, row[col].parse().unwrap())
 }
 
+/// The column `name` of a run's metrics.csv, row by row, as written.
+fn column(dir: &Path, name: &str) -> Vec<String> {
+    let csv = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    let col = lines.next().unwrap().split(',').position(|h| h == name).unwrap();
+    lines.map(|l| l.split(',').nth(col).unwrap().to_string()).collect()
+}
+
 /// A fresh temporary folder named for `what`, and a small preset of short PointReach runs
 /// (8-unit networks in `precision`, initial log-std -1).
 fn small_preset(what: &str, precision: Precision) -> (std::path::PathBuf, Preset) {
@@ -61,7 +80,8 @@ fn small_preset(what: &str, precision: Precision) -> (std::path::PathBuf, Preset
         config: HippoConfig { n_steps: 128, n_epochs: 2, eval_episodes: 1, eval_every: 3, ..HippoConfig::default() },
         hidden: vec![8],
         precision,
-        log_std_init: Some(-1.0),
+        log_std_init: Some(PerDimension::uniform(-1.0)),
+        mean_init: None,
     };
     (dir, preset)
 }
@@ -112,6 +132,15 @@ fn the_initial_log_std_may_differ_per_action_dimension() {
     assert_eq!(m.metadata.get("mean_init").map(String::as_str), Some("0,0,-0.5"));
     let line = preset.describe(&common::Args::parse_from(["x", "--out", "o", "--mean-init", "0.2"]), &preset.config);
     assert!(line.ends_with("initial mean 0.2 (--mean-init)"), "{line}");
+    // a preset's own initial mean starts the policy as the flag does, and is named and kept alike
+    let with_mean = Preset { mean_init: Some(PerDimension(vec![0.0, 0.0, -0.5])), ..preset.clone() };
+    let (p, _) = run(&dir.join("preset-mean"), &with_mean, &[]);
+    assert_eq!(p.metadata.get("mean_init").map(String::as_str), Some("0,0,-0.5"));
+    let loss = |run: &str| column(&dir.join(run), "policy_loss");
+    assert_eq!(loss("preset-mean"), loss("mean"));
+    assert_ne!(loss("preset-mean"), loss("uniform"));
+    let line = with_mean.describe(&common::Args::parse_from(["x", "--out", "o"]), &with_mean.config);
+    assert!(line.ends_with("initial mean 0,0,-0.5"), "{line}");
     // a count that fits neither one value nor one per dimension is refused, and so is a non-number
     let out = dir.join("wrong");
     let args =

@@ -155,12 +155,12 @@ pub struct Args {
     /// Initial log standard deviation of the Gaussian policy (0: std 1): one value for every
     /// action dimension, or one per dimension, e.g. `-0.5,-0.5,-0.5,-3` for a gripper command
     /// that starts with less noise than the arm [default: the preset's, 0 but for the Fetch
-    /// manipulation tasks' -0.5].
+    /// manipulation tasks' -0.5, and FetchPickAndPlace's `-0.5,-0.5,-0.5,-3`].
     #[arg(long, allow_hyphen_values = true, value_parser = parse_per_dimension_arg, conflicts_with = "resume")]
     pub log_std_init: Option<PerDimension>,
     /// Initial mean of the Gaussian policy, one value for every action dimension or one per
-    /// dimension, e.g. `0,0,0,-0.05` for a gripper command that starts closing [default: 0, the
-    /// output layer's small start].
+    /// dimension, e.g. `0,0,0,-0.05` for a gripper command that starts closing [default: the
+    /// preset's: FetchPickAndPlace's `0,0,0,-0.05`, elsewhere the output layer's small start].
     #[arg(long, allow_hyphen_values = true, value_parser = parse_per_dimension_arg, conflicts_with = "resume")]
     pub mean_init: Option<PerDimension>,
     /// Make the Gaussian policy's log-std a function of the state and goal (extra network outputs,
@@ -188,8 +188,12 @@ pub struct Preset {
     pub hidden: Vec<usize>,
     /// The networks' precision.
     pub precision: Precision,
-    /// Initial log-std of a Gaussian policy; `None` for an example whose policy is not Gaussian.
-    pub log_std_init: Option<f64>,
+    /// Initial log-std of a Gaussian policy, one value or one per action dimension; `None` for an
+    /// example whose policy is not Gaussian.
+    pub log_std_init: Option<PerDimension>,
+    /// Initial mean of a Gaussian policy, one value or one per action dimension; `None` for the
+    /// output layer's own small start.
+    pub mean_init: Option<PerDimension>,
 }
 
 impl Preset {
@@ -201,7 +205,8 @@ impl Preset {
             config: HippoConfig::default(),
             hidden: DEFAULT_HIDDEN.to_vec(),
             precision: Precision::F64,
-            log_std_init: Some(0.0),
+            log_std_init: Some(PerDimension::uniform(0.0)),
+            mean_init: None,
         }
     }
 
@@ -217,7 +222,7 @@ impl Preset {
             name: "fetch-manipulation",
             source: "HippoConfig::fetch_manipulation()",
             config: HippoConfig::fetch_manipulation(),
-            log_std_init: Some(-0.5),
+            log_std_init: Some(PerDimension::uniform(-0.5)),
             ..Preset::defaults()
         }
     }
@@ -247,15 +252,31 @@ impl Preset {
         }
     }
 
+    /// The FetchPickAndPlace preset: `HippoConfig::fetch_pick_and_place()` (the Fetch preset with
+    /// 4,096 steps per update and the goal's offset as the networks' goal input), 64 x 64 networks,
+    /// an initial log-std of -0.5 on the arm's three commands and -3 on the gripper's, and an
+    /// initial mean that closes the fingers (`0,0,0,-0.05`).
+    pub fn fetch_pick_and_place() -> Preset {
+        Preset {
+            name: "fetch-pick-and-place",
+            source: "HippoConfig::fetch_pick_and_place()",
+            config: HippoConfig::fetch_pick_and_place(),
+            log_std_init: Some(PerDimension(vec![-0.5, -0.5, -0.5, -3.0])),
+            mean_init: Some(PerDimension(vec![0.0, 0.0, 0.0, -0.05])),
+            ..Preset::fetch()
+        }
+    }
+
     /// The preset that the grids ran for a Fetch task (by its env name, e.g. `FetchPush`):
-    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch_slide`] for
-    /// FetchSlide and [`Preset::fetch`] for FetchPush and FetchPickAndPlace
-    /// (docs/results-manipulation.md); `None` for another name.
+    /// [`Preset::defaults`] for FetchReach (docs/results.md), [`Preset::fetch`] for FetchPush,
+    /// [`Preset::fetch_slide`] for FetchSlide and [`Preset::fetch_pick_and_place`] for
+    /// FetchPickAndPlace (docs/results-manipulation.md); `None` for another name.
     pub fn for_fetch_task(env_name: &str) -> Option<Preset> {
         match env_name {
             "FetchReach" => Some(Preset::defaults()),
+            "FetchPush" => Some(Preset::fetch()),
             "FetchSlide" => Some(Preset::fetch_slide()),
-            "FetchPush" | "FetchPickAndPlace" => Some(Preset::fetch()),
+            "FetchPickAndPlace" => Some(Preset::fetch_pick_and_place()),
             _ => None,
         }
     }
@@ -278,12 +299,13 @@ impl Preset {
         parts.push(format!("networks {widths}{}", if args.hidden.is_some() { " (--hidden)" } else { "" }));
         let precision = args.precision.map_or(self.precision, PrecisionArg::precision);
         parts.push(format!("precision {precision}{}", if args.precision.is_some() { " (--precision)" } else { "" }));
-        if let Some(log_std) = args.log_std_init.clone().or(self.log_std_init.map(PerDimension::uniform)) {
+        if let Some(log_std) = args.log_std_init.as_ref().or(self.log_std_init.as_ref()) {
             let given = if args.log_std_init.is_some() { " (--log-std-init)" } else { "" };
             parts.push(format!("initial log-std {log_std}{given}"));
         }
-        if let Some(mean) = &args.mean_init {
-            parts.push(format!("initial mean {mean} (--mean-init)"));
+        if let Some(mean) = args.mean_init.as_ref().or(self.mean_init.as_ref()) {
+            let given = if args.mean_init.is_some() { " (--mean-init)" } else { "" };
+            parts.push(format!("initial mean {mean}{given}"));
         }
         if let Some(input) = args.goal_input {
             let what = match input {
@@ -503,12 +525,14 @@ pub trait ExamplePolicy: Policy + Persist + Send + Sized {
     /// The same kind of policy in precision `U`.
     type Cast<U: Real>: ExamplePolicy<Scalar = U>;
     /// A fresh policy for `spec` with hidden layers `hidden`, from the command line's options.
-    /// `log_std_init` is `--log-std-init`, or the preset's without it.
+    /// `log_std_init` is `--log-std-init`, or the preset's without it; `mean_init` likewise
+    /// `--mean-init` or the preset's.
     fn build(
         spec: &EnvSpec,
         hidden: &[usize],
         args: &Args,
         log_std_init: &PerDimension,
+        mean_init: Option<&PerDimension>,
         rng: &mut dyn rand::Rng,
     ) -> Result<Self, Box<dyn Error>>;
     /// An untrained policy of the shape that a checkpoint's metadata describes (its weights are
@@ -532,6 +556,7 @@ impl<T: Real> ExamplePolicy for GaussianPolicy<T> {
         hidden: &[usize],
         args: &Args,
         log_std_init: &PerDimension,
+        mean_init: Option<&PerDimension>,
         rng: &mut dyn rand::Rng,
     ) -> Result<Self, Box<dyn Error>> {
         let log_std = log_std_init.for_dims(spec.action_dim(), "--log-std-init")?;
@@ -543,7 +568,7 @@ impl<T: Real> ExamplePolicy for GaussianPolicy<T> {
             policy = policy.with_state_dependent_std();
         }
         policy = policy.with_log_std_inits(&log_std);
-        if let Some(mean) = &args.mean_init {
+        if let Some(mean) = mean_init {
             policy = policy.with_mean_init(&mean.for_dims(spec.action_dim(), "--mean-init")?);
         }
         Ok(policy.cast::<T>())
@@ -578,6 +603,7 @@ impl<T: Real> ExamplePolicy for CategoricalPolicy<T> {
         hidden: &[usize],
         args: &Args,
         _: &PerDimension,
+        _: Option<&PerDimension>,
         rng: &mut dyn rand::Rng,
     ) -> Result<Self, Box<dyn Error>> {
         if args.log_std_init.is_some() || args.mean_init.is_some() || args.state_dependent_std {
@@ -682,10 +708,9 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
     let mut preset_name = preset.name.to_string();
     // the Gaussian policy's initial log-std, kept in the metadata so that a run's directory says
     // how to start it again (the checkpoint's weights carry the std it has now, not where it began)
-    let mut initial_log_std = preset
-        .log_std_init
-        .map(|preset_value| args.log_std_init.clone().unwrap_or(PerDimension::uniform(preset_value)));
-    let mut initial_mean = args.mean_init.clone();
+    let mut initial_log_std =
+        preset.log_std_init.as_ref().map(|preset_value| args.log_std_init.clone().unwrap_or(preset_value.clone()));
+    let mut initial_mean = args.mean_init.clone().or(preset.mean_init.clone());
     let (mut trainer, reward, out, history) = match &args.resume {
         Some(dir) => {
             let path = match &group {
@@ -763,9 +788,11 @@ fn train_in<E: GoalEnv + Send, P: ExamplePolicy>(
             let spec = eval_env.spec().clone();
             // every rank builds the same initial weights from the same seed
             let mut init_rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
-            let log_std_init =
-                args.log_std_init.clone().unwrap_or_else(|| PerDimension::uniform(preset.log_std_init.unwrap_or(0.0)));
-            let policy = P::build(&spec, &hidden, args, &log_std_init, &mut init_rng)?;
+            let log_std_init = args
+                .log_std_init
+                .clone()
+                .unwrap_or_else(|| preset.log_std_init.clone().unwrap_or(PerDimension::uniform(0.0)));
+            let policy = P::build(&spec, &hidden, args, &log_std_init, initial_mean.as_ref(), &mut init_rng)?;
             if writes {
                 let job = if ranks > 1 {
                     let actors =

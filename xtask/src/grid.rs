@@ -249,26 +249,35 @@ pub fn manipulation_config() -> String {
     config_json(&HippoConfig::fetch_manipulation())
 }
 
-/// The config of the manipulation grid's run of `algo` on `task`: HIPPO runs the FetchSlide preset,
-/// `HippoConfig::fetch_slide()`, on slide and the Fetch preset, `HippoConfig::fetch()`, on push and
-/// pick-and-place (the `fetch` example's presets for them); PPO runs [`manipulation_config`].
+/// The config of the manipulation grid's run of `algo` on `task`: HIPPO runs the Fetch preset,
+/// `HippoConfig::fetch()`, on push, the FetchSlide preset, `HippoConfig::fetch_slide()`, on slide
+/// and the FetchPickAndPlace preset, `HippoConfig::fetch_pick_and_place()`, on pick-and-place (the
+/// `fetch` example's presets for them); PPO runs [`manipulation_config`].
 pub fn manipulation_config_for(task: &str, algo: &str) -> String {
     match (algo, task) {
         ("hippo", "slide") => config_json(&HippoConfig::fetch_slide()),
+        ("hippo", "pick-and-place") => config_json(&HippoConfig::fetch_pick_and_place()),
         ("hippo", _) => config_json(&HippoConfig::fetch()),
         _ => manipulation_config(),
     }
 }
 
 /// The example flags of the manipulation grid's run of `algo` on `task`: [`MANIPULATION_ARGS`],
-/// and for HIPPO on slide its preset's networks, 3 x 256 in `f32`.
+/// for HIPPO on slide its preset's networks, 3 x 256 in `f32`, and for HIPPO on pick-and-place its
+/// preset's start, [`PICK_AND_PLACE_START_ARGS`] (given after, so they replace the log-std).
 pub fn manipulation_args_for(task: &str, algo: &str) -> Vec<String> {
     let mut args: Vec<String> = MANIPULATION_ARGS.iter().map(|s| s.to_string()).collect();
-    if (algo, task) == ("hippo", "slide") {
-        args.extend(SLIDE_NETWORK_ARGS.iter().map(|s| s.to_string()));
+    match (algo, task) {
+        ("hippo", "slide") => args.extend(SLIDE_NETWORK_ARGS.iter().map(|s| s.to_string())),
+        ("hippo", "pick-and-place") => args = PICK_AND_PLACE_START_ARGS.iter().map(|s| s.to_string()).collect(),
+        _ => {}
     }
     args
 }
+
+/// The FetchPickAndPlace preset's start, as the `fetch` example's flags: the arm's commands with
+/// the log-std of [`MANIPULATION_ARGS`], the gripper's far less, and a mean that closes the fingers.
+pub const PICK_AND_PLACE_START_ARGS: [&str; 4] = ["--log-std-init", "-0.5,-0.5,-0.5,-3", "--mean-init", "0,0,0,-0.05"];
 
 /// The networks of the FetchSlide preset, as the `fetch` example's flags.
 pub const SLIDE_NETWORK_ARGS: [&str; 4] = ["--hidden", "256,256,256", "--precision", "f32"];

@@ -14,7 +14,8 @@
 //! `results.json`) imports those three; [`render`] (what every report shares) imports `grid` and
 //! `metrics`; the grids' reports [`report`] (FetchReach), [`manipulation`] and [`bit_flip`] import
 //! the modules below them and never each other; [`reproduce`] (the command line and the
-//! scheduling) imports them all, and nothing imports it. [`screens`] uses `metrics` only.
+//! scheduling) imports them all, and nothing imports it. [`screens`] uses `metrics` only;
+//! [`aim`] uses [`gripper`] only.
 //!
 //! Only std: the downloads go through `python3 -m pip download`, the unpacking through
 //! python3's zipfile module.
@@ -95,7 +96,8 @@ Tasks:
   aim FILE...                Where a policy sends the object: from the evaluate example's
                              --episodes-csv files, the angle off the goal's direction, the
                              distance moved against the distance to the goal, and how the
-                             displacement follows the goal, as a table.
+                             displacement follows the goal, as a table; for Fetch object tasks
+                             also where the gripper went (a second table).
   help                       Print this help.
 
 Environment:

@@ -155,6 +155,9 @@ fn configs_used(plan: &[RunSpec], recorded: &std::collections::BTreeMap<String, 
         }
         Some(c) if c == HippoConfig::fetch() => "the Fetch preset, `HippoConfig::fetch()`, ",
         Some(c) if c == HippoConfig::fetch_slide() => "the FetchSlide preset, `HippoConfig::fetch_slide()`, ",
+        Some(c) if c == HippoConfig::fetch_pick_and_place() => {
+            "the FetchPickAndPlace preset, `HippoConfig::fetch_pick_and_place()`, "
+        }
         _ => "",
     };
     let settings = |(config, flags): &(String, String)| {
@@ -432,5 +435,16 @@ mod tests {
         let text = configs_used(&slide, &none, &["slide"]);
         assert!(text.starts_with("HIPPO's runs run the FetchSlide preset, `HippoConfig::fetch_slide()`, "), "{text}");
         assert!(text.ends_with(" and `--log-std-init -0.5 --hidden 256,256,256 --precision f32`"), "{text}");
+        // FetchPickAndPlace's preset is named, with its start
+        let pick = [RunSpec {
+            extra: manipulation_args_for("pick-and-place", "hippo"),
+            ..spec("pick-and-place", "hippo", config_json(&HippoConfig::fetch_pick_and_place()))
+        }];
+        let text = configs_used(&pick, &none, &["pick-and-place"]);
+        assert!(
+            text.starts_with("HIPPO's runs run the FetchPickAndPlace preset, `HippoConfig::fetch_pick_and_place()`, "),
+            "{text}"
+        );
+        assert!(text.ends_with(" and `--log-std-init -0.5,-0.5,-0.5,-3 --mean-init 0,0,0,-0.05`"), "{text}");
     }
 }

@@ -33,9 +33,10 @@ Runs {ppo, hippo} x {dense, sparse} x seeds on FetchReach at the paper's setting
 defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one record per run).
 
   --grid manipulation  instead: {ppo, hippo} x sparse x seeds on FetchPush, FetchSlide and
-                     FetchPickAndPlace, HIPPO with the Fetch preset (on FetchSlide the
-                     FetchSlide preset, 3 x 256 networks in f32), PPO with the manipulation
-                     preset (see docs/results-manipulation.md),
+                     FetchPickAndPlace, HIPPO with each task's preset (the Fetch preset on
+                     FetchPush, the FetchSlide preset with 3 x 256 networks in f32, the
+                     FetchPickAndPlace preset with its closing start), PPO with the
+                     manipulation preset (see docs/results-manipulation.md),
                      3 seeds x 2M steps by default, into runs/reproduce-manipulation; writes
                      results-manipulation.md, figure-manipulation.svg and results.json
   --tasks LIST       with --grid manipulation: a comma-separated subset of push, slide,
@@ -900,12 +901,19 @@ mod tests {
         for r in &runs {
             let (want, hidden, precision) = match (r.algo, r.task) {
                 ("hippo", "slide") => (config_json(&HippoConfig::fetch_slide()), "256,256,256", "f32"),
+                ("hippo", "pick-and-place") => (config_json(&HippoConfig::fetch_pick_and_place()), "64,64", "f64"),
                 ("hippo", _) => (config_json(&HippoConfig::fetch()), "64,64", "f64"),
                 _ => (manipulation_config(), "64,64", "f64"),
             };
             assert_eq!(r.config, want, "{}", r.name);
             assert_eq!((r.hidden(), r.precision()), (hidden, precision), "{}", r.name);
-            assert_eq!(&r.extra[..2], MANIPULATION_ARGS.map(String::from), "{}", r.name);
+            // FetchPickAndPlace's HIPPO runs start as its preset does: the gripper's own noise, closing
+            let start = if (r.algo, r.task) == ("hippo", "pick-and-place") {
+                &PICK_AND_PLACE_START_ARGS[..]
+            } else {
+                &MANIPULATION_ARGS[..]
+            };
+            assert_eq!(&r.extra[..start.len()], start, "{}", r.name);
         }
         assert_ne!(config_json(&HippoConfig::fetch()), manipulation_config());
         // `--precision f32` makes every run f32, once
