@@ -3,8 +3,9 @@
 //! goal coordinates), how far it went against how far the goal was, and how much the object's
 //! displacement follows the goal's, coordinate by coordinate, and how the failures miss: short of
 //! the goal or beyond it along the goal's line, or to its side; then, for files with the gripper's
-//! columns, where the gripper went ([`crate::gripper`]).
+//! columns, where the gripper went ([`crate::gripper`]). Reads the files with [`crate::episodes_csv`].
 
+use crate::episodes_csv::EpisodesCsv;
 use std::fmt::Write;
 use std::path::Path;
 
@@ -50,37 +51,25 @@ pub const MISSED_BY: f64 = 0.05;
 /// `start_achieved_0..`, `final_achieved_0..`; goals of at least two coordinates; and
 /// `first_success`, where the file has it).
 pub fn read(path: &Path) -> Result<Vec<Episode>> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().ok_or_else(|| format!("{} is empty", path.display()))?.split(',').collect();
-    let col = |name: &str| {
-        header.iter().position(|&c| c == name).ok_or_else(|| format!("{}: no column {name}", path.display()))
-    };
-    let success = col("success")?;
-    let first_success = col("first_success").ok();
-    let heights = col("desired_2").ok().zip(col("start_achieved_2").ok());
-    let highest = col("highest_achieved_2").ok().zip(col("start_achieved_2").ok());
+    let csv = EpisodesCsv::read(path)?;
+    let success = csv.need("success")?;
+    let first_success = csv.column("first_success");
+    let heights = csv.column("desired_2").zip(csv.column("start_achieved_2"));
+    let highest = csv.column("highest_achieved_2").zip(csv.column("start_achieved_2"));
     let mut at = Vec::new();
     for what in ["desired", "start_achieved", "final_achieved"] {
-        at.push([col(&format!("{what}_0"))?, col(&format!("{what}_1"))?]);
+        at.push([csv.need(&format!("{what}_0"))?, csv.need(&format!("{what}_1"))?]);
     }
-    lines
-        .enumerate()
-        .map(|(i, line)| {
-            let cells: Vec<&str> = line.split(',').collect();
-            let f = |k: usize| {
-                cells
-                    .get(k)
-                    .and_then(|c| c.parse::<f64>().ok())
-                    .ok_or_else(|| format!("{}: row {}: column {} is not a number", path.display(), i + 1, header[k]))
-            };
+    (0..csv.rows())
+        .map(|i| {
+            let f = |k: usize| csv.number(i, k);
             let xy = |cols: [usize; 2]| -> Result<[f64; 2]> { Ok([f(cols[0])?, f(cols[1])?]) };
             let (goal, start, end) = (xy(at[0])?, xy(at[1])?, xy(at[2])?);
             Ok(Episode {
                 success: f(success)? != 0.0,
                 to_goal: [goal[0] - start[0], goal[1] - start[1]],
                 moved: [end[0] - start[0], end[1] - start[1]],
-                reached: first_success.map(|k| cells.get(k).is_some_and(|c| !c.trim().is_empty())),
+                reached: first_success.map(|k| !csv.cell(i, k).is_empty()),
                 in_the_air: match heights {
                     Some((g, a)) => Some(f(g)? - f(a)? >= IN_THE_AIR),
                     None => None,

@@ -1,8 +1,9 @@
 //! Where a Fetch policy's gripper went, from the gripper columns of the `evaluate` example's
 //! `--episodes-csv` files (FetchPush, FetchSlide, FetchPickAndPlace): whether it came to the object
 //! and when, and where it ended against the object, the table and the goal. `cargo xtask aim`
-//! prints it below the aim's table. A leaf: it imports no other module.
+//! prints it below the aim's table. It reads the files with [`crate::episodes_csv`] only.
 
+use crate::episodes_csv::EpisodesCsv;
 use std::fmt::Write;
 use std::path::Path;
 
@@ -30,36 +31,16 @@ pub struct Episode {
 /// The episodes of one `--episodes-csv` file, or `None` when it has no gripper columns (a file of
 /// FetchReach or PointReach, or one written before `evaluate` had them).
 pub fn read(path: &Path) -> Result<Option<Vec<Episode>>> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().ok_or_else(|| format!("{} is empty", path.display()))?.split(',').collect();
-    let col = |name: &str| header.iter().position(|&c| c == name);
-    let Some(closest) = col("gripper_closest") else { return Ok(None) };
-    let need = |name: &str| col(name).ok_or_else(|| format!("{}: no column {name}", path.display()));
+    let csv = EpisodesCsv::read(path)?;
+    let Some(closest) = csv.column("gripper_closest") else { return Ok(None) };
     let (success, first_near, to_object) =
-        (need("success")?, need("gripper_first_near")?, need("gripper_final_to_object")?);
-    let gripper = [need("gripper_final_0")?, need("gripper_final_1")?, need("gripper_final_2")?];
-    let goal = [need("desired_0")?, need("desired_1")?, need("desired_2")?];
-    let start_z = need("start_achieved_2")?;
-    lines
-        .enumerate()
-        .map(|(i, line)| {
-            let cells: Vec<&str> = line.split(',').collect();
-            let f = |k: usize| {
-                cells
-                    .get(k)
-                    .and_then(|c| c.parse::<f64>().ok())
-                    .ok_or_else(|| format!("{}: row {}: column {} is not a number", path.display(), i + 1, header[k]))
-            };
-            let near = cells.get(first_near).map(|c| c.trim()).unwrap_or("");
-            let first_near = if near.is_empty() {
-                None
-            } else {
-                Some(
-                    near.parse()
-                        .map_err(|_| format!("{}: row {}: gripper_first_near is not a step", path.display(), i + 1))?,
-                )
-            };
+        (csv.need("success")?, csv.need("gripper_first_near")?, csv.need("gripper_final_to_object")?);
+    let gripper = [csv.need("gripper_final_0")?, csv.need("gripper_final_1")?, csv.need("gripper_final_2")?];
+    let goal = [csv.need("desired_0")?, csv.need("desired_1")?, csv.need("desired_2")?];
+    let start_z = csv.need("start_achieved_2")?;
+    (0..csv.rows())
+        .map(|i| {
+            let f = |k: usize| csv.number(i, k);
             let mut to_goal = 0.0;
             for k in 0..3 {
                 to_goal += (f(gripper[k])? - f(goal[k])?).powi(2);
@@ -67,7 +48,7 @@ pub fn read(path: &Path) -> Result<Option<Vec<Episode>>> {
             Ok(Episode {
                 success: f(success)? != 0.0,
                 closest: f(closest)?,
-                first_near,
+                first_near: csv.step(i, first_near)?,
                 final_above_start: f(gripper[2])? - f(start_z)?,
                 final_to_object: f(to_object)?,
                 final_to_goal: to_goal.sqrt(),

@@ -15,7 +15,7 @@
 //! `metrics`; the grids' reports [`report`] (FetchReach), [`manipulation`] and [`bit_flip`] import
 //! the modules below them and never each other; [`reproduce`] (the command line and the
 //! scheduling) imports them all, and nothing imports it. [`screens`] uses `metrics` only;
-//! [`aim`] uses [`gripper`] only.
+//! [`aim`] uses [`gripper`] and [`episodes_csv`], and `gripper` `episodes_csv`.
 //!
 //! Only std: the downloads go through `python3 -m pip download`, the unpacking through
 //! python3's zipfile module.
@@ -114,6 +114,7 @@ type Result<T> = std::result::Result<T, String>;
 mod aim;
 mod api;
 mod bit_flip;
+mod episodes_csv;
 mod grid;
 mod gripper;
 mod manipulation;
