@@ -211,6 +211,7 @@ pub fn record(out: &Path, grid: &str, r: &RunSpec, d: &Run, ppo_final_reward: Op
         "eval_episodes": eval_episodes,
         "eval_success_rate": num(d.final_eval()),
         "last_eval_success_rate": d.eval.last().map_or(serde_json::Value::Null, |e| num(e.1)),
+        "eval_reached_rate": num(d.final_eval_reached()),
         "final_mean_reward": num(d.final_return()),
         "final_training_success_rate": num(tail_mean(&d.success)),
         "final_eval_return": num(d.final_eval_return()),
@@ -233,7 +234,9 @@ pub fn record(out: &Path, grid: &str, r: &RunSpec, d: &Run, ppo_final_reward: Op
 /// `grids` lists the grids it belongs to, `ablations` the ablation variants (`"kind: label"`) that
 /// share it. `grid` (the first of `grids`) and `ablation` (the first of `ablations`, or null) are
 /// kept for readers of version 1, which listed a run once per grid row and ablation variant.
-/// Figures a run does not have (no evaluations) are null, never 0.
+/// Figures a run does not have (no evaluations) are null, never 0. `eval_reached_rate` (added
+/// within version 2) is the mean of the last evaluations' share of episodes that reached the goal
+/// at some step (HTRPO's measure), null for runs that did not record it.
 pub const RESULTS_VERSION: u64 = 2;
 
 /// Folds records of the same run (name and env) into one, joining their `grids` and `ablations`;
@@ -367,6 +370,42 @@ mod tests {
         assert_eq!(doc["version"], RESULTS_VERSION);
         let names: Vec<&str> = doc["records"].as_array().unwrap().iter().map(|r| r["name"].as_str().unwrap()).collect();
         assert_eq!(names, ["hippo-sparse-s1", "bits16-ppo-s1"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_record_carries_the_evaluations_of_both_measures() {
+        let dir = std::env::temp_dir().join(format!("hippo-xtask-record-{}", std::process::id()));
+        let run = dir.join("runs/pick-and-place-hippo-sparse-s1");
+        std::fs::create_dir_all(&run).unwrap();
+        let header = "iteration,timesteps,mean_return,success_rate,eval_success_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,skipped_updates,dropped_log_ratio,dual_clipped,log_ratio_clamped,wall_s,eval_mean_return";
+        let rows = [
+            "1,4096,-40,0.1,0.25,0.1,0.2,1.0,0.01,0.1,0,0,0,0,10,-30",
+            "2,8192,-30,0.2,0.5,0.1,0.2,0.9,0.01,0.1,0,0,0,0,20,-20",
+        ];
+        let metrics = run.join("metrics.csv");
+        std::fs::write(&metrics, format!("{header}\n{}\n{}\n", rows[0], rows[1])).unwrap();
+        let spec = RunSpec {
+            name: "pick-and-place-hippo-sparse-s1".into(),
+            task: "pick-and-place",
+            extra: Vec::new(),
+            algo: "hippo",
+            reward: "sparse",
+            seed: 1,
+            steps: 8192,
+            ablation: None,
+            config: "{}".into(),
+        };
+        let rec = record(&dir, "manipulation", &spec, &Run::read(&metrics).unwrap(), None);
+        assert_eq!(
+            (&rec["eval_success_rate"], &rec["last_eval_success_rate"]),
+            (&serde_json::json!(0.375), &serde_json::json!(0.5))
+        );
+        assert_eq!(rec["eval_reached_rate"], serde_json::Value::Null, "a run that did not record it");
+        let with = format!("{header},eval_reached_rate");
+        std::fs::write(&metrics, format!("{with}\n{},0.5\n{},1.0\n", rows[0], rows[1])).unwrap();
+        let rec = record(&dir, "manipulation", &spec, &Run::read(&metrics).unwrap(), None);
+        assert_eq!(rec["eval_reached_rate"], serde_json::json!(0.75));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
