@@ -209,6 +209,13 @@ pub struct HindsightConfig {
     /// `samples_original` counts the ones kept; PPO ignores it. `false` (the default, the paper).
     #[serde(default)]
     pub drop_solved_starts: bool,
+    /// Raise the weights of the relabelled samples whose hindsight goal is rare among the kept
+    /// ones of their copy ([`crate::importance::rare_goal_weights`]): goals the rollouts reach
+    /// seldom (a block lifted into the air once in a rollout of pushes) would otherwise count as
+    /// little as they occur. Applied after the importance correction, to the samples the filters
+    /// keep; the per-iteration `mean_relabelled_weight` includes it. `None` (the default, the paper).
+    #[serde(default)]
+    pub rare_goals: Option<RareGoals>,
     /// The reward of the samples HIPPO trains on, original and relabelled: the env's own (`Env`,
     /// the paper) or HTRPO's `StepsLeft`. PPO always has the env's.
     pub reward_form: RewardForm,
@@ -250,9 +257,29 @@ impl Default for HindsightConfig {
             keep_original: true,
             drop_unseen_goals: false,
             drop_solved_starts: false,
+            rare_goals: None,
             reward_form: RewardForm::Env,
             future_return: FutureReturn::OneStep,
         }
+    }
+}
+
+/// `hindsight.rare_goals`: the cube side that counts goals as neighbours and the most a rare
+/// goal's weight is raised ([`crate::importance::rare_goal_weights`]). As JSON, with its
+/// defaults: `{"cell": 0.05, "max_weight": 10.0}` (a cube of the Fetch tasks' 5 cm success
+/// distance).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RareGoals {
+    /// The side of the cubes, in the goal's units.
+    pub cell: f64,
+    /// The largest factor a weight is multiplied by, at least 1.
+    pub max_weight: f64,
+}
+
+impl Default for RareGoals {
+    fn default() -> Self {
+        RareGoals { cell: 0.05, max_weight: 10.0 }
     }
 }
 
@@ -776,6 +803,15 @@ impl HippoConfig {
                         "learning_rate {} must lie within [min_lr, max_lr] = [{}, {max}]",
                         self.learning_rate, a.min_lr
                     ),
+                ));
+            }
+        }
+        if let Some(r) = &self.hindsight.rare_goals {
+            positive("hindsight.rare_goals.cell", r.cell)?;
+            if !(r.max_weight.is_finite() && r.max_weight >= 1.0) {
+                return Err(err(
+                    "hindsight.rare_goals.max_weight",
+                    format!("{} must be finite and at least 1", r.max_weight),
                 ));
             }
         }

@@ -124,6 +124,45 @@ fn per_decision_weighted(
     }
 }
 
+/// `hindsight.rare_goals` ([`crate::config::RareGoals`]): raises the weights of the kept relabelled
+/// samples whose hindsight goal lies where few of the kept goals do. The goal space is cut into
+/// cubes of side `cell` (coordinate `j` of goal `g` falls in cube `floor(g_j / cell)`); a sample
+/// whose cube holds `n` of the kept goals, where the occupied cubes hold `m` on average, has its
+/// weight multiplied by `m / n`, held to `[1, max_weight]`. A goal in a crowded cube keeps its
+/// weight; a goal that few samples share (a block lifted once in a rollout, say) counts as if its
+/// cube were as full as the average one, up to `max_weight` times. Samples not kept, and
+/// non-finite goals, are left as they are. `goals` is row-major with `goal_dim` columns.
+#[track_caller]
+pub fn rare_goal_weights(
+    goals: &[f64],
+    goal_dim: usize,
+    kept: &[bool],
+    cell: f64,
+    max_weight: f64,
+    weights: &mut [f64],
+) {
+    let n = kept.len();
+    assert!(goal_dim > 0 && goals.len() == n * goal_dim && weights.len() == n, "rare_goal_weights: lengths");
+    let key = |t: usize| -> Option<Vec<i64>> {
+        let g = &goals[t * goal_dim..(t + 1) * goal_dim];
+        g.iter().all(|v| v.is_finite()).then(|| g.iter().map(|v| (v / cell).floor() as i64).collect())
+    };
+    let keys: Vec<Option<Vec<i64>>> = (0..n).map(|t| if kept[t] { key(t) } else { None }).collect();
+    let mut counts: std::collections::HashMap<&[i64], usize> = std::collections::HashMap::new();
+    for k in keys.iter().flatten() {
+        *counts.entry(k.as_slice()).or_default() += 1;
+    }
+    if counts.is_empty() {
+        return;
+    }
+    let mean = counts.values().sum::<usize>() as f64 / counts.len() as f64;
+    for (w, k) in weights.iter_mut().zip(&keys) {
+        if let Some(k) = k {
+            *w *= (mean / counts[k.as_slice()] as f64).clamp(1.0, max_weight);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -224,5 +263,70 @@ mod tests {
         assert_eq!(guard(-10.0, 0.0, Some(5.0)), Some(Rejection::LogRatio));
         assert_eq!(guard(-4.0, 0.0, Some(5.0)), None);
         assert_eq!(guard(10.0, 0.0, Some(5.0)), None);
+    }
+    #[test]
+    fn a_goal_alone_in_its_cube_is_raised_to_the_average_cube_and_crowded_ones_keep_their_weight() {
+        // cube side 0.05: five goals in one cube, one in another, one left out, one non-finite
+        let goals = [
+            0.01,
+            0.01,
+            0.02,
+            0.02,
+            0.03,
+            0.03,
+            0.04,
+            0.04,
+            0.045,
+            0.01, // cube (0, 0)
+            0.21,
+            0.01, // cube (4, 0)
+            0.21,
+            0.01, // the same cube, not kept
+            f64::NAN,
+            0.0,
+        ];
+        let kept = [true, true, true, true, true, true, false, true];
+        let mut w = [0.5, 1.0, 1.0, 1.0, 1.0, 2.0, 1.0, 1.0];
+        rare_goal_weights(&goals, 2, &kept, 0.05, 10.0, &mut w);
+        // occupied cubes hold 5 and 1: mean 3; the crowded cube's factor 3/5 is held up to 1
+        assert_eq!(&w[..5], &[0.5, 1.0, 1.0, 1.0, 1.0]);
+        assert!((w[5] - 2.0 * 3.0).abs() < 1e-12);
+        assert_eq!(w[6], 1.0, "a sample not kept is left alone");
+        assert_eq!(w[7], 1.0, "a non-finite goal is left alone");
+        // and the cap
+        let mut w = [1.0; 8];
+        rare_goal_weights(&goals, 2, &kept, 0.05, 2.0, &mut w);
+        assert_eq!(w[5], 2.0);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn rare_goal_factors_lie_in_their_bounds_and_depend_only_on_the_cube(
+            coords in proptest::collection::vec(-3i32..3, 2..80),
+            max_weight in 1.0f64..20.0,
+        ) {
+            let goals: Vec<f64> = coords.iter().map(|&c| c as f64 * 0.1 + 0.03).collect();
+            let n = goals.len();
+            let kept = vec![true; n];
+            let mut w = vec![1.0; n];
+            rare_goal_weights(&goals, 1, &kept, 0.1, max_weight, &mut w);
+            let count = |c: i32| coords.iter().filter(|&&d| d == c).count() as f64;
+            let cubes: std::collections::BTreeSet<i32> = coords.iter().copied().collect();
+            let mean = n as f64 / cubes.len() as f64;
+            for (i, &c) in coords.iter().enumerate() {
+                proptest::prop_assert!(w[i] >= 1.0 && w[i] <= max_weight);
+                let expected = (mean / count(c)).clamp(1.0, max_weight);
+                proptest::prop_assert!((w[i] - expected).abs() < 1e-12);
+            }
+        }
+
+        #[test]
+        fn cubes_equally_full_keep_every_weight(cubes in 1usize..8, per in 1usize..6) {
+            let goals: Vec<f64> = (0..cubes * per).map(|i| (i / per) as f64 + 0.5).collect();
+            let kept = vec![true; goals.len()];
+            let mut w = vec![0.7; goals.len()];
+            rare_goal_weights(&goals, 1, &kept, 1.0, 10.0, &mut w);
+            proptest::prop_assert!(w.iter().all(|&x| x == 0.7));
+        }
     }
 }

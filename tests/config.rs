@@ -1,7 +1,7 @@
 //! The config: serde round trip, unknown fields rejected, errors that name the field.
 
 use hippo_rl::config::{
-    AdaptiveLr, Algo, FutureReturn, GoalInput, HippoConfig, ImportanceCorrection, Minibatch, TravelBonus,
+    AdaptiveLr, Algo, FutureReturn, GoalInput, HippoConfig, ImportanceCorrection, Minibatch, RareGoals, TravelBonus,
 };
 use hippo_rl::relabel::{GoalStrategy, SegmentEnd};
 
@@ -16,6 +16,7 @@ fn serde_round_trip_keeps_every_field() {
     cfg.hindsight.end_at_goal = true;
     cfg.hindsight.end_at_rest = Some(0.002);
     cfg.guards.target_kl = Some(0.05);
+    cfg.hindsight.rare_goals = Some(RareGoals { cell: 0.1, max_weight: 4.0 });
     cfg.travel_bonus = Some(TravelBonus { scale: 20.0, max_step: 0.02, anneal_from: Some(0.25) });
     let json = serde_json::to_string_pretty(&cfg).unwrap();
     let back: HippoConfig = serde_json::from_str(&json).unwrap();
@@ -40,6 +41,9 @@ fn partial_json_fills_defaults_and_unknown_fields_are_errors() {
     assert_eq!(c.n_steps, 2048);
     let c = HippoConfig::from_json(r#"{"travel_bonus": {"scale": 5.0}}"#).unwrap();
     assert_eq!(c.travel_bonus, Some(TravelBonus { scale: 5.0, max_step: 0.01, anneal_from: Some(0.5) }));
+    let c = HippoConfig::from_json(r#"{"hindsight": {"rare_goals": {"max_weight": 3.0}}}"#).unwrap();
+    assert_eq!(c.hindsight.rare_goals, Some(RareGoals { cell: 0.05, max_weight: 3.0 }));
+    assert_eq!(HippoConfig::default().hindsight.rare_goals, None);
     let e = HippoConfig::from_json(r#"{"n_step": 10}"#).unwrap_err();
     assert!(e.to_string().contains("unknown field `n_step`"), "{e}");
     let e = HippoConfig::from_json(r#"{"guards": {"dual": 3.0}}"#).unwrap_err();
@@ -112,6 +116,24 @@ fn errors_name_the_field() {
     ];
     for (cfg, msg) in cases {
         assert_eq!(cfg.check().unwrap_err().to_string(), msg);
+    }
+    for (rare, msg) in [
+        (
+            RareGoals { cell: 0.0, max_weight: 2.0 },
+            "invalid config `hindsight.rare_goals.cell`: 0 must be a positive finite number",
+        ),
+        (
+            RareGoals { cell: 0.05, max_weight: 0.5 },
+            "invalid config `hindsight.rare_goals.max_weight`: 0.5 must be finite and at least 1",
+        ),
+        (
+            RareGoals { cell: 0.05, max_weight: f64::INFINITY },
+            "invalid config `hindsight.rare_goals.max_weight`: inf must be finite and at least 1",
+        ),
+    ] {
+        let mut c = HippoConfig::default();
+        c.hindsight.rare_goals = Some(rare);
+        assert_eq!(c.check().unwrap_err().to_string(), msg);
     }
     let mut c = HippoConfig::default();
     c.hindsight.strategy = GoalStrategy::Segment { horizon: 0 };

@@ -1,7 +1,7 @@
 //! End-to-end facts about the trainer: batch composition, replay, reproducibility, and typed errors
 //! on a misbehaving env.
 
-use hippo_rl::config::{Algo, FutureReturn, HippoConfig, ImportanceCorrection, Minibatch};
+use hippo_rl::config::{Algo, FutureReturn, HippoConfig, ImportanceCorrection, Minibatch, RareGoals};
 use hippo_rl::env::{ActionSpace, EnvSpec, EpisodeStatus, GoalEnv, GoalObs, Step};
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::error::TrainError;
@@ -488,6 +488,28 @@ fn drop_solved_starts_leaves_out_the_original_samples_of_episodes_begun_at_their
     on.hindsight.drop_solved_starts = true;
     let kept: usize = run(on, 1, 3).iter().map(|s| s.samples_original).sum();
     assert!(kept > 3 * 256 * 9 / 10, "{kept} of {}", 3 * 256);
+}
+
+#[test]
+fn rare_goals_raise_the_relabelled_weights_within_their_cap_and_off_they_stay_one() {
+    let mut cfg = small(Algo::Hippo);
+    cfg.hindsight.importance = ImportanceCorrection::None;
+    // off: every relabelled weight is 1
+    for s in run(cfg.clone(), 1, 3) {
+        assert_eq!(s.mean_relabelled_weight, 1.0);
+    }
+    // on: the mean lies in [1, cap], above 1 where the goals are spread unevenly, and the same
+    // samples are trained on
+    cfg.hindsight.rare_goals = Some(RareGoals { cell: 0.05, max_weight: 4.0 });
+    let on = run(cfg.clone(), 1, 3);
+    for s in &on {
+        assert!((1.0..=4.0).contains(&s.mean_relabelled_weight), "{}", s.mean_relabelled_weight);
+        assert!(s.policy_loss.is_finite() && s.value_loss.is_finite());
+    }
+    assert!(on.iter().any(|s| s.mean_relabelled_weight > 1.0));
+    cfg.hindsight.rare_goals = None;
+    let off = run(cfg, 1, 3);
+    assert_eq!(on[0].samples_relabelled, off[0].samples_relabelled);
 }
 
 #[test]

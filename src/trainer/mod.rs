@@ -8,7 +8,7 @@ use crate::config::{Algo, CheckedConfig, FutureReturn, PolicyStep};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
-use crate::importance::importance_weights_of_kept;
+use crate::importance::{importance_weights_of_kept, rare_goal_weights};
 use crate::normalize::InputNorm;
 use crate::observe::Observer;
 use crate::policy::{Inputs, Policy, ValueFn};
@@ -402,6 +402,9 @@ impl<P: Policy + Send, V: ValueFn + Send> Learner<P, V> {
         let log_ratio: Vec<f64> = e.logp.iter().zip(&r.logp_behaviour).map(|(a, b)| a - b).collect();
         let mut weights = vec![1.0; n];
         importance_weights_of_kept(h.importance, &log_ratio, &pieces, &r.episode_step, &kept_mask, &mut weights);
+        if let Some(rare) = h.rare_goals {
+            rare_goal_weights(&goals, gd, &kept_mask, rare.cell, rare.max_weight, &mut weights);
+        }
         let (mut kept, mut wsum, mut w2sum) = (0, 0.0, 0.0);
         for t in 0..n {
             match hindsight::verdict(
