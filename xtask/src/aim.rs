@@ -298,14 +298,26 @@ pub fn run(args: &[String]) -> Result<()> {
         }
         rows.push((name, summarise(&episodes)));
     }
-    print!("{}", table(&rows));
+    let mut out = table(&rows);
     if !grippers.is_empty() {
-        print!(
+        let _ = write!(
+            out,
             "\nWhere the gripper went (the files with the gripper's columns):\n\n{}",
             crate::gripper::table(&grippers)
         );
     }
-    Ok(())
+    print_to_stdout(&out)
+}
+
+/// Writes `text` to stdout; a reader that closed the pipe early (`| head`) ends the output quietly
+/// instead of panicking, and any other write error is returned.
+pub(crate) fn print_to_stdout(text: &str) -> Result<()> {
+    use std::io::Write as _;
+    let mut stdout = std::io::stdout().lock();
+    match stdout.write_all(text.as_bytes()).and_then(|()| stdout.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(format!("cannot write to stdout: {e}").into()),
+        _ => Ok(()),
+    }
 }
 
 #[cfg(test)]
