@@ -212,8 +212,9 @@ pub struct HindsightConfig {
     /// Raise the weights of the relabelled samples whose hindsight goal is rare among the kept
     /// ones of their copy ([`crate::importance::rare_goal_weights`]): goals the rollouts reach
     /// seldom (a block lifted into the air once in a rollout of pushes) would otherwise count as
-    /// little as they occur. Applied after the importance correction, to the samples the filters
-    /// keep; the per-iteration `mean_relabelled_weight` includes it. `None` (the default, the paper).
+    /// little as they occur. Applied after the importance correction; the cubes count the samples
+    /// that the filters before the log-ratio guard keep. The per-iteration
+    /// `mean_relabelled_weight` includes it. `None` (the default, the paper).
     #[serde(default)]
     pub rare_goals: Option<RareGoals>,
     /// The reward of the samples HIPPO trains on, original and relabelled: the env's own (`Env`,

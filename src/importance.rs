@@ -264,27 +264,18 @@ mod tests {
         assert_eq!(guard(-4.0, 0.0, Some(5.0)), None);
         assert_eq!(guard(10.0, 0.0, Some(5.0)), None);
     }
+
     #[test]
     fn a_goal_alone_in_its_cube_is_raised_to_the_average_cube_and_crowded_ones_keep_their_weight() {
         // cube side 0.05: five goals in one cube, one in another, one left out, one non-finite
-        let goals = [
-            0.01,
-            0.01,
-            0.02,
-            0.02,
-            0.03,
-            0.03,
-            0.04,
-            0.04,
-            0.045,
-            0.01, // cube (0, 0)
-            0.21,
-            0.01, // cube (4, 0)
-            0.21,
-            0.01, // the same cube, not kept
-            f64::NAN,
-            0.0,
+        #[rustfmt::skip]
+        let rows: [[f64; 2]; 8] = [
+            [0.01, 0.01], [0.02, 0.02], [0.03, 0.03], [0.04, 0.04], [0.045, 0.01], // cube (0, 0)
+            [0.21, 0.01], // cube (4, 0)
+            [0.21, 0.01], // the same cube, not kept
+            [f64::NAN, 0.0],
         ];
+        let goals = rows.concat();
         let kept = [true, true, true, true, true, true, false, true];
         let mut w = [0.5, 1.0, 1.0, 1.0, 1.0, 2.0, 1.0, 1.0];
         rare_goal_weights(&goals, 2, &kept, 0.05, 10.0, &mut w);
