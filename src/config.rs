@@ -345,6 +345,27 @@ impl Default for TravelBonus {
     }
 }
 
+/// Exploration noise correlated over an episode's steps ([`crate::noise::next_noise`]): each
+/// actor keeps one standard-normal draw per action dimension, drawn fresh at its episode's first
+/// step and then moved as `eps_t = rho * eps_{t-1} + sqrt(1 - rho^2) * z_t` (`z_t` fresh), and the
+/// policy acts on it ([`crate::policy::Policy::sample_with_noise`]; a Gaussian policy takes
+/// `mu + sigma * eps_t`). Every step's noise is still exactly standard normal, so the log-probability
+/// recorded for PPO's ratio is the policy's own; what changes is that a push in one direction is
+/// held for some `1 / (1 - rho)` steps instead of one. Evaluation with the mean is untouched. As
+/// JSON, with its default: `{"rho": 0.9}`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CorrelatedNoise {
+    /// How much of the last step's noise each step keeps, in `[0, 1)` (0: fresh noise every step).
+    pub rho: f64,
+}
+
+impl Default for CorrelatedNoise {
+    fn default() -> Self {
+        CorrelatedNoise { rho: 0.9 }
+    }
+}
+
 /// How the policy steps on each iteration's batch.
 ///
 /// As JSON: `"Clipped"` (the default), or `{"NaturalGradient": {"max_kl": 2e-5}}` with any of
@@ -528,6 +549,9 @@ pub struct HippoConfig {
     /// A reward for moving the achieved goal, added to what the trainer learns from
     /// ([`TravelBonus`]); `None` (the default) learns from the env's rewards alone.
     pub travel_bonus: Option<TravelBonus>,
+    /// Exploration noise correlated over an episode's steps ([`CorrelatedNoise`]); `None` (the
+    /// default) draws fresh noise every step.
+    pub correlated_noise: Option<CorrelatedNoise>,
 }
 
 impl Default for HippoConfig {
@@ -562,6 +586,7 @@ impl Default for HippoConfig {
             guards: GuardConfig::default(),
             env_faults: EnvFaults::Stop,
             travel_bonus: None,
+            correlated_noise: None,
         }
     }
 }
@@ -824,6 +849,11 @@ impl HippoConfig {
             {
                 return Err(err("travel_bonus.anneal_from", format!("{f} must be in [0, 1)")));
             }
+        }
+        if let Some(c) = &self.correlated_noise
+            && !(c.rho.is_finite() && (0.0..1.0).contains(&c.rho))
+        {
+            return Err(err("correlated_noise.rho", format!("{} must be in [0, 1)", c.rho)));
         }
         if let PolicyStep::NaturalGradient(ng) = &self.policy_step {
             positive("policy_step.NaturalGradient.max_kl", ng.max_kl)?;

@@ -8,7 +8,7 @@
 //! - [`mod@env`]: the [`env::GoalEnv`] contract; [`envs`]: ready-made envs ([`envs::PointReach`]).
 //! - [`policy`]: the [`policy::Policy`] / [`policy::ValueFn`] contract and its gradient protocol;
 //!   [`nn`]: reference networks on faer.
-//! - [`relabel`]: hindsight goals and rewards; [`bonus`]: exploration bonuses on them; [`gae`]: advantages;
+//! - [`noise`]: exploration noise held over steps; [`relabel`]: hindsight goals and rewards; [`bonus`]: exploration bonuses on them; [`gae`]: advantages;
 //!   [`importance`]: weights and the log-ratio guard; [`ppo`]: the losses and their gradients.
 //! - [`config`]: the validated configuration; [`schedule`]: the learning rate's; [`trainer`]: collection, the iteration and the loop; [`stats`] and
 //!   [`observe`]: what a run reports; [`memory`]: the process's resident set for them.
@@ -29,6 +29,7 @@ pub mod importance;
 pub mod memory;
 pub mod natural;
 pub mod nn;
+pub mod noise;
 pub mod normalize;
 pub mod observe;
 pub mod policy;

@@ -132,6 +132,32 @@ pub trait Policy {
         logp: &mut [f64],
     ) -> Result<(), Self::Error>;
 
+    /// Whether [`Policy::sample_with_noise`] is implemented. Correlated exploration noise
+    /// ([`CorrelatedNoise`](crate::config::CorrelatedNoise)) needs it; `false` (the default) makes
+    /// that option a clear setup error.
+    fn takes_noise(&self) -> bool {
+        false
+    }
+
+    /// Like [`Policy::sample`], with the standard-normal draws given: `noise` holds
+    /// `action_dim` values per row (row-major), each exactly standard normal, and a Gaussian
+    /// policy takes `mu + sigma * noise`. `logp` is the log-probability of the action under the
+    /// policy, as for `sample`.
+    ///
+    /// # Panics
+    ///
+    /// The default panics: it is only called on a policy whose `takes_noise` is `true`.
+    fn sample_with_noise(
+        &mut self,
+        inputs: Inputs<'_>,
+        noise: &[f64],
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<(), Self::Error> {
+        let _ = (inputs, noise, actions, logp);
+        unimplemented!("Policy::sample_with_noise: implement takes_noise and sample_with_noise")
+    }
+
     /// The deterministic action (the mean, or the most likely class) for each row.
     fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<(), Self::Error>;
 

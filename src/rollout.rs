@@ -4,10 +4,12 @@
 use crate::config::EnvFaults;
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv, GoalObs};
 use crate::error::{Location, ModelRole, TrainError};
+use crate::noise::next_noise;
 use crate::normalize::InputNorm;
 use crate::policy::{Inputs, Policy};
 use crate::stats::goal_distance;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use std::ops::Range;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -173,6 +175,9 @@ pub struct ActorState {
     pub after_fault: bool,
     /// The achieved goal the current episode's reset returned.
     pub start_achieved: Vec<f64>,
+    /// The correlated exploration noise of the current episode's last step (one standard-normal
+    /// value per action dimension); empty without correlated noise, or before its first step.
+    pub noise: Vec<f64>,
 }
 
 impl ActorState {
@@ -198,6 +203,7 @@ impl ActorState {
             episode_actions: Vec::new(),
             after_fault: false,
             start_achieved: Vec::new(),
+            noise: Vec::new(),
         };
         actor.start_episode(env, at)?;
         Ok(actor)
@@ -336,7 +342,9 @@ impl<E: GoalEnv> Lane<'_, E> {
 /// first in (step, env index) order is returned, as a single thread would meet it.
 ///
 /// With `faults = EnvFaults::Reset`, a failed env step resets that env instead (see
-/// [`EnvFaults`]); the returned list describes each such fault, in (env, step) order.
+/// [`EnvFaults`]); the returned list describes each such fault, in (env, step) order. With
+/// `noise_rho`, each actor's actions come from its correlated noise
+/// ([`crate::config::CorrelatedNoise`]) through [`Policy::sample_with_noise`].
 #[allow(clippy::too_many_arguments)]
 pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     envs: &mut [E],
@@ -349,6 +357,7 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     episodes: &mut [Vec<EpisodeRecord>],
     threads: usize,
     faults: EnvFaults,
+    noise_rho: Option<f64>,
 ) -> Result<Vec<String>, TrainError> {
     let Some(first) = envs.first() else { return Ok(Vec::new()) };
     let spec = first.spec().clone();
@@ -379,7 +388,7 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     let fail_step = AtomicUsize::new(usize::MAX);
     let failures: Mutex<Vec<(usize, usize, TrainError)>> = Mutex::new(Vec::new());
     let run_block = |start: usize, lanes: &mut [Lane<'_, E>]| {
-        let mut sampler = Sampler::new(&spec);
+        let mut sampler = Sampler::new(&spec, noise_rho);
         for step in 0..n_steps {
             if step > fail_step.load(Ordering::Acquire) {
                 return;
@@ -422,11 +431,15 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
 struct Sampler {
     nobs: Vec<f64>,
     ngoal: Vec<f64>,
+    /// `rho` of the correlated noise, or `None` for the policy's own fresh draws.
+    rho: Option<f64>,
+    fresh: Vec<f64>,
 }
 
 impl Sampler {
-    fn new(spec: &EnvSpec) -> Self {
-        Sampler { nobs: vec![0.0; spec.obs_dim], ngoal: vec![0.0; spec.goal_dim] }
+    fn new(spec: &EnvSpec, rho: Option<f64>) -> Self {
+        let fresh = vec![0.0; spec.action_dim()];
+        Sampler { nobs: vec![0.0; spec.obs_dim], ngoal: vec![0.0; spec.goal_dim], rho, fresh }
     }
 
     fn sample<E, P: Policy + ?Sized>(
@@ -441,15 +454,34 @@ impl Sampler {
         norm.goal_rows(&lane.actor.obs.desired_goal, &lane.actor.obs.achieved_goal, &mut self.ngoal);
         let mut logp = [0.0];
         let inputs = Inputs::new(&self.nobs, &self.ngoal, spec.obs_dim, spec.goal_dim);
-        policy
-            .sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp)
-            .map_err(|e| TrainError::model(ModelRole::Policy, "sample", at.iteration, e))?;
+        let sampled = match self.rho {
+            Some(rho) => {
+                step_noise(lane.actor, rho, &mut self.fresh);
+                policy.sample_with_noise(inputs, &lane.actor.noise, &mut lane.action, &mut logp)
+            }
+            None => policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp),
+        };
+        sampled.map_err(|e| TrainError::model(ModelRole::Policy, "sample", at.iteration, e))?;
         if lane.action.iter().any(|a| !a.is_finite()) || !logp[0].is_finite() {
             return Err(TrainError::PolicyNonFinite { at });
         }
         lane.logp = logp[0];
         spec.action_space.clip_into(&lane.action, &mut lane.clipped);
         Ok(())
+    }
+}
+
+/// Moves the actor's noise to this step's, from its own generator (`fresh` is scratch of one
+/// value per action dimension): fresh at an episode's first step, then moved by [`next_noise`].
+fn step_noise(actor: &mut ActorState, rho: f64, fresh: &mut [f64]) {
+    for z in fresh.iter_mut() {
+        *z = StandardNormal.sample(&mut actor.rng);
+    }
+    if actor.episode_step == 0 || actor.noise.len() != fresh.len() {
+        actor.noise.clear();
+        actor.noise.extend_from_slice(fresh);
+    } else {
+        next_noise(rho, &mut actor.noise, fresh);
     }
 }
 

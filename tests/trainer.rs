@@ -1,11 +1,12 @@
 //! End-to-end facts about the trainer: batch composition, replay, reproducibility, and typed errors
 //! on a misbehaving env.
 
-use hippo_rl::config::{Algo, FutureReturn, HippoConfig, ImportanceCorrection, Minibatch, RareGoals};
+use hippo_rl::config::{Algo, CorrelatedNoise, FutureReturn, HippoConfig, ImportanceCorrection, Minibatch, RareGoals};
 use hippo_rl::env::{ActionSpace, EnvSpec, EpisodeStatus, GoalEnv, GoalObs, Step};
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::error::TrainError;
 use hippo_rl::nn::{GaussianPolicy, ValueNet};
+use hippo_rl::policy::{Inputs, Policy};
 use hippo_rl::relabel::{GoalStrategy, SegmentEnd};
 use hippo_rl::stats::IterationStats;
 use hippo_rl::trainer::Trainer;
@@ -869,4 +870,116 @@ fn the_travel_bonus_changes_what_is_learned_not_what_is_reported() {
         scales.push(t.travel_scale());
     }
     assert_eq!(scales, vec![5.0, 3.75, 2.5, 1.25, 0.0]);
+}
+
+/// The reference Gaussian policy, recording what the trainer asks of it while sampling: the noise
+/// it is given and whether that sample's log-probability is the policy's own; `takes` says whether
+/// it offers `sample_with_noise`.
+struct NoiseSpy {
+    inner: GaussianPolicy,
+    takes: bool,
+    noise: Vec<f64>,
+    fresh_samples: usize,
+    worst_logp_gap: f64,
+}
+
+impl Policy for NoiseSpy {
+    type Error = std::convert::Infallible;
+    fn action_dim(&self) -> usize {
+        self.inner.action_dim()
+    }
+    fn sample(&mut self, i: Inputs<'_>, r: &mut dyn Rng, a: &mut [f64], l: &mut [f64]) -> Result<(), Self::Error> {
+        self.fresh_samples += 1;
+        self.inner.sample(i, r, a, l)
+    }
+    fn takes_noise(&self) -> bool {
+        self.takes
+    }
+    fn sample_with_noise(&mut self, i: Inputs<'_>, n: &[f64], a: &mut [f64], l: &mut [f64]) -> Result<(), Self::Error> {
+        self.inner.sample_with_noise(i, n, a, l)?;
+        self.noise.extend_from_slice(n);
+        let (mut own, mut h) = (vec![0.0; l.len()], vec![0.0; l.len()]);
+        self.inner.log_prob(i, a, &mut own, &mut h)?;
+        for (x, y) in l.iter().zip(&own) {
+            self.worst_logp_gap = self.worst_logp_gap.max((x - y).abs());
+        }
+        Ok(())
+    }
+    fn mode(&mut self, i: Inputs<'_>, a: &mut [f64]) -> Result<(), Self::Error> {
+        self.inner.mode(i, a)
+    }
+    fn log_prob(&mut self, i: Inputs<'_>, a: &[f64], l: &mut [f64], h: &mut [f64]) -> Result<(), Self::Error> {
+        self.inner.log_prob(i, a, l, h)
+    }
+    fn forward_train(&mut self, i: Inputs<'_>, a: &[f64], l: &mut [f64], h: &mut [f64]) -> Result<(), Self::Error> {
+        self.inner.forward_train(i, a, l, h)
+    }
+    fn backward(&mut self, dl: &[f64], dh: &[f64]) -> Result<f64, Self::Error> {
+        self.inner.backward(dl, dh)
+    }
+    fn apply_gradients(&mut self, scale: f64, lr: f64) -> Result<(), Self::Error> {
+        self.inner.apply_gradients(scale, lr)
+    }
+}
+
+/// What the spy saw: the noise it was given, how many fresh samples it drew, the largest gap
+/// between a recorded log-probability and the policy's own.
+struct Seen {
+    noise: Vec<f64>,
+    fresh_samples: usize,
+    worst_logp_gap: f64,
+}
+
+/// Two iterations of 256 steps on one PointReach actor (50-step episodes) with the spy.
+fn noise_run(noise: Option<CorrelatedNoise>, takes: bool) -> Result<Seen, TrainError> {
+    let mut cfg = small(Algo::Hippo);
+    cfg.correlated_noise = noise;
+    let (inner, v) = models(3);
+    let spy = NoiseSpy { inner, takes, noise: Vec::new(), fresh_samples: 0, worst_logp_gap: 0.0 };
+    let env = PointReach::new(RewardType::Sparse);
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), spy, v)?;
+    t.run(2, &mut ()).unwrap();
+    let spy = t.policy();
+    Ok(Seen { noise: spy.noise.clone(), fresh_samples: spy.fresh_samples, worst_logp_gap: spy.worst_logp_gap })
+}
+
+#[test]
+fn correlated_noise_is_standard_normal_correlated_rho_within_episodes_and_fresh_at_each_start() {
+    let spy = noise_run(Some(CorrelatedNoise { rho: 0.9 }), true).unwrap();
+    assert_eq!(spy.fresh_samples, 0, "every action came from the given noise");
+    let (d, len) = (3, 50);
+    assert_eq!(spy.noise.len(), 512 * d);
+    assert!(spy.worst_logp_gap < 1e-9, "the recorded log-probability is the policy's: gap {}", spy.worst_logp_gap);
+    let rows: Vec<&[f64]> = spy.noise.chunks_exact(d).collect();
+    let var = spy.noise.iter().map(|x| x * x).sum::<f64>() / spy.noise.len() as f64;
+    // lag-1 products within episodes, and across an episode's end (where the noise starts afresh)
+    let (mut within, mut n_within, mut across, mut n_across) = (0.0, 0.0, 0.0, 0.0);
+    for t in 1..rows.len() {
+        let p: f64 = (0..d).map(|j| rows[t][j] * rows[t - 1][j]).sum();
+        if t % len == 0 {
+            across += p;
+            n_across += d as f64;
+        } else {
+            within += p;
+            n_within += d as f64;
+        }
+    }
+    let (within, across) = (within / n_within / var, across / n_across / var);
+    println!("variance {var:.3}, lag-1 correlation within episodes {within:.3}, across their ends {across:.3}");
+    // 1,536 values, about 150 independent ones at rho 0.9: the variance within 0.3 of 1
+    assert!((var - 1.0).abs() < 0.3, "variance {var}");
+    assert!((within - 0.9).abs() < 0.08, "lag-1 correlation {within}");
+    // 30 pairs across episode ends: a fresh start's products average near 0, held noise near 0.9
+    assert!(across.abs() < 0.5, "across episode ends {across}");
+
+    // without it, the policy draws its own noise
+    let spy = noise_run(None, true).unwrap();
+    assert_eq!((spy.fresh_samples, spy.noise.len()), (512, 0));
+}
+
+#[test]
+fn correlated_noise_with_a_policy_that_takes_none_is_a_setup_error() {
+    let e = noise_run(Some(CorrelatedNoise::default()), false).err().expect("a setup error");
+    assert!(matches!(e, TrainError::Setup(_)), "{e:?}");
+    assert!(e.to_string().contains("correlated_noise") && e.to_string().contains("sample_with_noise"), "{e}");
 }

@@ -156,14 +156,16 @@ impl CandleGaussianPolicy {
     }
 }
 
-impl Policy for CandleGaussianPolicy {
-    type Error = Error;
-
-    fn action_dim(&self) -> usize {
-        self.action_dim
-    }
-
-    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) -> Result<()> {
+impl CandleGaussianPolicy {
+    /// `mu + sigma * eps` for every row, with `eps(k)` the standard-normal draw of action value `k`
+    /// (row-major, asked for in that order), and each row's log-probability.
+    fn sample_rows(
+        &mut self,
+        inputs: Inputs<'_>,
+        mut eps: impl FnMut(usize) -> f64,
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<()> {
         let mu = self.mean_rows(inputs)?;
         let d = self.action_dim;
         let ls = self.log_std()?;
@@ -172,13 +174,41 @@ impl Policy for CandleGaussianPolicy {
         for i in 0..inputs.len() {
             let mut sq = 0.0;
             for j in 0..d {
-                let eps: f64 = StandardNormal.sample(rng);
-                actions[i * d + j] = mu[i * d + j] + ls[j].exp() * eps;
-                sq += eps * eps;
+                let e = eps(i * d + j);
+                actions[i * d + j] = mu[i * d + j] + ls[j].exp() * e;
+                sq += e * e;
             }
             logp[i] = -0.5 * sq - sum_ls - log_norm;
         }
         Ok(())
+    }
+}
+
+impl Policy for CandleGaussianPolicy {
+    type Error = Error;
+
+    fn action_dim(&self) -> usize {
+        self.action_dim
+    }
+
+    fn sample(&mut self, inputs: Inputs<'_>, rng: &mut dyn Rng, actions: &mut [f64], logp: &mut [f64]) -> Result<()> {
+        self.sample_rows(inputs, |_| StandardNormal.sample(&mut *rng), actions, logp)
+    }
+
+    fn takes_noise(&self) -> bool {
+        true
+    }
+
+    fn sample_with_noise(
+        &mut self,
+        inputs: Inputs<'_>,
+        noise: &[f64],
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<()> {
+        let m = inputs.len() * self.action_dim;
+        assert_eq!(noise.len(), m, "noise must hold {m} values, one per action value");
+        self.sample_rows(inputs, |k| noise[k], actions, logp)
     }
 
     fn mode(&mut self, inputs: Inputs<'_>, actions: &mut [f64]) -> Result<()> {

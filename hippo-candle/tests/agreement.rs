@@ -64,6 +64,13 @@ fn the_policy_agrees_with_the_reference_in_outputs_gradients_and_updates() {
         candle.sample(inputs, &mut ChaCha8Rng::seed_from_u64(9), &mut ac, &mut lc).unwrap();
         close("sampled actions", &ac, &ar);
         close("sampled log-probs", &lc, &lr_);
+        // and with the noise given, as correlated exploration noise is
+        assert!(candle.takes_noise());
+        let noise: Vec<f64> = (0..n * ad).map(|_| rng.random_range(-3.0..3.0)).collect();
+        reference.sample_with_noise(inputs, &noise, &mut ar, &mut lr_).unwrap();
+        candle.sample_with_noise(inputs, &noise, &mut ac, &mut lc).unwrap();
+        close("actions from given noise", &ac, &ar);
+        close("log-probs from given noise", &lc, &lr_);
     }
 }
 

@@ -371,6 +371,37 @@ impl<T: Real> StdSource<'_, T> {
     }
 }
 
+impl<T: Real> GaussianPolicy<T> {
+    /// `mu + sigma * eps` for every row, with `eps(k)` the standard-normal draw of action value
+    /// `k` (row-major, asked for in that order), and each row's log-probability.
+    fn sample_rows(
+        &mut self,
+        inputs: Inputs<'_>,
+        mut eps: impl FnMut(usize) -> f64,
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) {
+        self.check(&inputs);
+        let (n, d) = (inputs.len(), self.action_dim);
+        assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
+        assert_eq!(logp.len(), n, "logp must hold {n} values");
+        let log_norm = self.log_norm();
+        let std = StdSource { state: self.state_std, params: &self.log_std, bounds: self.std_bounds, d };
+        let mu = self.mean.forward_filled(n, false, |x| fill_inputs(inputs, x));
+        for i in 0..n {
+            let (mut sq, mut sum_ls) = (0.0, 0.0);
+            for j in 0..d {
+                let e = eps(i * d + j);
+                let (ls, _) = std.get(mu, i, j);
+                actions[i * d + j] = mu[(i, j)].to_f64() + ls.exp() * e;
+                sq += e * e;
+                sum_ls += ls;
+            }
+            logp[i] = -0.5 * sq - sum_ls - log_norm;
+        }
+    }
+}
+
 impl<T: Real> Policy for GaussianPolicy<T> {
     type Error = Infallible;
 
@@ -385,24 +416,24 @@ impl<T: Real> Policy for GaussianPolicy<T> {
         actions: &mut [f64],
         logp: &mut [f64],
     ) -> Result<(), Infallible> {
-        self.check(&inputs);
-        let (n, d) = (inputs.len(), self.action_dim);
-        assert_eq!(actions.len(), n * d, "actions must hold {n} rows of {d}");
-        assert_eq!(logp.len(), n, "logp must hold {n} values");
-        let log_norm = self.log_norm();
-        let std = StdSource { state: self.state_std, params: &self.log_std, bounds: self.std_bounds, d };
-        let mu = self.mean.forward_filled(n, false, |x| fill_inputs(inputs, x));
-        for i in 0..n {
-            let (mut sq, mut sum_ls) = (0.0, 0.0);
-            for j in 0..d {
-                let eps: f64 = StandardNormal.sample(rng);
-                let (ls, _) = std.get(mu, i, j);
-                actions[i * d + j] = mu[(i, j)].to_f64() + ls.exp() * eps;
-                sq += eps * eps;
-                sum_ls += ls;
-            }
-            logp[i] = -0.5 * sq - sum_ls - log_norm;
-        }
+        self.sample_rows(inputs, |_| StandardNormal.sample(&mut *rng), actions, logp);
+        Ok(())
+    }
+
+    fn takes_noise(&self) -> bool {
+        true
+    }
+
+    fn sample_with_noise(
+        &mut self,
+        inputs: Inputs<'_>,
+        noise: &[f64],
+        actions: &mut [f64],
+        logp: &mut [f64],
+    ) -> Result<(), Infallible> {
+        let m = inputs.len() * self.action_dim;
+        assert_eq!(noise.len(), m, "noise must hold {m} values, one per action value");
+        self.sample_rows(inputs, |k| noise[k], actions, logp);
         Ok(())
     }
 
@@ -659,6 +690,38 @@ mod tests {
         for (x, y) in lp.iter().zip(&lp2) {
             assert!((x - y).abs() < 1e-10);
         }
+    }
+
+    #[test]
+    fn given_noise_gives_the_mean_plus_sigma_times_it_and_the_same_draws_as_sample() {
+        let mut pi = policy();
+        let (obs, goals) = ([0.3, -0.1, 0.8, 1.0, 0.0, -2.0], [0.2, 0.5, -0.4, 0.1]);
+        let inputs = Inputs::new(&obs, &goals, 3, 2);
+        assert!(pi.takes_noise());
+        let noise = [0.5, -1.5, 2.0, 0.25];
+        let (mut a, mut lp) = ([0.0; 4], [0.0; 2]);
+        pi.sample_with_noise(inputs, &noise, &mut a, &mut lp).unwrap();
+        let mut mu = [0.0; 4];
+        pi.mode(inputs, &mut mu);
+        for (k, ls) in [-0.3f64, 0.4, -0.3, 0.4].into_iter().enumerate() {
+            assert!((a[k] - (mu[k] + ls.exp() * noise[k])).abs() < 1e-12, "action {k}");
+        }
+        let (mut lp2, mut h) = ([0.0; 2], [0.0; 2]);
+        pi.log_prob(inputs, &a, &mut lp2, &mut h).unwrap();
+        for (x, y) in lp.iter().zip(&lp2) {
+            assert!((x - y).abs() < 1e-10, "{x} vs {y}");
+        }
+        // sample is sample_with_noise on the generator's draws, taken in row-major order
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let drawn: Vec<f64> = (0..4).map(|_| StandardNormal.sample(&mut rng)).collect();
+        let (mut b, mut lpb) = ([0.0; 4], [0.0; 2]);
+        pi.sample(inputs, &mut ChaCha8Rng::seed_from_u64(5), &mut b, &mut lpb).unwrap();
+        pi.sample_with_noise(inputs, &drawn, &mut a, &mut lp).unwrap();
+        assert_eq!((a, lp), (b, lpb));
+        let wrong = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pi.sample_with_noise(inputs, &noise[..3], &mut a, &mut lp).unwrap()
+        }));
+        assert!(wrong.is_err(), "noise of the wrong length is refused");
     }
 
     #[test]

@@ -33,6 +33,10 @@ struct SavedActor {
     /// which resume with a fresh one (the job's actor 0 never draws from it).
     #[serde(default)]
     relabel_rng: Option<ChaCha8Rng>,
+    /// The actor's correlated exploration noise (`correlated_noise`); empty without it, and in
+    /// checkpoints written before it existed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    noise: Vec<f64>,
 }
 
 /// Everything that is not a tensor, as JSON in the metadata.
@@ -187,6 +191,7 @@ fn restore_actor<E: GoalEnv>(
         episode_actions: actions.to_vec(),
         after_fault: saved.after_fault,
         start_achieved,
+        noise: saved.noise,
     })
 }
 
@@ -221,6 +226,7 @@ where
                 reset_rng: a.reset_rng.clone(),
                 after_fault: a.after_fault,
                 relabel_rng: Some(relabel.clone()),
+                noise: a.noise.clone(),
             });
         }
         for (s, slot) in self.replay.iter().enumerate() {
@@ -289,7 +295,7 @@ where
         let cfg = state.config.check().map_err(|e| CheckpointError::Corrupt(format!("its config: {e}")))?;
         let spec = super::check_setup(&envs, eval_env.as_ref(), &policy)
             .map_err(|e| CheckpointError::Mismatch(e.to_string()))?;
-        super::check_policy_step(&cfg, &policy).map_err(|e| CheckpointError::Mismatch(e.to_string()))?;
+        super::check_policy_can(&cfg, &policy).map_err(|e| CheckpointError::Mismatch(e.to_string()))?;
         if envs.len() != state.n_envs {
             return Err(CheckpointError::Mismatch(format!(
                 "it was saved with {} envs, {} were given: resume with as many envs (actors) as the run had",

@@ -878,8 +878,14 @@ fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: 
     Ok(spec)
 }
 
-/// That the policy can take the config's policy step.
-fn check_policy_step<P: Policy>(cfg: &CheckedConfig, policy: &P) -> Result<(), TrainError> {
+/// That the policy can do what the config asks of it: its noise and its policy step.
+fn check_policy_can<P: Policy>(cfg: &CheckedConfig, policy: &P) -> Result<(), TrainError> {
+    if cfg.correlated_noise.is_some() && !policy.takes_noise() {
+        return Err(TrainError::Setup(
+            "correlated_noise needs a policy that implements `takes_noise` and `sample_with_noise` (of `Policy`)"
+                .to_string(),
+        ));
+    }
     match cfg.policy_step {
         PolicyStep::NaturalGradient(_) => {
             natural_step::unsupported(policy).map_or(Ok(()), |m| Err(TrainError::Setup(m)))
@@ -908,7 +914,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
         value: V,
     ) -> Result<Self, TrainError> {
         let spec = check_setup(&envs, eval_env.as_ref(), &policy)?;
-        check_policy_step(&cfg, &policy)?;
+        check_policy_can(&cfg, &policy)?;
         let mut actors = Vec::with_capacity(envs.len());
         for (i, env) in envs.iter_mut().enumerate() {
             let rng = ChaCha8Rng::seed_from_u64(stream_seed(cfg.seed, data_parallel::actor_stream(i)));
@@ -1105,6 +1111,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             &mut per_actor,
             threads,
             cfg.env_faults,
+            cfg.correlated_noise.map(|c| c.rho),
         )?;
         st.guards.env_resets = st.env_faults.len();
         let finished: Vec<EpisodeRecord> = per_actor.into_iter().flatten().collect();
