@@ -15,13 +15,14 @@ mod common;
 
 use clap::Parser;
 use hippo_rl::checkpoint::{Checkpoint, Persist};
+use hippo_rl::config::CorrelatedNoise;
 use hippo_rl::env::{ActionSpace, GoalEnv};
 use hippo_rl::envs::PointReach;
 use hippo_rl::error::TrainError;
 use hippo_rl::nn::{GaussianPolicy, Precision};
 use hippo_rl::normalize::InputNorm;
 use hippo_rl::policy::Policy;
-use hippo_rl::trainer::{EvalEpisode, Evaluation, evaluate_each, evaluate_each_sampled};
+use hippo_rl::trainer::{EvalEpisode, Evaluation, evaluate_each, evaluate_each_sampled, evaluate_each_with_noise};
 use rand::SeedableRng;
 use std::error::Error;
 use std::path::PathBuf;
@@ -58,7 +59,8 @@ struct Args {
     grasped_starts: bool,
     /// Act with the policy's sampled actions, as the training rollouts do, instead of its mean:
     /// what exploration reaches (e.g. how often a block is lifted), not the policy's success. The
-    /// goals are those of the deterministic run with the same `--seed`.
+    /// goals are those of the deterministic run with the same `--seed`. A run trained with
+    /// `correlated_noise` is sampled with its noise held the same way.
     #[arg(long)]
     sampled: bool,
 }
@@ -221,17 +223,25 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
     let mut norm = InputNorm::new(spec.obs_dim, spec.goal_dim, 10.0, true);
     norm.load_state("norm.", &ck.tensors).map_err(|e| e.in_file(path))?;
     let (episodes, mut goals) = (&args.episodes, rand_chacha::ChaCha8Rng::seed_from_u64(args.seed));
+    let acting = match (args.sampled, trained_noise(ck)?) {
+        (false, _) => Acting::Mode,
+        (true, None) => Acting::Sampled,
+        (true, Some(noise)) => {
+            eprintln!("{}: sampling with the noise held over steps (rho {}), as it trained", path.display(), noise.rho);
+            Acting::Held(noise)
+        }
+    };
     let t0 = std::time::Instant::now();
     // the policy in the precision it was trained in
     let (e, each) = match common::checkpoint_precision(ck)? {
         Precision::F64 => {
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            episodes_of(args.sampled, &mut env, &mut policy, &norm, *episodes, &mut goals)?
+            episodes_of(acting, &mut env, &mut policy, &norm, *episodes, &mut goals)?
         }
         Precision::F32 => {
             let mut policy = policy.cast::<f32>();
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            episodes_of(args.sampled, &mut env, &mut policy, &norm, *episodes, &mut goals)?
+            episodes_of(acting, &mut env, &mut policy, &norm, *episodes, &mut goals)?
         }
         other => return Err(format!("{}: the examples do not build {other} networks", path.display()).into()),
     };
@@ -266,19 +276,41 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
     Ok(())
 }
 
+/// How the evaluated policy acts.
+#[derive(Clone, Copy)]
+enum Acting {
+    /// Its mean.
+    Mode,
+    /// Its sampled actions, fresh noise every step.
+    Sampled,
+    /// Its sampled actions, the noise held over steps as the run's `correlated_noise` held it.
+    Held(CorrelatedNoise),
+}
+
+/// The run's `correlated_noise`, from the trainer's state in the checkpoint's metadata (`None`
+/// for a run without it, or a checkpoint that does not hold the trainer's state).
+fn trained_noise(ck: &Checkpoint) -> Result<Option<CorrelatedNoise>, Box<dyn Error>> {
+    let Ok(state) = ck.meta("trainer") else { return Ok(None) };
+    let state: serde_json::Value = serde_json::from_str(state)?;
+    match state.pointer("/config/correlated_noise") {
+        None | Some(serde_json::Value::Null) => Ok(None),
+        Some(v) => Ok(Some(serde_json::from_value(v.clone())?)),
+    }
+}
+
 /// The episodes of a deterministic evaluation, or of one with sampled actions.
 fn episodes_of<E: GoalEnv, P: Policy>(
-    sampled: bool,
+    acting: Acting,
     env: &mut E,
     policy: &mut P,
     norm: &InputNorm,
     episodes: usize,
     goals: &mut rand_chacha::ChaCha8Rng,
 ) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
-    if sampled {
-        evaluate_each_sampled(env, policy, norm, episodes, goals, 0)
-    } else {
-        evaluate_each(env, policy, norm, episodes, goals, 0)
+    match acting {
+        Acting::Mode => evaluate_each(env, policy, norm, episodes, goals, 0),
+        Acting::Sampled => evaluate_each_sampled(env, policy, norm, episodes, goals, 0),
+        Acting::Held(noise) => evaluate_each_with_noise(env, policy, norm, episodes, goals, 0, noise),
     }
 }
 

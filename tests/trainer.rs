@@ -983,3 +983,33 @@ fn correlated_noise_with_a_policy_that_takes_none_is_a_setup_error() {
     assert!(matches!(e, TrainError::Setup(_)), "{e:?}");
     assert!(e.to_string().contains("correlated_noise") && e.to_string().contains("sample_with_noise"), "{e}");
 }
+
+#[test]
+fn an_evaluation_with_held_noise_holds_it_within_episodes_on_the_deterministic_goals() {
+    use hippo_rl::normalize::InputNorm;
+    use hippo_rl::trainer::{evaluate_each, evaluate_each_with_noise};
+    let (inner, _) = models(4);
+    let mut spy = NoiseSpy { inner, takes: true, noise: Vec::new(), fresh_samples: 0, worst_logp_gap: 0.0 };
+    let mut env = PointReach::new(RewardType::Sparse);
+    let norm = InputNorm::new(6, 3, 10.0, false);
+    let rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let noise = CorrelatedNoise { rho: 0.95 };
+    let (_, held) = evaluate_each_with_noise(&mut env, &mut spy, &norm, 6, &mut rng.clone(), 0, noise).unwrap();
+    let (_, plain) = evaluate_each(&mut env, &mut spy, &norm, 6, &mut rng.clone(), 0).unwrap();
+    let goals = |e: &[hippo_rl::trainer::EvalEpisode]| e.iter().map(|x| x.desired_goal.clone()).collect::<Vec<_>>();
+    assert_eq!(goals(&held), goals(&plain), "the same goals as the deterministic evaluation");
+    assert_eq!((spy.noise.len(), spy.fresh_samples), (6 * 50 * 3, 0));
+    assert!(spy.worst_logp_gap < 1e-9);
+    let rows: Vec<&[f64]> = spy.noise.chunks_exact(3).collect();
+    let lag1 = (1..rows.len())
+        .filter(|t| t % 50 != 0)
+        .map(|t| (0..3).map(|j| rows[t][j] * rows[t - 1][j]).sum::<f64>())
+        .sum::<f64>()
+        / (3.0 * (rows.len() - 6) as f64);
+    let var = spy.noise.iter().map(|x| x * x).sum::<f64>() / spy.noise.len() as f64;
+    println!("held evaluation noise: variance {var:.3}, lag-1 {:.3}", lag1 / var);
+    assert!(lag1 / var > 0.85, "lag-1 correlation {}", lag1 / var);
+    spy.takes = false;
+    let e = evaluate_each_with_noise(&mut env, &mut spy, &norm, 1, &mut rng.clone(), 0, noise).unwrap_err();
+    assert!(matches!(e, TrainError::Setup(_)), "{e:?}");
+}

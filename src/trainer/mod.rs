@@ -20,6 +20,7 @@ use crate::rollout::{ActorState, EpisodeRecord, Rollout, collect, reset_actor};
 use crate::stats::{GuardCounts, IterationStats, goal_distance};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use std::collections::VecDeque;
 
 mod checkpoint;
@@ -682,6 +683,9 @@ enum Acting {
     Mode,
     /// A sampled action ([`Policy::sample`]), as the rollouts act.
     Sample,
+    /// A sampled action with the noise held over the episode's steps with this `rho`
+    /// ([`Policy::sample_with_noise`]), as the rollouts act with `correlated_noise`.
+    Held(f64),
 }
 
 /// Runs deterministic (mean-action) episodes on `env` and averages what they did; every figure is
@@ -730,6 +734,32 @@ pub fn evaluate_each_sampled<E: GoalEnv, P: Policy + ?Sized>(
     Ok((e, each))
 }
 
+/// [`evaluate_each_sampled`] with the noise held over each episode's steps as `noise` holds it
+/// in the training rollouts ([`CorrelatedNoise`](crate::config::CorrelatedNoise)): what a run
+/// trained with `correlated_noise` explores. The goals are those of [`evaluate_each`] with the same
+/// `rng`. A policy without [`Policy::sample_with_noise`] is a [`TrainError::Setup`].
+pub fn evaluate_each_with_noise<E: GoalEnv, P: Policy + ?Sized>(
+    env: &mut E,
+    policy: &mut P,
+    norm: &InputNorm,
+    episodes: usize,
+    rng: &mut ChaCha8Rng,
+    iteration: usize,
+    noise: crate::config::CorrelatedNoise,
+) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
+    if !policy.takes_noise() {
+        return Err(TrainError::Setup(
+            "an evaluation with held noise needs a policy that implements `takes_noise` and `sample_with_noise` (of \
+             `Policy`)"
+                .to_string(),
+        ));
+    }
+    let mut each = Vec::with_capacity(episodes);
+    let plan = EvalPlan { episodes, iteration, acting: Acting::Held(noise.rho) };
+    let e = evaluation(env, policy, norm, rng, plan, Some(&mut each))?;
+    Ok((e, each))
+}
+
 fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
     env: &mut E,
     policy: &mut P,
@@ -746,6 +776,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
     let mut noise = rng.clone();
     noise.set_stream(1);
     let mut logp = [0.0];
+    let (mut held, mut fresh) = (vec![0.0; ad], vec![0.0; ad]);
     let (mut successes, mut reached, mut total, mut distance, mut travel) = (0usize, 0usize, 0.0, 0.0, 0.0);
     for ep in 0..episodes {
         let at = Location { iteration, env_index: Location::EVAL_ENV, step: 0 };
@@ -763,6 +794,15 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
             let (acted, call) = match acting {
                 Acting::Mode => (policy.mode(inputs, &mut act), "mode"),
                 Acting::Sample => (policy.sample(inputs, &mut noise, &mut act, &mut logp), "sample"),
+                Acting::Held(rho) => {
+                    fresh.iter_mut().for_each(|z| *z = StandardNormal.sample(&mut noise));
+                    if step == 0 {
+                        held.copy_from_slice(&fresh);
+                    } else {
+                        crate::noise::next_noise(rho, &mut held, &fresh);
+                    }
+                    (policy.sample_with_noise(inputs, &held, &mut act, &mut logp), "sample_with_noise")
+                }
             };
             acted.map_err(|e| TrainError::model(ModelRole::Policy, call, iteration, e))?;
             spec.action_space.clip_into(&act, &mut clipped);
