@@ -227,7 +227,12 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
         (false, _) => Acting::Mode,
         (true, None) => Acting::Sampled,
         (true, Some(noise)) => {
-            eprintln!("{}: sampling with the noise held over steps (rho {}), as it trained", path.display(), noise.rho);
+            eprintln!(
+                "{}: sampling with the noise held over steps (rho {}, dimensions {}), as it trained",
+                path.display(),
+                noise.rho,
+                noise.dims.as_ref().map_or("all".to_string(), |d| format!("{d:?}"))
+            );
             Acting::Held(noise)
         }
     };
@@ -236,12 +241,12 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
     let (e, each) = match common::checkpoint_precision(ck)? {
         Precision::F64 => {
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            episodes_of(acting, &mut env, &mut policy, &norm, *episodes, &mut goals)?
+            episodes_of(&acting, &mut env, &mut policy, &norm, *episodes, &mut goals)?
         }
         Precision::F32 => {
             let mut policy = policy.cast::<f32>();
             policy.load_state("policy.", &ck.tensors).map_err(|e| e.in_file(path))?;
-            episodes_of(acting, &mut env, &mut policy, &norm, *episodes, &mut goals)?
+            episodes_of(&acting, &mut env, &mut policy, &norm, *episodes, &mut goals)?
         }
         other => return Err(format!("{}: the examples do not build {other} networks", path.display()).into()),
     };
@@ -277,7 +282,7 @@ fn report<E: GoalEnv>(args: &Args, ck: &Checkpoint, path: &std::path::Path, mut 
 }
 
 /// How the evaluated policy acts.
-#[derive(Clone, Copy)]
+#[derive(Clone)]
 enum Acting {
     /// Its mean.
     Mode,
@@ -300,7 +305,7 @@ fn trained_noise(ck: &Checkpoint) -> Result<Option<CorrelatedNoise>, Box<dyn Err
 
 /// The episodes of a deterministic evaluation, or of one with sampled actions.
 fn episodes_of<E: GoalEnv, P: Policy>(
-    acting: Acting,
+    acting: &Acting,
     env: &mut E,
     policy: &mut P,
     norm: &InputNorm,

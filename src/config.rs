@@ -351,18 +351,22 @@ impl Default for TravelBonus {
 /// policy acts on it ([`crate::policy::Policy::sample_with_noise`]; a Gaussian policy takes
 /// `mu + sigma * eps_t`). Every step's noise is still exactly standard normal, so the log-probability
 /// recorded for PPO's ratio is the policy's own; what changes is that a push in one direction is
-/// held for some `1 / (1 - rho)` steps instead of one. Evaluation with the mean is untouched. As
-/// JSON, with its default: `{"rho": 0.9}`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// held for some `1 / (1 - rho)` steps instead of one. `dims` holds only some action dimensions'
+/// noise (e.g. `[3]`, a Fetch gripper's fingers). Evaluation with the mean is untouched. As JSON,
+/// with its defaults: `{"rho": 0.9, "dims": null}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CorrelatedNoise {
     /// How much of the last step's noise each step keeps, in `[0, 1)` (0: fresh noise every step).
     pub rho: f64,
+    /// The action dimensions whose noise is held (each below the action's width, none twice); the
+    /// others get fresh noise every step. `None` holds every dimension.
+    pub dims: Option<Vec<usize>>,
 }
 
 impl Default for CorrelatedNoise {
     fn default() -> Self {
-        CorrelatedNoise { rho: 0.9 }
+        CorrelatedNoise { rho: 0.9, dims: None }
     }
 }
 
@@ -854,6 +858,17 @@ impl HippoConfig {
             && !(c.rho.is_finite() && (0.0..1.0).contains(&c.rho))
         {
             return Err(err("correlated_noise.rho", format!("{} must be in [0, 1)", c.rho)));
+        }
+        if let Some(dims) = self.correlated_noise.as_ref().and_then(|c| c.dims.as_ref()) {
+            let mut sorted = dims.clone();
+            sorted.sort_unstable();
+            sorted.dedup();
+            if dims.is_empty() || sorted.len() != dims.len() {
+                return Err(err(
+                    "correlated_noise.dims",
+                    format!("{dims:?} must name at least one action dimension, none twice (null holds them all)"),
+                ));
+            }
         }
         if let PolicyStep::NaturalGradient(ng) = &self.policy_step {
             positive("policy_step.NaturalGradient.max_kl", ng.max_kl)?;

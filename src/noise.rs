@@ -23,6 +23,42 @@ pub fn next_noise(rho: f64, eps: &mut [f64], fresh: &[f64]) {
     }
 }
 
+/// One step of an actor's held noise `eps` (one value per action dimension), from this step's
+/// fresh standard-normal draws `fresh`: at an episode's first step (`first`, or while `eps` has
+/// no values yet) `eps` becomes `fresh`; after that it moves by [`next_noise`] on the dimensions
+/// in `dims` (every dimension for `None`) and is `fresh` on the others.
+///
+/// ```
+/// let mut eps = vec![];
+/// hippo_rl::noise::step_held(0.5, Some(&[1]), false, &mut eps, &[1.0, 1.0]);
+/// assert_eq!(eps, [1.0, 1.0]); // nothing held yet: fresh
+/// hippo_rl::noise::step_held(0.5, Some(&[1]), false, &mut eps, &[0.0, 0.0]);
+/// assert_eq!(eps, [0.0, 0.5]); // dimension 0 fresh, dimension 1 keeps half
+/// ```
+///
+/// # Panics
+///
+/// If a dimension in `dims` is not below `fresh.len()`.
+pub fn step_held(rho: f64, dims: Option<&[usize]>, first: bool, eps: &mut Vec<f64>, fresh: &[f64]) {
+    if first || eps.len() != fresh.len() {
+        eps.clear();
+        eps.extend_from_slice(fresh);
+        return;
+    }
+    match dims {
+        None => next_noise(rho, eps, fresh),
+        Some(dims) => {
+            let held: Vec<f64> = dims.iter().map(|&j| eps[j]).collect();
+            eps.copy_from_slice(fresh);
+            for (&j, last) in dims.iter().zip(held) {
+                let mut one = [last];
+                next_noise(rho, &mut one, &fresh[j..j + 1]);
+                eps[j] = one[0];
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -48,6 +84,32 @@ mod tests {
         next_noise(0.0, &mut eps, &[0.1, 0.2, -0.3]);
         assert_eq!(eps, [0.1, 0.2, -0.3]);
         assert!(std::panic::catch_unwind(|| next_noise(0.5, &mut [0.0; 2], &[0.0; 3])).is_err());
+    }
+
+    #[test]
+    fn held_dimensions_move_by_next_noise_and_the_others_are_fresh() {
+        let (fresh, later) = ([0.3, -1.0, 2.0], [1.0, 0.5, -0.5]);
+        for first in [true, false] {
+            let mut eps = vec![0.7, 0.7, 0.7];
+            step_held(0.6, Some(&[0, 2]), first, &mut eps, &fresh);
+            let expect = if first { fresh.to_vec() } else { vec![0.6 * 0.7 + 0.8 * 0.3, -1.0, 0.6 * 0.7 + 0.8 * 2.0] };
+            assert!(
+                eps.iter().zip(&expect).all(|(a, b)| (a - b).abs() < 1e-12),
+                "first {first}: {eps:?} vs {expect:?}"
+            );
+        }
+        // every dimension held: next_noise itself
+        let mut eps = fresh.to_vec();
+        step_held(0.6, None, false, &mut eps, &later);
+        let mut direct = fresh;
+        next_noise(0.6, &mut direct, &later);
+        assert_eq!(eps, direct);
+        // nothing held yet: fresh, whatever `first` says
+        let mut eps = Vec::new();
+        step_held(0.6, None, false, &mut eps, &later);
+        assert_eq!(eps, later);
+        let out_of_range = std::panic::catch_unwind(|| step_held(0.6, Some(&[3]), false, &mut vec![0.0; 3], &[0.0; 3]));
+        assert!(out_of_range.is_err());
     }
 
     proptest! {

@@ -1,10 +1,11 @@
 //! Collecting experience: one actor's steps of one iteration ([`Rollout`]) and the loop that fills
 //! it ([`collect`]). Collection is kept apart from learning so that actors can later run on threads.
 
+use crate::config::CorrelatedNoise;
 use crate::config::EnvFaults;
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv, GoalObs};
 use crate::error::{Location, ModelRole, TrainError};
-use crate::noise::next_noise;
+use crate::noise::step_held;
 use crate::normalize::InputNorm;
 use crate::policy::{Inputs, Policy};
 use crate::stats::goal_distance;
@@ -343,7 +344,7 @@ impl<E: GoalEnv> Lane<'_, E> {
 ///
 /// With `faults = EnvFaults::Reset`, a failed env step resets that env instead (see
 /// [`EnvFaults`]); the returned list describes each such fault, in (env, step) order. With
-/// `noise_rho`, each actor's actions come from its correlated noise
+/// `noise`, each actor's actions come from its correlated noise
 /// ([`crate::config::CorrelatedNoise`]) through [`Policy::sample_with_noise`].
 #[allow(clippy::too_many_arguments)]
 pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
@@ -357,7 +358,7 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     episodes: &mut [Vec<EpisodeRecord>],
     threads: usize,
     faults: EnvFaults,
-    noise_rho: Option<f64>,
+    noise: Option<&CorrelatedNoise>,
 ) -> Result<Vec<String>, TrainError> {
     let Some(first) = envs.first() else { return Ok(Vec::new()) };
     let spec = first.spec().clone();
@@ -388,7 +389,7 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
     let fail_step = AtomicUsize::new(usize::MAX);
     let failures: Mutex<Vec<(usize, usize, TrainError)>> = Mutex::new(Vec::new());
     let run_block = |start: usize, lanes: &mut [Lane<'_, E>]| {
-        let mut sampler = Sampler::new(&spec, noise_rho);
+        let mut sampler = Sampler::new(&spec, noise);
         for step in 0..n_steps {
             if step > fail_step.load(Ordering::Acquire) {
                 return;
@@ -428,18 +429,18 @@ pub fn collect<E: GoalEnv + Send, P: Policy + Send + ?Sized>(
 }
 
 /// The policy's side of a step: normalise an actor's observation, sample, check, clip.
-struct Sampler {
+struct Sampler<'n> {
     nobs: Vec<f64>,
     ngoal: Vec<f64>,
-    /// `rho` of the correlated noise, or `None` for the policy's own fresh draws.
-    rho: Option<f64>,
+    /// The correlated noise, or `None` for the policy's own fresh draws.
+    noise: Option<&'n CorrelatedNoise>,
     fresh: Vec<f64>,
 }
 
-impl Sampler {
-    fn new(spec: &EnvSpec, rho: Option<f64>) -> Self {
+impl<'n> Sampler<'n> {
+    fn new(spec: &EnvSpec, noise: Option<&'n CorrelatedNoise>) -> Self {
         let fresh = vec![0.0; spec.action_dim()];
-        Sampler { nobs: vec![0.0; spec.obs_dim], ngoal: vec![0.0; spec.goal_dim], rho, fresh }
+        Sampler { nobs: vec![0.0; spec.obs_dim], ngoal: vec![0.0; spec.goal_dim], noise, fresh }
     }
 
     fn sample<E, P: Policy + ?Sized>(
@@ -454,9 +455,9 @@ impl Sampler {
         norm.goal_rows(&lane.actor.obs.desired_goal, &lane.actor.obs.achieved_goal, &mut self.ngoal);
         let mut logp = [0.0];
         let inputs = Inputs::new(&self.nobs, &self.ngoal, spec.obs_dim, spec.goal_dim);
-        let sampled = match self.rho {
-            Some(rho) => {
-                step_noise(lane.actor, rho, &mut self.fresh);
+        let sampled = match self.noise {
+            Some(noise) => {
+                step_noise(lane.actor, noise, &mut self.fresh);
                 policy.sample_with_noise(inputs, &lane.actor.noise, &mut lane.action, &mut logp)
             }
             None => policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp),
@@ -471,18 +472,13 @@ impl Sampler {
     }
 }
 
-/// Moves the actor's noise to this step's, from its own generator (`fresh` is scratch of one
-/// value per action dimension): fresh at an episode's first step, then moved by [`next_noise`].
-fn step_noise(actor: &mut ActorState, rho: f64, fresh: &mut [f64]) {
+/// Moves the actor's noise to this step's ([`step_held`]), from its own generator (`fresh` is
+/// scratch of one value per action dimension): fresh at an episode's first step.
+fn step_noise(actor: &mut ActorState, noise: &CorrelatedNoise, fresh: &mut [f64]) {
     for z in fresh.iter_mut() {
         *z = StandardNormal.sample(&mut actor.rng);
     }
-    if actor.episode_step == 0 || actor.noise.len() != fresh.len() {
-        actor.noise.clear();
-        actor.noise.extend_from_slice(fresh);
-    } else {
-        next_noise(rho, &mut actor.noise, fresh);
-    }
+    step_held(noise.rho, noise.dims.as_deref(), actor.episode_step == 0, &mut actor.noise, fresh);
 }
 
 /// Locks a mutex, ignoring poisoning: a panicking thread aborts the whole collection anyway.

@@ -161,7 +161,7 @@ fn resume_equals_uninterrupted_on_point_reach() {
 fn correlated_noise_resumes_mid_episode_exactly_and_changes_the_run() {
     let env = PointReach::new(RewardType::Sparse);
     let mut cfg = point_cfg(Algo::Hippo);
-    cfg.correlated_noise = Some(CorrelatedNoise { rho: 0.9 });
+    cfg.correlated_noise = Some(CorrelatedNoise { rho: 0.9, dims: Some(vec![0, 2]) });
     // 256-step iterations: the checkpoint after iteration 3 falls inside an episode of 50 steps
     let (a, b) = straight_and_resumed("point-noise", &cfg, &env, 2, (6, 3, 2));
     assert_eq!(a, b, "resumed metrics differ from the uninterrupted run");

@@ -945,7 +945,7 @@ fn noise_run(noise: Option<CorrelatedNoise>, takes: bool) -> Result<Seen, TrainE
 
 #[test]
 fn correlated_noise_is_standard_normal_correlated_rho_within_episodes_and_fresh_at_each_start() {
-    let spy = noise_run(Some(CorrelatedNoise { rho: 0.9 }), true).unwrap();
+    let spy = noise_run(Some(CorrelatedNoise { rho: 0.9, dims: None }), true).unwrap();
     assert_eq!(spy.fresh_samples, 0, "every action came from the given noise");
     let (d, len) = (3, 50);
     assert_eq!(spy.noise.len(), 512 * d);
@@ -978,6 +978,24 @@ fn correlated_noise_is_standard_normal_correlated_rho_within_episodes_and_fresh_
 }
 
 #[test]
+fn only_the_held_dimensions_are_correlated_and_a_dimension_past_the_action_is_a_setup_error() {
+    let seen = noise_run(Some(CorrelatedNoise { rho: 0.9, dims: Some(vec![1]) }), true).unwrap();
+    let rows: Vec<&[f64]> = seen.noise.chunks_exact(3).collect();
+    let lag1 = |j: usize| {
+        let pairs: Vec<f64> = (1..rows.len()).filter(|t| t % 50 != 0).map(|t| rows[t][j] * rows[t - 1][j]).collect();
+        let var = rows.iter().map(|r| r[j] * r[j]).sum::<f64>() / rows.len() as f64;
+        pairs.iter().sum::<f64>() / pairs.len() as f64 / var
+    };
+    let (l0, l1, l2) = (lag1(0), lag1(1), lag1(2));
+    println!("lag-1 correlation per dimension, only dimension 1 held: {l0:.3}, {l1:.3}, {l2:.3}");
+    // 500 pairs per dimension: fresh noise's correlation within 0.15 of 0
+    assert!(l0.abs() < 0.15 && l2.abs() < 0.15, "{l0} {l2}");
+    assert!((l1 - 0.9).abs() < 0.1, "{l1}");
+    let e = noise_run(Some(CorrelatedNoise { rho: 0.9, dims: Some(vec![0, 3]) }), true).err().expect("a setup error");
+    assert!(e.to_string().contains("dimension 3, and the action has 3"), "{e}");
+}
+
+#[test]
 fn correlated_noise_with_a_policy_that_takes_none_is_a_setup_error() {
     let e = noise_run(Some(CorrelatedNoise::default()), false).err().expect("a setup error");
     assert!(matches!(e, TrainError::Setup(_)), "{e:?}");
@@ -993,8 +1011,8 @@ fn an_evaluation_with_held_noise_holds_it_within_episodes_on_the_deterministic_g
     let mut env = PointReach::new(RewardType::Sparse);
     let norm = InputNorm::new(6, 3, 10.0, false);
     let rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
-    let noise = CorrelatedNoise { rho: 0.95 };
-    let (_, held) = evaluate_each_with_noise(&mut env, &mut spy, &norm, 6, &mut rng.clone(), 0, noise).unwrap();
+    let noise = CorrelatedNoise { rho: 0.95, dims: None };
+    let (_, held) = evaluate_each_with_noise(&mut env, &mut spy, &norm, 6, &mut rng.clone(), 0, &noise).unwrap();
     let (_, plain) = evaluate_each(&mut env, &mut spy, &norm, 6, &mut rng.clone(), 0).unwrap();
     let goals = |e: &[hippo_rl::trainer::EvalEpisode]| e.iter().map(|x| x.desired_goal.clone()).collect::<Vec<_>>();
     assert_eq!(goals(&held), goals(&plain), "the same goals as the deterministic evaluation");
@@ -1010,6 +1028,6 @@ fn an_evaluation_with_held_noise_holds_it_within_episodes_on_the_deterministic_g
     println!("held evaluation noise: variance {var:.3}, lag-1 {:.3}", lag1 / var);
     assert!(lag1 / var > 0.85, "lag-1 correlation {}", lag1 / var);
     spy.takes = false;
-    let e = evaluate_each_with_noise(&mut env, &mut spy, &norm, 1, &mut rng.clone(), 0, noise).unwrap_err();
+    let e = evaluate_each_with_noise(&mut env, &mut spy, &norm, 1, &mut rng.clone(), 0, &noise).unwrap_err();
     assert!(matches!(e, TrainError::Setup(_)), "{e:?}");
 }

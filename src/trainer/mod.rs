@@ -670,22 +670,22 @@ pub struct EvalEpisode {
 
 /// What an evaluation runs: how many episodes, for which iteration (in errors), acting how.
 #[derive(Clone, Copy)]
-struct EvalPlan {
+struct EvalPlan<'a> {
     episodes: usize,
     iteration: usize,
-    acting: Acting,
+    acting: Acting<'a>,
 }
 
 /// How an evaluation's policy acts.
 #[derive(Clone, Copy)]
-enum Acting {
+enum Acting<'a> {
     /// The mean action ([`Policy::mode`]).
     Mode,
     /// A sampled action ([`Policy::sample`]), as the rollouts act.
     Sample,
-    /// A sampled action with the noise held over the episode's steps with this `rho`
+    /// A sampled action with the noise held over the episode's steps like this
     /// ([`Policy::sample_with_noise`]), as the rollouts act with `correlated_noise`.
-    Held(f64),
+    Held(&'a crate::config::CorrelatedNoise),
 }
 
 /// Runs deterministic (mean-action) episodes on `env` and averages what they did; every figure is
@@ -745,7 +745,7 @@ pub fn evaluate_each_with_noise<E: GoalEnv, P: Policy + ?Sized>(
     episodes: usize,
     rng: &mut ChaCha8Rng,
     iteration: usize,
-    noise: crate::config::CorrelatedNoise,
+    noise: &crate::config::CorrelatedNoise,
 ) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
     if !policy.takes_noise() {
         return Err(TrainError::Setup(
@@ -755,7 +755,8 @@ pub fn evaluate_each_with_noise<E: GoalEnv, P: Policy + ?Sized>(
         ));
     }
     let mut each = Vec::with_capacity(episodes);
-    let plan = EvalPlan { episodes, iteration, acting: Acting::Held(noise.rho) };
+    check_noise_dims(noise, policy.action_dim())?;
+    let plan = EvalPlan { episodes, iteration, acting: Acting::Held(noise) };
     let e = evaluation(env, policy, norm, rng, plan, Some(&mut each))?;
     Ok((e, each))
 }
@@ -765,7 +766,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
     policy: &mut P,
     norm: &InputNorm,
     rng: &mut ChaCha8Rng,
-    plan: EvalPlan,
+    plan: EvalPlan<'_>,
     mut each: Option<&mut Vec<EvalEpisode>>,
 ) -> Result<Evaluation, TrainError> {
     let EvalPlan { episodes, iteration, acting } = plan;
@@ -794,13 +795,9 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
             let (acted, call) = match acting {
                 Acting::Mode => (policy.mode(inputs, &mut act), "mode"),
                 Acting::Sample => (policy.sample(inputs, &mut noise, &mut act, &mut logp), "sample"),
-                Acting::Held(rho) => {
+                Acting::Held(c) => {
                     fresh.iter_mut().for_each(|z| *z = StandardNormal.sample(&mut noise));
-                    if step == 0 {
-                        held.copy_from_slice(&fresh);
-                    } else {
-                        crate::noise::next_noise(rho, &mut held, &fresh);
-                    }
+                    crate::noise::step_held(c.rho, c.dims.as_deref(), step == 0, &mut held, &fresh);
                     (policy.sample_with_noise(inputs, &held, &mut act, &mut logp), "sample_with_noise")
                 }
             };
@@ -920,17 +917,31 @@ fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: 
 
 /// That the policy can do what the config asks of it: its noise and its policy step.
 fn check_policy_can<P: Policy>(cfg: &CheckedConfig, policy: &P) -> Result<(), TrainError> {
-    if cfg.correlated_noise.is_some() && !policy.takes_noise() {
-        return Err(TrainError::Setup(
-            "correlated_noise needs a policy that implements `takes_noise` and `sample_with_noise` (of `Policy`)"
-                .to_string(),
-        ));
+    if let Some(noise) = &cfg.correlated_noise {
+        if !policy.takes_noise() {
+            return Err(TrainError::Setup(
+                "correlated_noise needs a policy that implements `takes_noise` and `sample_with_noise` (of `Policy`)"
+                    .to_string(),
+            ));
+        }
+        check_noise_dims(noise, policy.action_dim())?;
     }
     match cfg.policy_step {
         PolicyStep::NaturalGradient(_) => {
             natural_step::unsupported(policy).map_or(Ok(()), |m| Err(TrainError::Setup(m)))
         }
         _ => Ok(()),
+    }
+}
+
+/// That the held noise's dimensions are the action's.
+fn check_noise_dims(noise: &crate::config::CorrelatedNoise, action_dim: usize) -> Result<(), TrainError> {
+    match noise.dims.iter().flatten().find(|&&j| j >= action_dim) {
+        Some(j) => Err(TrainError::Setup(format!(
+            "correlated_noise.dims names action dimension {j}, and the action has {action_dim} (0 to {})",
+            action_dim.saturating_sub(1)
+        ))),
+        None => Ok(()),
     }
 }
 
@@ -1151,7 +1162,7 @@ impl<E: GoalEnv + Send, P: Policy + Send, V: ValueFn + Send> Trainer<E, P, V> {
             &mut per_actor,
             threads,
             cfg.env_faults,
-            cfg.correlated_noise.map(|c| c.rho),
+            cfg.correlated_noise.as_ref(),
         )?;
         st.guards.env_resets = st.env_faults.len();
         let finished: Vec<EpisodeRecord> = per_actor.into_iter().flatten().collect();
