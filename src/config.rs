@@ -352,22 +352,64 @@ impl Default for TravelBonus {
 /// `mu + sigma * eps_t`). Every step's noise is still exactly standard normal, so the log-probability
 /// recorded for PPO's ratio is the policy's own; what changes is that a push in one direction is
 /// held for some `1 / (1 - rho)` steps instead of one. `dims` holds only some action dimensions'
-/// noise (e.g. `[3]`, a Fetch gripper's fingers). Evaluation with the mean is untouched. As JSON,
-/// with its defaults: `{"rho": 0.9, "dims": null}`.
+/// noise (e.g. `[3]`, a Fetch gripper's fingers). `form` says how the update sees the held noise
+/// ([`NoiseForm`]; the above is `Marginal`, the default). Evaluation with the mean is untouched.
+/// As JSON, with its defaults: `{"rho": 0.9, "dims": null, "form": "Marginal"}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+#[non_exhaustive]
 pub struct CorrelatedNoise {
     /// How much of the last step's noise each step keeps, in `[0, 1)` (0: fresh noise every step).
     pub rho: f64,
     /// The action dimensions whose noise is held (each below the action's width, none twice); the
     /// others get fresh noise every step. `None` holds every dimension.
     pub dims: Option<Vec<usize>>,
+    /// How the held noise meets the policy's density ([`NoiseForm`]).
+    pub form: NoiseForm,
 }
 
 impl Default for CorrelatedNoise {
     fn default() -> Self {
-        CorrelatedNoise { rho: 0.9, dims: None }
+        CorrelatedNoise { rho: 0.9, dims: None, form: NoiseForm::Marginal }
     }
+}
+
+impl CorrelatedNoise {
+    /// Every dimension held with `rho`, in the `Marginal` form.
+    pub fn new(rho: f64) -> Self {
+        CorrelatedNoise { rho, ..Self::default() }
+    }
+
+    /// Holds only these action dimensions.
+    pub fn on_dims(mut self, dims: &[usize]) -> Self {
+        self.dims = Some(dims.to_vec());
+        self
+    }
+
+    /// In this form.
+    pub fn with_form(mut self, form: NoiseForm) -> Self {
+        self.form = form;
+        self
+    }
+}
+
+/// `correlated_noise.form`: which density of the held noise the update's ratios use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum NoiseForm {
+    /// The noise itself is held (`eps_t = rho * eps_{t-1} + sqrt(1 - rho^2) * z_t`, each step
+    /// exactly standard normal) and the action is `mu + sigma * eps_t`; the ratios use that
+    /// per-step density, as if the steps' noise were drawn independently, which held noise is not:
+    /// the log-std's gradient counts an excursion on every step it lasts. Needs
+    /// [`Policy::sample_with_noise`](crate::policy::Policy::sample_with_noise).
+    Marginal,
+    /// The policy draws fresh (`a'_t = mu + sigma * z_t`, its own density, which the ratios use)
+    /// and the env receives `a'_t + rho * d_{t-1}`, with `d_{t-1}` the last action's deviation from
+    /// the policy's mean then ([`crate::noise::carry_deviation`]): the carried shift is part of the
+    /// step's state, so each ratio is exact given it and the update credits each step with its own
+    /// fresh draw. The deviations spread as `sigma / sqrt(1 - rho^2)`. Any policy can take it (one
+    /// more [`Policy::mode`](crate::policy::Policy::mode) call a step).
+    Conditional,
 }
 
 /// How the policy steps on each iteration's batch.

@@ -1,5 +1,8 @@
-//! Exploration noise correlated over an episode's steps ([`crate::config::CorrelatedNoise`]): a
-//! first-order autoregressive process whose every step is exactly standard normal.
+//! Exploration noise correlated over an episode's steps ([`crate::config::CorrelatedNoise`]), in
+//! its two forms: a first-order autoregressive process whose every step is exactly standard normal
+//! ([`next_noise`], [`step_held`]: the `Marginal` form), or the policy's own fresh sample with a
+//! share of the last step's deviation carried into the env's action ([`carry_deviation`]: the
+//! `Conditional` form).
 
 /// Moves `eps` one step: `eps_i <- rho * eps_i + sqrt(1 - rho^2) * fresh_i`, with `fresh` fresh
 /// standard-normal draws. When `eps` is standard normal and independent of `fresh`, so is the
@@ -59,6 +62,47 @@ pub fn step_held(rho: f64, dims: Option<&[usize]>, first: bool, eps: &mut Vec<f6
     }
 }
 
+/// One step of the `Conditional` form: the env's action is the policy's own `sample` plus `rho`
+/// times the last step's deviation from the policy's mean on the dimensions in `dims` (every one
+/// for `None`; nothing at an episode's first step, `first`, or while `deviation` holds no values
+/// yet), and `deviation` becomes this action's deviation from this step's `mean`. With
+/// `sample = mean + sigma * z`, the deviation follows `d_t = rho * d_{t-1} + sigma * z_t` on the
+/// carried dimensions (stationary spread `sigma / sqrt(1 - rho^2)`) and is `sigma * z_t` on the
+/// others, while the density of `sample` given the carried shift is the policy's own.
+///
+/// ```
+/// let (mut deviation, mut action) = (vec![], [0.0; 2]);
+/// hippo_rl::noise::carry_deviation(0.5, None, false, &mut deviation, &[1.0, 2.0], &[0.0, 1.0], &mut action);
+/// assert_eq!((action, deviation.clone()), ([1.0, 2.0], vec![1.0, 1.0])); // nothing carried yet
+/// hippo_rl::noise::carry_deviation(0.5, Some(&[1]), false, &mut deviation, &[1.0, 2.0], &[0.0, 1.0], &mut action);
+/// assert_eq!((action, deviation), ([1.0, 2.5], vec![1.0, 1.5]));
+/// ```
+///
+/// # Panics
+///
+/// If `sample`, `mean` and `action` differ in length, or a dimension in `dims` is not below it.
+pub fn carry_deviation(
+    rho: f64,
+    dims: Option<&[usize]>,
+    first: bool,
+    deviation: &mut Vec<f64>,
+    sample: &[f64],
+    mean: &[f64],
+    action: &mut [f64],
+) {
+    let d = sample.len();
+    assert!(mean.len() == d && action.len() == d, "sample, mean and action must have one value per action dimension");
+    action.copy_from_slice(sample);
+    if !first && deviation.len() == d {
+        match dims {
+            None => action.iter_mut().zip(deviation.iter()).for_each(|(a, dv)| *a += rho * dv),
+            Some(dims) => dims.iter().for_each(|&j| action[j] += rho * deviation[j]),
+        }
+    }
+    deviation.clear();
+    deviation.extend(action.iter().zip(mean).map(|(a, m)| a - m));
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,6 +154,40 @@ mod tests {
         assert_eq!(eps, later);
         let out_of_range = std::panic::catch_unwind(|| step_held(0.6, Some(&[3]), false, &mut vec![0.0; 3], &[0.0; 3]));
         assert!(out_of_range.is_err());
+    }
+
+    #[test]
+    fn the_carried_deviation_is_an_autoregressive_process_of_the_policys_draws() {
+        // a policy of mean m_t and spread sigma: the env's action deviates as rho * d + sigma * z
+        let (rho, sigma) = (0.8, 0.3);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut deviation, mut action) = (Vec::new(), [0.0; 2]);
+        let (mut sq, mut lag, mut sq_fresh, mut n, mut n_lag) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for t in 0..40_000 {
+            let first = t % 50 == 0;
+            let mean = [(t as f64 * 0.1).sin(), -0.5];
+            let z: [f64; 2] = [StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng)];
+            let sample = [mean[0] + sigma * z[0], mean[1] + sigma * z[1]];
+            let last = deviation.clone();
+            carry_deviation(rho, Some(&[0]), first, &mut deviation, &sample, &mean, &mut action);
+            // exactly: dimension 0 carries rho of its last deviation, dimension 1 nothing
+            let carried = if first { 0.0 } else { rho * last[0] };
+            assert!((action[0] - (sample[0] + carried)).abs() < 1e-12 && action[1] == sample[1]);
+            assert!((deviation[0] - (action[0] - mean[0])).abs() < 1e-12);
+            if t % 50 >= 10 {
+                // past the start-up, the stationary spread sigma^2 / (1 - rho^2)
+                sq += deviation[0] * deviation[0];
+                sq_fresh += deviation[1] * deviation[1];
+                n += 1.0;
+                lag += deviation[0] * last[0];
+                n_lag += 1.0;
+            }
+        }
+        let (var, var_fresh) = (sq / n, sq_fresh / n);
+        let stationary = sigma * sigma / (1.0 - rho * rho);
+        assert!((var / stationary - 1.0).abs() < 0.06, "{var} vs {stationary}");
+        assert!((var_fresh / (sigma * sigma) - 1.0).abs() < 0.04, "{var_fresh}");
+        assert!((lag / n_lag / var - rho).abs() < 0.03, "lag-1 correlation {}", lag / n_lag / var);
     }
 
     proptest! {

@@ -1,11 +1,11 @@
 //! Collecting experience: one actor's steps of one iteration ([`Rollout`]) and the loop that fills
 //! it ([`collect`]). Collection is kept apart from learning so that actors can later run on threads.
 
-use crate::config::CorrelatedNoise;
 use crate::config::EnvFaults;
+use crate::config::{CorrelatedNoise, NoiseForm};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv, GoalObs};
 use crate::error::{Location, ModelRole, TrainError};
-use crate::noise::step_held;
+use crate::noise::{carry_deviation, step_held};
 use crate::normalize::InputNorm;
 use crate::policy::{Inputs, Policy};
 use crate::stats::goal_distance;
@@ -176,8 +176,9 @@ pub struct ActorState {
     pub after_fault: bool,
     /// The achieved goal the current episode's reset returned.
     pub start_achieved: Vec<f64>,
-    /// The correlated exploration noise of the current episode's last step (one standard-normal
-    /// value per action dimension); empty without correlated noise, or before its first step.
+    /// The correlated exploration noise of the current episode's last step, one value per action
+    /// dimension: the held standard-normal noise (`Marginal`) or the env action's deviation from
+    /// the policy's mean (`Conditional`); empty without correlated noise, or before its first step.
     pub noise: Vec<f64>,
 }
 
@@ -434,13 +435,18 @@ struct Sampler<'n> {
     ngoal: Vec<f64>,
     /// The correlated noise, or `None` for the policy's own fresh draws.
     noise: Option<&'n CorrelatedNoise>,
+    /// Scratch of one value per action dimension: the fresh draws (`Marginal`) or the policy's
+    /// mean (`Conditional`).
     fresh: Vec<f64>,
+    /// The env's action before the clip, in the `Conditional` form.
+    shifted: Vec<f64>,
 }
 
 impl<'n> Sampler<'n> {
     fn new(spec: &EnvSpec, noise: Option<&'n CorrelatedNoise>) -> Self {
         let fresh = vec![0.0; spec.action_dim()];
-        Sampler { nobs: vec![0.0; spec.obs_dim], ngoal: vec![0.0; spec.goal_dim], noise, fresh }
+        let shifted = fresh.clone();
+        Sampler { nobs: vec![0.0; spec.obs_dim], ngoal: vec![0.0; spec.goal_dim], noise, fresh, shifted }
     }
 
     fn sample<E, P: Policy + ?Sized>(
@@ -455,19 +461,40 @@ impl<'n> Sampler<'n> {
         norm.goal_rows(&lane.actor.obs.desired_goal, &lane.actor.obs.achieved_goal, &mut self.ngoal);
         let mut logp = [0.0];
         let inputs = Inputs::new(&self.nobs, &self.ngoal, spec.obs_dim, spec.goal_dim);
-        let sampled = match self.noise {
-            Some(noise) => {
+        let model = |call| move |e| TrainError::model(ModelRole::Policy, call, at.iteration, e);
+        let carried = match self.noise {
+            Some(noise) if noise.form == NoiseForm::Marginal => {
                 step_noise(lane.actor, noise, &mut self.fresh);
-                policy.sample_with_noise(inputs, &lane.actor.noise, &mut lane.action, &mut logp)
+                policy
+                    .sample_with_noise(inputs, &lane.actor.noise, &mut lane.action, &mut logp)
+                    .map_err(model("sample_with_noise"))?;
+                None
             }
-            None => policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp),
+            Some(noise) => {
+                policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp).map_err(model("sample"))?;
+                policy.mode(inputs, &mut self.fresh).map_err(model("mode"))?;
+                Some(noise)
+            }
+            None => {
+                policy.sample(inputs, &mut lane.actor.rng, &mut lane.action, &mut logp).map_err(model("sample"))?;
+                None
+            }
         };
-        sampled.map_err(|e| TrainError::model(ModelRole::Policy, "sample", at.iteration, e))?;
         if lane.action.iter().any(|a| !a.is_finite()) || !logp[0].is_finite() {
             return Err(TrainError::PolicyNonFinite { at });
         }
         lane.logp = logp[0];
-        spec.action_space.clip_into(&lane.action, &mut lane.clipped);
+        match carried {
+            // the policy's own sample is kept (its density is the ratio's); the env gets it with
+            // the carried share of the last deviation
+            Some(noise) => {
+                let (dims, first) = (noise.dims.as_deref(), lane.actor.episode_step == 0);
+                let mean = &self.fresh;
+                carry_deviation(noise.rho, dims, first, &mut lane.actor.noise, &lane.action, mean, &mut self.shifted);
+                spec.action_space.clip_into(&self.shifted, &mut lane.clipped);
+            }
+            None => spec.action_space.clip_into(&lane.action, &mut lane.clipped),
+        }
         Ok(())
     }
 }

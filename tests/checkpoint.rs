@@ -5,7 +5,7 @@
 
 use hippo_rl::checkpoint::Persist;
 use hippo_rl::checkpoint::{Checkpoint, CheckpointError};
-use hippo_rl::config::{AdaptiveLr, Algo, CorrelatedNoise, HippoConfig};
+use hippo_rl::config::{AdaptiveLr, Algo, CorrelatedNoise, HippoConfig, NoiseForm};
 use hippo_rl::env::GoalEnv;
 use hippo_rl::envs::{PointReach, RewardType};
 use hippo_rl::nn::{CategoricalPolicy, GaussianPolicy, ValueNet};
@@ -160,13 +160,15 @@ fn resume_equals_uninterrupted_on_point_reach() {
 #[test]
 fn correlated_noise_resumes_mid_episode_exactly_and_changes_the_run() {
     let env = PointReach::new(RewardType::Sparse);
-    let mut cfg = point_cfg(Algo::Hippo);
-    cfg.correlated_noise = Some(CorrelatedNoise { rho: 0.9, dims: Some(vec![0, 2]) });
-    // 256-step iterations: the checkpoint after iteration 3 falls inside an episode of 50 steps
-    let (a, b) = straight_and_resumed("point-noise", &cfg, &env, 2, (6, 3, 2));
-    assert_eq!(a, b, "resumed metrics differ from the uninterrupted run");
     let (plain, _) = straight_and_resumed("point-plain", &point_cfg(Algo::Hippo), &env, 2, (6, 3, 2));
-    assert_ne!(a[1..], plain[1..], "the noise changes what the actors do");
+    for form in [NoiseForm::Marginal, NoiseForm::Conditional] {
+        let mut cfg = point_cfg(Algo::Hippo);
+        cfg.correlated_noise = Some(CorrelatedNoise::new(0.9).on_dims(&[0, 2]).with_form(form));
+        // 256-step iterations: the checkpoint after iteration 3 falls inside an episode of 50 steps
+        let (a, b) = straight_and_resumed(&format!("point-noise-{form:?}"), &cfg, &env, 2, (6, 3, 2));
+        assert_eq!(a, b, "{form:?}: resumed metrics differ from the uninterrupted run");
+        assert_ne!(a[1..], plain[1..], "{form:?}: the noise changes what the actors do");
+    }
 }
 
 #[test]

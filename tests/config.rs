@@ -2,7 +2,7 @@
 
 use hippo_rl::config::{
     AdaptiveLr, Algo, CorrelatedNoise, FutureReturn, GoalInput, HippoConfig, ImportanceCorrection, Minibatch,
-    RareGoals, TravelBonus,
+    NoiseForm, RareGoals, TravelBonus,
 };
 use hippo_rl::relabel::{GoalStrategy, SegmentEnd};
 
@@ -19,7 +19,7 @@ fn serde_round_trip_keeps_every_field() {
     cfg.guards.target_kl = Some(0.05);
     cfg.hindsight.rare_goals = Some(RareGoals { cell: 0.1, max_weight: 4.0 });
     cfg.travel_bonus = Some(TravelBonus { scale: 20.0, max_step: 0.02, anneal_from: Some(0.25) });
-    cfg.correlated_noise = Some(CorrelatedNoise { rho: 0.75, dims: Some(vec![3, 1]) });
+    cfg.correlated_noise = Some(CorrelatedNoise::new(0.75).on_dims(&[3, 1]).with_form(NoiseForm::Conditional));
     let json = serde_json::to_string_pretty(&cfg).unwrap();
     let back: HippoConfig = serde_json::from_str(&json).unwrap();
     assert_eq!(back, cfg);
@@ -47,9 +47,11 @@ fn partial_json_fills_defaults_and_unknown_fields_are_errors() {
     assert_eq!(c.hindsight.rare_goals, Some(RareGoals { cell: 0.05, max_weight: 3.0 }));
     assert_eq!(HippoConfig::default().hindsight.rare_goals, None);
     let c = HippoConfig::from_json(r#"{"correlated_noise": {"dims": [3]}}"#).unwrap();
-    assert_eq!(c.correlated_noise, Some(CorrelatedNoise { rho: 0.9, dims: Some(vec![3]) }));
+    assert_eq!(c.correlated_noise, Some(CorrelatedNoise::new(0.9).on_dims(&[3])));
+    let c = HippoConfig::from_json(r#"{"correlated_noise": {"form": "Conditional"}}"#).unwrap();
+    assert_eq!(c.correlated_noise, Some(CorrelatedNoise::new(0.9).with_form(NoiseForm::Conditional)));
     let c = HippoConfig::from_json(r#"{"correlated_noise": {}}"#).unwrap();
-    assert_eq!(c.correlated_noise, Some(CorrelatedNoise { rho: 0.9, dims: None }));
+    assert_eq!(c.correlated_noise, Some(CorrelatedNoise::new(0.9)));
     assert_eq!(HippoConfig::default().correlated_noise, None);
     let e = HippoConfig::from_json(r#"{"n_step": 10}"#).unwrap_err();
     assert!(e.to_string().contains("unknown field `n_step`"), "{e}");
@@ -143,17 +145,14 @@ fn errors_name_the_field() {
         assert_eq!(c.check().unwrap_err().to_string(), msg);
     }
     for rho in [1.0, -0.1, f64::NAN] {
-        let c = HippoConfig { correlated_noise: Some(CorrelatedNoise { rho, dims: None }), ..Default::default() };
+        let c = HippoConfig { correlated_noise: Some(CorrelatedNoise::new(rho)), ..Default::default() };
         assert_eq!(
             c.check().unwrap_err().to_string(),
             format!("invalid config `correlated_noise.rho`: {rho} must be in [0, 1)")
         );
     }
     for dims in [vec![], vec![1, 3, 1]] {
-        let c = HippoConfig {
-            correlated_noise: Some(CorrelatedNoise { rho: 0.5, dims: Some(dims) }),
-            ..Default::default()
-        };
+        let c = HippoConfig { correlated_noise: Some(CorrelatedNoise::new(0.5).on_dims(&dims)), ..Default::default() };
         assert_eq!(c.check().unwrap_err().field, "correlated_noise.dims");
     }
     let mut c = HippoConfig::default();

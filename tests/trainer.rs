@@ -881,6 +881,9 @@ struct NoiseSpy {
     noise: Vec<f64>,
     fresh_samples: usize,
     worst_logp_gap: f64,
+    /// Every fresh sample and every mean asked for, in order.
+    samples: Vec<f64>,
+    means: Vec<f64>,
 }
 
 impl Policy for NoiseSpy {
@@ -890,7 +893,9 @@ impl Policy for NoiseSpy {
     }
     fn sample(&mut self, i: Inputs<'_>, r: &mut dyn Rng, a: &mut [f64], l: &mut [f64]) -> Result<(), Self::Error> {
         self.fresh_samples += 1;
-        self.inner.sample(i, r, a, l)
+        self.inner.sample(i, r, a, l)?;
+        self.samples.extend_from_slice(a);
+        Ok(())
     }
     fn takes_noise(&self) -> bool {
         self.takes
@@ -906,7 +911,9 @@ impl Policy for NoiseSpy {
         Ok(())
     }
     fn mode(&mut self, i: Inputs<'_>, a: &mut [f64]) -> Result<(), Self::Error> {
-        self.inner.mode(i, a)
+        self.inner.mode(i, a)?;
+        self.means.extend_from_slice(a);
+        Ok(())
     }
     fn log_prob(&mut self, i: Inputs<'_>, a: &[f64], l: &mut [f64], h: &mut [f64]) -> Result<(), Self::Error> {
         self.inner.log_prob(i, a, l, h)
@@ -922,6 +929,74 @@ impl Policy for NoiseSpy {
     }
 }
 
+impl NoiseSpy {
+    fn new(inner: GaussianPolicy, takes: bool) -> Self {
+        NoiseSpy {
+            inner,
+            takes,
+            noise: Vec::new(),
+            fresh_samples: 0,
+            worst_logp_gap: 0.0,
+            samples: Vec::new(),
+            means: Vec::new(),
+        }
+    }
+}
+
+/// PointReach, keeping every action it receives.
+#[derive(Clone)]
+struct ActionLog(PointReach, std::sync::Arc<std::sync::Mutex<Vec<f64>>>);
+
+impl GoalEnv for ActionLog {
+    type Error = <PointReach as GoalEnv>::Error;
+    fn spec(&self) -> &EnvSpec {
+        self.0.spec()
+    }
+    fn reset(&mut self, rng: &mut dyn Rng) -> Result<GoalObs, Self::Error> {
+        self.0.reset(rng)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<Step, Self::Error> {
+        self.1.lock().unwrap().extend_from_slice(action);
+        self.0.step(action)
+    }
+    fn reward(&self, a: &[f64], d: &[f64]) -> f64 {
+        self.0.reward(a, d)
+    }
+    fn is_success(&self, a: &[f64], d: &[f64]) -> bool {
+        self.0.is_success(a, d)
+    }
+}
+
+#[test]
+fn the_conditional_form_acts_on_the_policys_own_sample_plus_the_carried_deviation() {
+    use hippo_rl::config::NoiseForm;
+    let mut cfg = small(Algo::Hippo);
+    let rho = 0.8;
+    cfg.correlated_noise = Some(CorrelatedNoise::new(rho).on_dims(&[0, 2]).with_form(NoiseForm::Conditional));
+    let (mut inner, v) = models(5);
+    inner.set_log_std(&[-2.0, -2.0, -2.0]); // the actions stay inside the box: no clip to undo
+    let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let env = ActionLog(PointReach::new(RewardType::Sparse), log.clone());
+    // takes_noise false: this form needs only sample and mode; no evaluation env, so every mode
+    // call is the collector's
+    let mut t = Trainer::new(cfg.check().unwrap(), vec![env], None, NoiseSpy::new(inner, false), v).unwrap();
+    t.run(2, &mut ()).unwrap();
+    let (spy, acted) = (t.policy(), log.lock().unwrap().clone());
+    assert_eq!((spy.samples.len(), spy.means.len(), acted.len()), (512 * 3, 512 * 3, 512 * 3));
+    assert!(acted.iter().all(|a| a.abs() < 1.0), "no action was clipped");
+    let (mut worst, mut carried) = (0.0f64, 0.0f64);
+    for t in 0..512 {
+        for j in 0..3 {
+            let k = t * 3 + j;
+            let shift = if t % 50 == 0 || j == 1 { 0.0 } else { rho * (acted[k - 3] - spy.means[k - 3]) };
+            worst = worst.max((acted[k] - (spy.samples[k] + shift)).abs());
+            carried = carried.max(shift.abs());
+        }
+    }
+    assert!(worst < 1e-12, "the env's action is the sample plus rho times the last deviation: off by {worst}");
+    assert!(carried > 0.05, "something was carried ({carried})");
+}
+
 /// What the spy saw: the noise it was given, how many fresh samples it drew, the largest gap
 /// between a recorded log-probability and the policy's own.
 struct Seen {
@@ -935,7 +1010,7 @@ fn noise_run(noise: Option<CorrelatedNoise>, takes: bool) -> Result<Seen, TrainE
     let mut cfg = small(Algo::Hippo);
     cfg.correlated_noise = noise;
     let (inner, v) = models(3);
-    let spy = NoiseSpy { inner, takes, noise: Vec::new(), fresh_samples: 0, worst_logp_gap: 0.0 };
+    let spy = NoiseSpy::new(inner, takes);
     let env = PointReach::new(RewardType::Sparse);
     let mut t = Trainer::new(cfg.check().unwrap(), vec![env.clone()], Some(env), spy, v)?;
     t.run(2, &mut ()).unwrap();
@@ -945,7 +1020,7 @@ fn noise_run(noise: Option<CorrelatedNoise>, takes: bool) -> Result<Seen, TrainE
 
 #[test]
 fn correlated_noise_is_standard_normal_correlated_rho_within_episodes_and_fresh_at_each_start() {
-    let spy = noise_run(Some(CorrelatedNoise { rho: 0.9, dims: None }), true).unwrap();
+    let spy = noise_run(Some(CorrelatedNoise::new(0.9)), true).unwrap();
     assert_eq!(spy.fresh_samples, 0, "every action came from the given noise");
     let (d, len) = (3, 50);
     assert_eq!(spy.noise.len(), 512 * d);
@@ -979,7 +1054,7 @@ fn correlated_noise_is_standard_normal_correlated_rho_within_episodes_and_fresh_
 
 #[test]
 fn only_the_held_dimensions_are_correlated_and_a_dimension_past_the_action_is_a_setup_error() {
-    let seen = noise_run(Some(CorrelatedNoise { rho: 0.9, dims: Some(vec![1]) }), true).unwrap();
+    let seen = noise_run(Some(CorrelatedNoise::new(0.9).on_dims(&[1])), true).unwrap();
     let rows: Vec<&[f64]> = seen.noise.chunks_exact(3).collect();
     let lag1 = |j: usize| {
         let pairs: Vec<f64> = (1..rows.len()).filter(|t| t % 50 != 0).map(|t| rows[t][j] * rows[t - 1][j]).collect();
@@ -991,7 +1066,7 @@ fn only_the_held_dimensions_are_correlated_and_a_dimension_past_the_action_is_a_
     // 500 pairs per dimension: fresh noise's correlation within 0.15 of 0
     assert!(l0.abs() < 0.15 && l2.abs() < 0.15, "{l0} {l2}");
     assert!((l1 - 0.9).abs() < 0.1, "{l1}");
-    let e = noise_run(Some(CorrelatedNoise { rho: 0.9, dims: Some(vec![0, 3]) }), true).err().expect("a setup error");
+    let e = noise_run(Some(CorrelatedNoise::new(0.9).on_dims(&[0, 3])), true).err().expect("a setup error");
     assert!(e.to_string().contains("dimension 3, and the action has 3"), "{e}");
 }
 
@@ -1007,11 +1082,11 @@ fn an_evaluation_with_held_noise_holds_it_within_episodes_on_the_deterministic_g
     use hippo_rl::normalize::InputNorm;
     use hippo_rl::trainer::{evaluate_each, evaluate_each_with_noise};
     let (inner, _) = models(4);
-    let mut spy = NoiseSpy { inner, takes: true, noise: Vec::new(), fresh_samples: 0, worst_logp_gap: 0.0 };
+    let mut spy = NoiseSpy::new(inner, true);
     let mut env = PointReach::new(RewardType::Sparse);
     let norm = InputNorm::new(6, 3, 10.0, false);
     let rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
-    let noise = CorrelatedNoise { rho: 0.95, dims: None };
+    let noise = CorrelatedNoise::new(0.95);
     let (_, held) = evaluate_each_with_noise(&mut env, &mut spy, &norm, 6, &mut rng.clone(), 0, &noise).unwrap();
     let (_, plain) = evaluate_each(&mut env, &mut spy, &norm, 6, &mut rng.clone(), 0).unwrap();
     let goals = |e: &[hippo_rl::trainer::EvalEpisode]| e.iter().map(|x| x.desired_goal.clone()).collect::<Vec<_>>();
@@ -1030,4 +1105,10 @@ fn an_evaluation_with_held_noise_holds_it_within_episodes_on_the_deterministic_g
     spy.takes = false;
     let e = evaluate_each_with_noise(&mut env, &mut spy, &norm, 1, &mut rng.clone(), 0, &noise).unwrap_err();
     assert!(matches!(e, TrainError::Setup(_)), "{e:?}");
+    // the conditional form needs no given noise: the policy's own samples and its means
+    let conditional = noise.with_form(hippo_rl::config::NoiseForm::Conditional);
+    let (samples, means) = (spy.samples.len(), spy.means.len());
+    let (_, cond) = evaluate_each_with_noise(&mut env, &mut spy, &norm, 2, &mut rng.clone(), 0, &conditional).unwrap();
+    assert_eq!(goals(&cond), goals(&plain[..2]));
+    assert_eq!((spy.samples.len() - samples, spy.means.len() - means), (100 * 3, 100 * 3));
 }

@@ -4,7 +4,7 @@
 //! each step is a well-named function in this module or a pure one in [`crate::gae`],
 //! [`crate::relabel`], [`crate::importance`] and [`crate::ppo`].
 
-use crate::config::{Algo, CheckedConfig, FutureReturn, PolicyStep};
+use crate::config::{Algo, CheckedConfig, FutureReturn, NoiseForm, PolicyStep};
 use crate::env::{EnvSpec, EpisodeStatus, GoalEnv};
 use crate::error::{Location, ModelRole, TrainError};
 use crate::gae::{bootstrap_points, gae, returns_from};
@@ -747,7 +747,7 @@ pub fn evaluate_each_with_noise<E: GoalEnv, P: Policy + ?Sized>(
     iteration: usize,
     noise: &crate::config::CorrelatedNoise,
 ) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
-    if !policy.takes_noise() {
+    if noise.form == NoiseForm::Marginal && !policy.takes_noise() {
         return Err(TrainError::Setup(
             "an evaluation with held noise needs a policy that implements `takes_noise` and `sample_with_noise` (of \
              `Policy`)"
@@ -795,13 +795,33 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
             let (acted, call) = match acting {
                 Acting::Mode => (policy.mode(inputs, &mut act), "mode"),
                 Acting::Sample => (policy.sample(inputs, &mut noise, &mut act, &mut logp), "sample"),
-                Acting::Held(c) => {
+                Acting::Held(c) if c.form == NoiseForm::Marginal => {
                     fresh.iter_mut().for_each(|z| *z = StandardNormal.sample(&mut noise));
                     crate::noise::step_held(c.rho, c.dims.as_deref(), step == 0, &mut held, &fresh);
                     (policy.sample_with_noise(inputs, &held, &mut act, &mut logp), "sample_with_noise")
                 }
+                Acting::Held(_) => match policy.sample(inputs, &mut noise, &mut act, &mut logp) {
+                    Ok(()) => (policy.mode(inputs, &mut fresh), "mode"),
+                    failed => (failed, "sample"),
+                },
             };
             acted.map_err(|e| TrainError::model(ModelRole::Policy, call, iteration, e))?;
+            match acting {
+                Acting::Held(c) if c.form == NoiseForm::Conditional => {
+                    // the env's action carries the last deviation; `act` becomes it
+                    let sample = act.clone();
+                    crate::noise::carry_deviation(
+                        c.rho,
+                        c.dims.as_deref(),
+                        step == 0,
+                        &mut held,
+                        &sample,
+                        &fresh,
+                        &mut act,
+                    );
+                }
+                _ => {}
+            }
             spec.action_space.clip_into(&act, &mut clipped);
             if let Some(taken) = taken.as_mut() {
                 taken.push(act.clone());
@@ -918,7 +938,7 @@ fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: 
 /// That the policy can do what the config asks of it: its noise and its policy step.
 fn check_policy_can<P: Policy>(cfg: &CheckedConfig, policy: &P) -> Result<(), TrainError> {
     if let Some(noise) = &cfg.correlated_noise {
-        if !policy.takes_noise() {
+        if noise.form == NoiseForm::Marginal && !policy.takes_noise() {
             return Err(TrainError::Setup(
                 "correlated_noise needs a policy that implements `takes_noise` and `sample_with_noise` (of `Policy`)"
                     .to_string(),
