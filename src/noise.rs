@@ -51,12 +51,13 @@ pub fn step_held(rho: f64, dims: Option<&[usize]>, first: bool, eps: &mut Vec<f6
     match dims {
         None => next_noise(rho, eps, fresh),
         Some(dims) => {
-            let held: Vec<f64> = dims.iter().map(|&j| eps[j]).collect();
-            eps.copy_from_slice(fresh);
-            for (&j, last) in dims.iter().zip(held) {
-                let mut one = [last];
-                next_noise(rho, &mut one, &fresh[j..j + 1]);
-                eps[j] = one[0];
+            assert!(dims.iter().all(|&j| j < fresh.len()), "dims {dims:?} must be below {}", fresh.len());
+            for (j, (e, z)) in eps.iter_mut().zip(fresh).enumerate() {
+                if dims.contains(&j) {
+                    next_noise(rho, std::slice::from_mut(e), std::slice::from_ref(z));
+                } else {
+                    *e = *z;
+                }
             }
         }
     }

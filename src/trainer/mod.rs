@@ -710,10 +710,7 @@ pub fn evaluate_each<E: GoalEnv, P: Policy + ?Sized>(
     rng: &mut ChaCha8Rng,
     iteration: usize,
 ) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
-    let mut each = Vec::with_capacity(episodes);
-    let e =
-        evaluation(env, policy, norm, rng, EvalPlan { episodes, iteration, acting: Acting::Mode }, Some(&mut each))?;
-    Ok((e, each))
+    evaluation_each(env, policy, norm, rng, EvalPlan { episodes, iteration, acting: Acting::Mode })
 }
 
 /// [`evaluate_each`] with the policy's sampled actions instead of its mean, as the training
@@ -728,10 +725,7 @@ pub fn evaluate_each_sampled<E: GoalEnv, P: Policy + ?Sized>(
     rng: &mut ChaCha8Rng,
     iteration: usize,
 ) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
-    let mut each = Vec::with_capacity(episodes);
-    let plan = EvalPlan { episodes, iteration, acting: Acting::Sample };
-    let e = evaluation(env, policy, norm, rng, plan, Some(&mut each))?;
-    Ok((e, each))
+    evaluation_each(env, policy, norm, rng, EvalPlan { episodes, iteration, acting: Acting::Sample })
 }
 
 /// [`evaluate_each_sampled`] with the noise held over each episode's steps as `noise` holds it
@@ -747,16 +741,19 @@ pub fn evaluate_each_with_noise<E: GoalEnv, P: Policy + ?Sized>(
     iteration: usize,
     noise: &crate::config::CorrelatedNoise,
 ) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
-    if noise.form == NoiseForm::Marginal && !policy.takes_noise() {
-        return Err(TrainError::Setup(
-            "an evaluation with held noise needs a policy that implements `takes_noise` and `sample_with_noise` (of \
-             `Policy`)"
-                .to_string(),
-        ));
-    }
-    let mut each = Vec::with_capacity(episodes);
-    check_noise_dims(noise, policy.action_dim())?;
-    let plan = EvalPlan { episodes, iteration, acting: Acting::Held(noise) };
+    check_noise(noise, policy)?;
+    evaluation_each(env, policy, norm, rng, EvalPlan { episodes, iteration, acting: Acting::Held(noise) })
+}
+
+/// [`evaluation`] keeping each episode.
+fn evaluation_each<E: GoalEnv, P: Policy + ?Sized>(
+    env: &mut E,
+    policy: &mut P,
+    norm: &InputNorm,
+    rng: &mut ChaCha8Rng,
+    plan: EvalPlan<'_>,
+) -> Result<(Evaluation, Vec<EvalEpisode>), TrainError> {
+    let mut each = Vec::with_capacity(plan.episodes);
     let e = evaluation(env, policy, norm, rng, plan, Some(&mut each))?;
     Ok((e, each))
 }
@@ -777,7 +774,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
     let mut noise = rng.clone();
     noise.set_stream(1);
     let mut logp = [0.0];
-    let (mut held, mut fresh) = (vec![0.0; ad], vec![0.0; ad]);
+    let (mut held, mut fresh, mut sample) = (vec![0.0; ad], vec![0.0; ad], vec![0.0; ad]);
     let (mut successes, mut reached, mut total, mut distance, mut travel) = (0usize, 0usize, 0.0, 0.0, 0.0);
     for ep in 0..episodes {
         let at = Location { iteration, env_index: Location::EVAL_ENV, step: 0 };
@@ -809,7 +806,7 @@ fn evaluation<E: GoalEnv, P: Policy + ?Sized>(
             match acting {
                 Acting::Held(c) if c.form == NoiseForm::Conditional => {
                     // the env's action carries the last deviation; `act` becomes it
-                    let sample = act.clone();
+                    sample.copy_from_slice(&act);
                     crate::noise::carry_deviation(
                         c.rho,
                         c.dims.as_deref(),
@@ -938,13 +935,7 @@ fn check_setup<E: GoalEnv, P: Policy>(envs: &[E], eval_env: Option<&E>, policy: 
 /// That the policy can do what the config asks of it: its noise and its policy step.
 fn check_policy_can<P: Policy>(cfg: &CheckedConfig, policy: &P) -> Result<(), TrainError> {
     if let Some(noise) = &cfg.correlated_noise {
-        if noise.form == NoiseForm::Marginal && !policy.takes_noise() {
-            return Err(TrainError::Setup(
-                "correlated_noise needs a policy that implements `takes_noise` and `sample_with_noise` (of `Policy`)"
-                    .to_string(),
-            ));
-        }
-        check_noise_dims(noise, policy.action_dim())?;
+        check_noise(noise, policy)?;
     }
     match cfg.policy_step {
         PolicyStep::NaturalGradient(_) => {
@@ -954,8 +945,16 @@ fn check_policy_can<P: Policy>(cfg: &CheckedConfig, policy: &P) -> Result<(), Tr
     }
 }
 
-/// That the held noise's dimensions are the action's.
-fn check_noise_dims(noise: &crate::config::CorrelatedNoise, action_dim: usize) -> Result<(), TrainError> {
+/// That the policy can act with this held noise, on dimensions its action has.
+fn check_noise<P: Policy + ?Sized>(noise: &crate::config::CorrelatedNoise, policy: &P) -> Result<(), TrainError> {
+    if noise.form == NoiseForm::Marginal && !policy.takes_noise() {
+        return Err(TrainError::Setup(
+            "correlated_noise in its Marginal form needs a policy that implements `takes_noise` and \
+             `sample_with_noise` (of `Policy`); the Conditional form needs neither"
+                .to_string(),
+        ));
+    }
+    let action_dim = policy.action_dim();
     match noise.dims.iter().flatten().find(|&&j| j >= action_dim) {
         Some(j) => Err(TrainError::Setup(format!(
             "correlated_noise.dims names action dimension {j}, and the action has {action_dim} (0 to {})",
