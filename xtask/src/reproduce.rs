@@ -43,6 +43,9 @@ defaults), then writes OUT/results.md, OUT/figure.svg and OUT/results.json (one 
                      pick-and-place (default all three)
   --task-budget LIST with --grid manipulation: seeds and steps per task instead of --seeds and
                      --steps, e.g. `slide=1x300000,pick-and-place=1x300000`
+  --ppo-seeds N      with --grid manipulation: PPO on the first N of each task's seeds only
+                     (default: all of them, as HIPPO), e.g. `--ppo-seeds 1` for the baseline
+                     at the same budget on one seed
   --grid bit-flip    instead: {ppo, hippo} x seeds on bit flipping with the bit-flip preset
                      (`HippoConfig::bit_flip()`, see docs/results-bit-flip.md), and HIPPO with the
                      goal as given (the preset with `goal_input: Desired`), 3 seeds, 16, 32 and
@@ -91,6 +94,9 @@ struct Options {
     tasks: Vec<&'static str>,
     /// `(task, seeds, steps)` overriding `seeds` and `steps` for that task.
     budgets: Vec<(&'static str, u64, u64)>,
+    /// `--ppo-seeds`: the manipulation grid's PPO runs on at most this many of each task's seeds
+    /// (`None`: on all of them).
+    ppo_seeds: Option<u64>,
     /// Bit-flip sizes and starts (`--grid bit-flip`).
     bits: Vec<usize>,
     starts: Vec<&'static str>,
@@ -133,6 +139,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
     let mut grid = "reach";
     let mut tasks: Vec<&'static str> = Vec::new();
     let mut budgets: Vec<(&'static str, u64, u64)> = Vec::new();
+    let mut ppo_seeds = None;
     let (mut bits, mut starts): (Vec<usize>, Vec<&'static str>) = (Vec::new(), Vec::new());
     let (mut seeds, mut steps, mut ablation_steps, mut jobs, mut out) = (None, None, None, None, None);
     let mut ablate = Vec::new();
@@ -183,6 +190,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
                     budgets.push((task, s, n));
                 }
             }
+            "--ppo-seeds" => ppo_seeds = Some(num("--ppo-seeds", it.next())?),
             "--quick" => preset = "quick",
             "--full" => preset = "full",
             "--seeds" => seeds = Some(num("--seeds", it.next())?),
@@ -230,8 +238,8 @@ fn parse(args: &[OsString]) -> Result<Options> {
     if grid != "reach" && !ablate.is_empty() {
         return Err(format!("--ablate runs on FetchReach only; leave it out with --grid {grid}"));
     }
-    if grid != "manipulation" && (!tasks.is_empty() || !budgets.is_empty()) {
-        return Err("--tasks and --task-budget need --grid manipulation".into());
+    if grid != "manipulation" && (!tasks.is_empty() || !budgets.is_empty() || ppo_seeds.is_some()) {
+        return Err("--tasks, --task-budget and --ppo-seeds need --grid manipulation".into());
     }
     if grid != "bit-flip" && (!bits.is_empty() || !starts.is_empty()) {
         return Err("--bits and --starts need --grid bit-flip".into());
@@ -262,6 +270,7 @@ fn parse(args: &[OsString]) -> Result<Options> {
         part,
         tasks,
         budgets,
+        ppo_seeds,
         bits,
         starts,
         steps_given: steps.is_some() || preset == "quick",
@@ -334,6 +343,7 @@ fn grid_plan(o: &Options) -> Vec<RunSpec> {
         for &task in &o.tasks {
             let (seeds, steps) = o.budgets.iter().find(|b| b.0 == task).map_or((o.seeds, o.steps), |b| (b.1, b.2));
             for algo in ["ppo", "hippo"] {
+                let seeds = if algo == "ppo" { o.ppo_seeds.map_or(seeds, |n| n.min(seeds)) } else { seeds };
                 for seed in 1..=seeds {
                     runs.push(RunSpec {
                         name: format!("{task}-{algo}-sparse-s{seed}"),
@@ -938,6 +948,17 @@ mod tests {
         assert!(parse(&["--grid", "manipulation", "--task-budget", "slide=0x5"].map(OsString::from)).is_err());
         assert!(parse(&["--grid", "manipulation", "--task-budget", "slide=3"].map(OsString::from)).is_err());
         assert!(parse(&["--grid", "manipulation", "--tasks", "reach"].map(OsString::from)).is_err());
+        // --ppo-seeds keeps PPO to the first seeds of each task, HIPPO on all of them
+        let p = plan(&opts(&["--grid", "manipulation", "--ppo-seeds", "1", "--task-budget", "push=2x1000"]));
+        let count = |task: &str, algo: &str| p.iter().filter(|r| r.task == task && r.algo == algo).count();
+        assert_eq!((count("push", "ppo"), count("push", "hippo")), (1, 2));
+        assert_eq!((count("slide", "ppo"), count("slide", "hippo")), (1, 3));
+        assert!(p.iter().filter(|r| r.algo == "ppo").all(|r| r.seed == 1));
+        assert!(p.iter().any(|r| r.name == "push-ppo-sparse-s1" && r.steps == 1000));
+        let all = plan(&opts(&["--grid", "manipulation", "--ppo-seeds", "5"]));
+        assert_eq!(all.len(), 3 * 2 * 3, "more PPO seeds than the task's are the task's");
+        assert!(parse(&["--grid", "manipulation", "--ppo-seeds", "0"].map(OsString::from)).is_err());
+        assert!(parse(&["--ppo-seeds", "1"].map(OsString::from)).is_err());
         // the config is one the crate accepts
         let v: serde_json::Value = serde_json::from_str(&manipulation_config()).unwrap();
         assert_eq!(v["hindsight"]["drop_achieved_goals"], true);
